@@ -1,0 +1,2 @@
+"""Robot and gripper models (URDF data with provenance), kinematics, and a
+UR controller emulator (``robots.ursim``)."""

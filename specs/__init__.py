@@ -1,0 +1,1 @@
+"""Shipped structure specs (YAML), found through importlib.resources."""

@@ -1,0 +1,52 @@
+"""One place for the library's exceptions.
+
+Every error a user can cause or act on derives from :class:`TampError`.  The
+CLI turns a ``TampError`` into one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+class TampError(Exception):
+    """Root of all errors raised by this library for a user to act on."""
+
+
+class SpecError(TampError):
+    """A structure spec (YAML) is invalid; the message names file and field."""
+
+
+class PlanningError(TampError):
+    """No plan could be found (motion, order, grasp); the message says why."""
+
+
+class OrderError(PlanningError):
+    """No construction order keeps every intermediate structure stable."""
+
+
+class BackendError(TampError):
+    """A backend (simulator or robot) failed or refused a command."""
+
+
+class ConnectionFailed(BackendError):
+    """The robot or a device could not be reached."""
+
+
+class RobotStopped(BackendError):
+    """The robot stopped during execution (protective or emergency stop, ...)."""
+
+
+class TrajectoryRejected(BackendError):
+    """A trajectory failed validation before anything was sent to the robot."""
+
+
+class NotSupported(BackendError):
+    """The backend lacks a feature that the caller asked for."""
+
+
+def did_you_mean(name: str, choices: Iterable[str]) -> str:
+    """Return ``" (did you mean 'x'?)"`` for the closest choice, or ``""``."""
+    match = difflib.get_close_matches(name, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean '{match[0]}'?)" if match else ""
