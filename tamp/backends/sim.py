@@ -1,0 +1,192 @@
+"""PyBullet backend with physics: the arm tracks timed trajectories through its
+joint controllers, the gripper closes with a force limit, blocks wait in
+pockets on the pickup table.
+
+World frame = UR base frame.  The simulation advances only inside the calls
+that move something (``execute_trajectory``, ``command_joint_velocity``,
+``set_gripper``, ``settle``), at ``time_step`` (default 1/240 s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from robots.assembly import RobotHandle, load_robot, pose_to_matrix
+from tamp.backends.base import Backend, TimedTrajectory
+from tamp.errors import BackendError
+
+HOME_Q = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
+"""A safe start configuration: TCP pointing down above the workspace."""
+
+
+@dataclass(frozen=True)
+class TrackingStats:
+    """How closely the last trajectory was tracked (rad)."""
+
+    max_error: float
+    final_error: float
+    duration_s: float
+
+
+class SimBackend(Backend):
+    """The arm, the gripper and the blocks in a PyBullet simulation with physics.
+
+    ``scene_builder(client) -> dict[block_id, body]`` builds the static scene
+    and the blocks (see :func:`tamp.pipeline.sim_scene_builder`); the backend
+    owns the client and disconnects it on :meth:`close`.
+    """
+
+    name = "sim"
+
+    def __init__(
+        self,
+        *,
+        gui: bool = False,
+        gripper: str = "rh_p12_rn",
+        time_step: float = 1.0 / 240.0,
+        q_start: np.ndarray | None = None,
+        scene_builder=None,
+        solver_iterations: int = 50,
+    ) -> None:
+        self.client = p.connect(p.GUI if gui else p.DIRECT)
+        self._closed = False
+        self.dt = time_step
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setTimeStep(time_step, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(numSolverIterations=solver_iterations, physicsClientId=self.client)
+        self.robot: RobotHandle = load_robot(self.client, gripper=gripper)
+        q0 = HOME_Q if q_start is None else np.asarray(q_start, dtype=float)
+        self.robot.set_arm(q0)
+        self._hold(q0)
+        self.blocks: dict[str, int] = scene_builder(self.client) if scene_builder else {}
+        self.sim_time = 0.0
+        self.last_tracking: TrackingStats | None = None
+        self.frames: list[np.ndarray] = []
+        self.record_every: int = 0  # physics steps between recorded frames (0: off)
+        self._step_count = 0
+
+    # -- state -----------------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        return self.robot.arm_state()[0]
+
+    def joint_velocities(self) -> np.ndarray:
+        return self.robot.arm_state()[1]
+
+    def gripper_width(self) -> float:
+        return self.robot.opening()
+
+    def block_poses(self) -> dict[str, np.ndarray]:
+        out = {}
+        for bid, body in self.blocks.items():
+            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+            out[bid] = pose_to_matrix(pos, orn)
+        return out
+
+    def block_velocities(self, block_id: str) -> tuple[np.ndarray, np.ndarray]:
+        v, w = p.getBaseVelocity(self.blocks[block_id], physicsClientId=self.client)
+        return np.array(v), np.array(w)
+
+    # -- stepping --------------------------------------------------------------
+    def _step(self, n: int = 1) -> None:
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=self.client)
+            self.sim_time += self.dt
+            self._step_count += 1
+            if self.record_every and self._step_count % self.record_every == 0:
+                self.frames.append(self.render())
+
+    def _hold(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        r = self.robot
+        n = len(r.arm_joints)
+        p.setJointMotorControlArray(
+            r.body,
+            r.arm_joints,
+            p.POSITION_CONTROL,
+            targetPositions=[float(x) for x in q],
+            targetVelocities=[0.0] * n if qd is None else [float(x) for x in qd],
+            forces=list(r.robot.effort_max),
+            positionGains=[0.6] * n,
+            velocityGains=[1.0] * n,
+            physicsClientId=self.client,
+        )
+
+    def settle(self, seconds: float) -> None:
+        """Hold the arm where it is and let the simulation run."""
+        self._hold(self.joint_positions())
+        self._step(max(1, round(seconds / self.dt)))
+
+    # -- motion ----------------------------------------------------------------
+    def execute_trajectory(self, traj: TimedTrajectory) -> None:
+        t = np.asarray(traj.t, dtype=float)
+        q = np.asarray(traj.q, dtype=float)
+        qd = np.asarray(traj.qd, dtype=float)
+        if len(t) == 0:
+            return
+        if np.max(np.abs(q[0] - self.joint_positions())) > 0.05:
+            raise BackendError(
+                f"trajectory starts {np.max(np.abs(q[0] - self.joint_positions())):.3f} rad away from the arm"
+            )
+        n = int(np.ceil(t[-1] / self.dt))
+        max_err = 0.0
+        for k in range(1, n + 1):
+            tk = min(k * self.dt, t[-1])
+            qk = np.array([np.interp(tk, t, q[:, j]) for j in range(q.shape[1])])
+            vk = np.array([np.interp(tk, t, qd[:, j]) for j in range(q.shape[1])])
+            self._hold(qk, vk)
+            self._step()
+            if k % 8 == 0:
+                max_err = max(max_err, float(np.max(np.abs(self.joint_positions() - qk))))
+        self._hold(q[-1])
+        self._step(round(0.1 / self.dt))
+        final = float(np.max(np.abs(self.joint_positions() - q[-1])))
+        self.last_tracking = TrackingStats(max(max_err, final), final, float(t[-1]))
+
+    def command_joint_velocity(self, qd: np.ndarray, *, duration: float) -> None:
+        r = self.robot
+        qd = np.clip(np.asarray(qd, dtype=float), -np.asarray(r.robot.vel_max), np.asarray(r.robot.vel_max))
+        p.setJointMotorControlArray(
+            r.body,
+            r.arm_joints,
+            p.VELOCITY_CONTROL,
+            targetVelocities=[float(x) for x in qd],
+            forces=list(r.robot.effort_max),
+            physicsClientId=self.client,
+        )
+        self._step(max(1, round(duration / self.dt)))
+
+    # -- gripper ---------------------------------------------------------------
+    def set_gripper(self, width: float, *, force: float | None = None, wait: bool = True) -> None:
+        w = float(min(width, self.robot.gripper.stroke))
+        self.robot.command_opening(w, force=force)
+        if not wait:
+            return
+        self._hold(self.joint_positions())
+        last = self.robot.opening()
+        for _ in range(round(1.0 / self.dt / 12)):
+            self._step(12)
+            now = self.robot.opening()
+            if abs(now - last) < 2e-5:
+                break
+            last = now
+
+    # -- safety ----------------------------------------------------------------
+    def stop(self) -> None:
+        if not self._closed:
+            self._hold(self.joint_positions())
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            p.disconnect(self.client)
+
+    # -- pictures --------------------------------------------------------------
+    def render(self, *, width: int = 480, height: int = 360, target=(0.35, -0.3, 0.1), distance: float = 2.0,
+               yaw: float = 50.0, pitch: float = -35.0) -> np.ndarray:
+        """An RGB image (H, W, 3, uint8) of the scene from PyBullet's CPU renderer."""
+        view = p.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0, 2, physicsClientId=self.client)
+        proj = p.computeProjectionMatrixFOV(50, width / height, 0.05, 10, physicsClientId=self.client)
+        img = p.getCameraImage(width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self.client)
+        return np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))[:, :, :3]
