@@ -1,0 +1,460 @@
+"""Block types: geometry, mass, and their PyBullet bodies.
+
+A block's frame has its origin at the centre of the block's axis-aligned
+bounding box, with axes along the box.  Geometry is a union of boxes (built
+from a box size or a voxel set) or of convex hulls (from a mesh, decomposed
+into convex parts).  Units: metres, kilograms.
+
+The factories (:func:`box_type`, :func:`voxel_type`, :func:`mesh_type`) raise
+``ValueError`` with a message a person can act on; the spec loader adds the
+file and the field and raises it as a ``SpecError``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from tamp.geometry import Convex, Vec3, matrix_from_quat_xyzw, quat_xyzw_from_matrix
+
+if TYPE_CHECKING:
+    import trimesh
+
+WOOD_DENSITY = 600.0
+"""Density (kg/m^3) used for a type's mass when it sets none (softwood, about 600)."""
+
+HULL_MARGIN = 1e-4
+"""Collision margin (m) of convex-hull (mesh) shapes in PyBullet; boxes need none."""
+
+Box = tuple[Vec3, Vec3]
+"""(centre, half extents) of a box in the block frame (m)."""
+
+
+def _vec(v: Sequence[float] | np.ndarray) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+@dataclass(frozen=True)
+class BlockType:
+    """The shape and mass of a kind of block.
+
+    ``boxes``: (centre, half extents) of each box, block frame (m); empty for
+    a mesh type, whose shape is ``hulls`` (vertex lists of convex parts,
+    block frame).  ``mass`` (kg), ``volume`` (m^3), ``com``: centre of mass in
+    the block frame (m), ``inertia``: inertia tensor about the centre of mass
+    in block axes (kg m^2).  ``source`` says where the type was defined.
+    """
+
+    name: str
+    boxes: tuple[Box, ...]
+    mass: float
+    volume: float
+    com: Vec3
+    inertia: tuple[Vec3, Vec3, Vec3]
+    hulls: tuple[tuple[Vec3, ...], ...] = ()
+    source: str = "built-in"
+
+    @cached_property
+    def parts(self) -> tuple[Convex, ...]:
+        """The convex parts of the shape in the block frame (derived, not cached across types)."""
+        boxes = tuple(Convex.box(c, h) for c, h in self.boxes)
+        return boxes + tuple(Convex.hull(np.array(h)) for h in self.hulls)
+
+    @property
+    def extents(self) -> Vec3:
+        """Size (m) of the bounding box along the block's x, y, z axes."""
+        lo, hi = self._bounds()
+        return _vec(hi - lo)
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        pts = [np.array(c) + s * np.array(h) for c, h in self.boxes for s in (-1.0, 1.0)]
+        pts += [np.array(v) for hull in self.hulls for v in hull]
+        arr = np.array(pts)
+        return arr.min(axis=0), arr.max(axis=0)
+
+    def bbox_vertices(self) -> np.ndarray:
+        """The 8 corners (8x3, m) of the bounding box in the block frame."""
+        lo, hi = self._bounds()
+        return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+    def create_body(
+        self,
+        client: int,
+        position: Sequence[float],
+        orientation_xyzw: Sequence[float],
+        *,
+        fixed: bool = False,
+        rgba: Sequence[float] | None = None,
+    ) -> int:
+        """Make a PyBullet multibody of this block and return its body id.
+
+        ``position`` and ``orientation_xyzw`` are the pose of the *block frame*
+        in the client's world frame.  Boxes become one compound box collision
+        shape (exact and fast), mesh parts convex-hull shapes.  The body's
+        centre of mass and inertia are this type's (``fixed`` makes it static,
+        mass 0).
+
+        PyBullet reports and resets a base by its centre-of-mass frame, which
+        differs from the block frame when ``com`` is not the bbox centre (the
+        ``sl`` block): use :func:`get_block_pose` and :func:`set_block_pose`
+        rather than ``getBasePositionAndOrientation``.
+        """
+        import pybullet as pb
+
+        colour = list(rgba) if rgba is not None else [0.76, 0.6, 0.42, 1.0]
+        with _shape_arrays(self, client, colour) as (col, vis):
+            body = pb.createMultiBody(
+                baseMass=0.0 if fixed else self.mass,
+                baseCollisionShapeIndex=col,
+                baseVisualShapeIndex=vis,
+                basePosition=list(position),
+                baseOrientation=list(orientation_xyzw),
+                baseInertialFramePosition=list(self.com),
+                physicsClientId=client,
+            )
+        if self.hulls:
+            # Bullet pads convex hulls by a 1 mm margin by default: blocks
+            # would rest that high on their neighbours.
+            pb.changeDynamics(body, -1, collisionMargin=HULL_MARGIN, physicsClientId=client)
+        if not fixed:
+            # PyBullet would take the inertia of the compound's bounding box.
+            diag = [self.inertia[i][i] for i in range(3)]
+            pb.changeDynamics(body, -1, localInertiaDiagonal=diag, physicsClientId=client)
+        return body
+
+
+@contextlib.contextmanager
+def _shape_arrays(bt: BlockType, client: int, rgba: list[float]) -> Iterator[tuple[int, int]]:
+    import pybullet as pb
+
+    n_box = len(bt.boxes)
+    with tempfile.TemporaryDirectory(prefix="tamp_hull_") as tmp:
+        files = []
+        for i, hull in enumerate(bt.hulls):
+            f = Path(tmp) / f"part{i}.obj"
+            _write_hull_obj(np.array(hull), f)
+            files.append(str(f))
+        types = [pb.GEOM_BOX] * n_box + [pb.GEOM_MESH] * len(files)
+        half = [list(h) for _, h in bt.boxes] + [[0.0, 0.0, 0.0]] * len(files)
+        names = [""] * n_box + files
+        frames = [list(c) for c, _ in bt.boxes] + [[0.0, 0.0, 0.0]] * len(files)
+        scales = [[1.0, 1.0, 1.0]] * len(types)
+        col = pb.createCollisionShapeArray(
+            shapeTypes=types,
+            halfExtents=half,
+            fileNames=names,
+            meshScales=scales,
+            collisionFramePositions=frames,
+            physicsClientId=client,
+        )
+        vis = pb.createVisualShapeArray(
+            shapeTypes=types,
+            halfExtents=half,
+            fileNames=names,
+            meshScales=scales,
+            rgbaColors=[rgba] * len(types),
+            visualFramePositions=frames,
+            physicsClientId=client,
+        )
+        yield col, vis
+
+
+def _write_hull_obj(points: np.ndarray, path: Path) -> None:
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(points)
+    lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in points]
+    for a, b, c in hull.simplices:
+        # Orient faces outwards so the visual mesh renders.
+        n = np.cross(points[b] - points[a], points[c] - points[a])
+        if float(n @ (points[a] - points.mean(axis=0))) < 0:
+            b, c = c, b
+        lines.append(f"f {a + 1} {b + 1} {c + 1}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def get_block_pose(client: int, body: int) -> tuple[Vec3, tuple[float, float, float, float]]:
+    """Pose (position m, quaternion xyzw) of a block body's block frame, world frame."""
+    import pybullet as pb
+
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=client)
+    info = pb.getDynamicsInfo(body, -1, physicsClientId=client)
+    T_w_com = _T(pos, orn)
+    T_b_com = _T(info[3], info[4])
+    T = T_w_com @ np.linalg.inv(T_b_com)
+    return _vec(T[:3, 3]), quat_xyzw_from_matrix(T[:3, :3])
+
+
+def set_block_pose(client: int, body: int, position: Sequence[float], orientation_xyzw: Sequence[float]) -> None:
+    """Move a block body so that its block frame has the given world pose."""
+    import pybullet as pb
+
+    info = pb.getDynamicsInfo(body, -1, physicsClientId=client)
+    T = _T(position, orientation_xyzw) @ _T(info[3], info[4])
+    pb.resetBasePositionAndOrientation(
+        body, list(T[:3, 3]), list(quat_xyzw_from_matrix(T[:3, :3])), physicsClientId=client
+    )
+
+
+def _T(pos: Sequence[float], orn: Sequence[float]) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = matrix_from_quat_xyzw(orn)
+    T[:3, 3] = np.asarray(pos, dtype=float)
+    return T
+
+
+def _mass_of(volume: float, mass: float | None, density: float) -> float:
+    if mass is not None:
+        if not mass > 0:
+            raise ValueError(f"mass must be positive, got {mass}")
+        return float(mass)
+    if not density > 0:
+        raise ValueError(f"density must be positive, got {density}")
+    return density * volume
+
+
+def _boxes_mass_properties(boxes: Sequence[Box], mass: float) -> tuple[Vec3, tuple[Vec3, Vec3, Vec3]]:
+    """Centre of mass and inertia about it of disjoint boxes of uniform density."""
+    c = np.array([b[0] for b in boxes])
+    h = np.array([b[1] for b in boxes])
+    vols = np.prod(2.0 * h, axis=1)
+    m = mass * vols / vols.sum()
+    com = (m[:, None] * c).sum(axis=0) / mass
+    inertia = np.zeros((3, 3))
+    for mi, ci, hi in zip(m, c, h, strict=True):
+        s = (2.0 * hi) ** 2
+        own = np.diag([s[1] + s[2], s[0] + s[2], s[0] + s[1]]) * mi / 12.0
+        d = ci - com
+        inertia += own + mi * (float(d @ d) * np.eye(3) - np.outer(d, d))
+    return _vec(com), (_vec(inertia[0]), _vec(inertia[1]), _vec(inertia[2]))
+
+
+def box_type(
+    name: str,
+    size: Sequence[float],
+    *,
+    mass: float | None = None,
+    density: float = WOOD_DENSITY,
+    source: str = "built-in",
+) -> BlockType:
+    """A solid box of ``size`` (x, y, z, m) centred on the block frame."""
+    s = np.asarray(size, dtype=float)
+    if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError(f"box size must be 3 positive lengths in metres, got {list(size)}")
+    boxes = (((0.0, 0.0, 0.0), _vec(s / 2.0)),)
+    volume = float(np.prod(s))
+    m = _mass_of(volume, mass, density)
+    com, inertia = _boxes_mass_properties(boxes, m)
+    return BlockType(name, boxes, m, volume, com, inertia, source=source)
+
+
+def merge_voxels(voxels: Sequence[Sequence[int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Cover a voxel set exactly with few disjoint boxes.
+
+    Greedy: grow a run along x, then rows along y, then layers along z.
+    Returns (lower corner, upper corner) in voxel units, upper exclusive.
+    """
+    left = {tuple(int(c) for c in v) for v in voxels}
+    out = []
+    while left:
+        x0, y0, z0 = min(left, key=lambda v: (v[2], v[1], v[0]))
+        x1 = x0 + 1
+        while (x1, y0, z0) in left:
+            x1 += 1
+        y1 = y0 + 1
+        while all((x, y1, z0) in left for x in range(x0, x1)):
+            y1 += 1
+        z1 = z0 + 1
+        while all((x, y, z1) in left for x in range(x0, x1) for y in range(y0, y1)):
+            z1 += 1
+        for x in range(x0, x1):
+            for y in range(y0, y1):
+                for z in range(z0, z1):
+                    left.discard((x, y, z))
+        out.append((np.array([x0, y0, z0], float), np.array([x1, y1, z1], float)))
+    return out
+
+
+def _connected(cells: set[tuple[int, int, int]]) -> bool:
+    start = next(iter(cells))
+    seen = {start}
+    todo = [start]
+    while todo:
+        x, y, z = todo.pop()
+        for d in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)):
+            n = (x + d[0], y + d[1], z + d[2])
+            if n in cells and n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return len(seen) == len(cells)
+
+
+def voxel_type(
+    name: str,
+    voxels: Sequence[Sequence[int]],
+    unit: float,
+    *,
+    mass: float | None = None,
+    density: float = WOOD_DENSITY,
+    source: str = "built-in",
+) -> BlockType:
+    """A block made of unit cubes (edge ``unit``, m) at integer ``voxels`` (x, y, z).
+
+    The cubes must be face-connected and distinct.  The block frame is moved
+    to the centre of their bounding box.
+    """
+    if not unit > 0 or not np.isfinite(unit):
+        raise ValueError(f"unit must be a positive length in metres, got {unit}")
+    cells = [tuple(v) for v in voxels]
+    if not cells:
+        raise ValueError("voxels is empty; give at least one [x, y, z] cell")
+    dupes = sorted({c for c in cells if cells.count(c) > 1})
+    if dupes:
+        raise ValueError(f"voxel {list(dupes[0])} is listed twice")
+    cellset = {(int(a), int(b), int(c)) for a, b, c in cells}
+    if not _connected(cellset):
+        raise ValueError("voxels are not face-connected; a block must be one piece")
+    arr = np.array(sorted(cellset), dtype=float)
+    centre = (arr.min(axis=0) + arr.max(axis=0) + 1.0) / 2.0 * unit
+    boxes = tuple(
+        (_vec((lo + hi) / 2.0 * unit - centre), _vec((hi - lo) / 2.0 * unit)) for lo, hi in merge_voxels(list(cellset))
+    )
+    volume = len(cellset) * unit**3
+    m = _mass_of(volume, mass, density)
+    com, inertia = _boxes_mass_properties(boxes, m)
+    return BlockType(name, boxes, m, volume, com, inertia, source=source)
+
+
+def mesh_type(
+    name: str,
+    path: str | os.PathLike[str],
+    *,
+    scale: float = 1.0,
+    mass: float | None = None,
+    density: float = WOOD_DENSITY,
+) -> BlockType:
+    """A block from a mesh file (any format trimesh reads), scaled to metres.
+
+    The mesh is moved so its bounding-box centre is the block frame origin.
+    A convex mesh is one part; otherwise it is split into convex parts with
+    PyBullet's V-HACD.  The mass needs a watertight mesh unless ``mass`` is set.
+    """
+    import trimesh
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"mesh file {str(p)!r} not found")
+    if not scale > 0 or not np.isfinite(scale):
+        raise ValueError(f"scale must be positive, got {scale}")
+    try:
+        mesh = trimesh.load(str(p), force="mesh")
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds for unreadable files
+        raise ValueError(f"cannot read mesh {str(p)!r}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) < 4:
+        raise ValueError(f"mesh {str(p)!r} has no usable triangles")
+    mesh = mesh.copy()
+    mesh.apply_scale(scale)
+    lo, hi = mesh.bounds
+    mesh.apply_translation(-(lo + hi) / 2.0)
+    if mesh.is_watertight:
+        volume = float(abs(mesh.volume))
+    elif mass is not None:
+        volume = float(mesh.convex_hull.volume)
+    else:
+        raise ValueError(f"mesh {str(p)!r} is not watertight, so its volume is unknown; set 'mass' for the type")
+    m = _mass_of(volume, mass, density)
+    if mesh.is_watertight:
+        com = _vec(mesh.center_mass)
+        inertia_np = np.asarray(mesh.moment_inertia) * (m / max(float(mesh.mass), 1e-18))
+    else:
+        com = (0.0, 0.0, 0.0)
+        hull = mesh.convex_hull
+        inertia_np = np.asarray(hull.moment_inertia) * (m / max(float(hull.mass), 1e-18))
+    inertia = (_vec(inertia_np[0]), _vec(inertia_np[1]), _vec(inertia_np[2]))
+    if float(mesh.convex_hull.volume) <= 1e-12:
+        raise ValueError(f"mesh {str(p)!r} is flat: it encloses no volume")
+    try:
+        hulls = _convex_parts(mesh)
+        bt = BlockType(name, (), m, volume, com, inertia, hulls=hulls, source=str(p))
+        _ = bt.parts  # build the convex parts now, so a bad mesh fails here
+    except ValueError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - qhull and V-HACD fail in many ways on degenerate input
+        raise ValueError(f"cannot split mesh {str(p)!r} into convex parts: {exc}") from None
+    return bt
+
+
+def _convex_parts(mesh: trimesh.Trimesh) -> tuple[tuple[Vec3, ...], ...]:
+    if mesh.is_convex:
+        return (tuple(_vec(v) for v in mesh.convex_hull.vertices),)
+    import pybullet as pb
+
+    with tempfile.TemporaryDirectory(prefix="tamp_vhacd_") as tmp:
+        src, dst, log = (str(Path(tmp) / n) for n in ("in.obj", "out.obj", "log.txt"))
+        mesh.export(src)
+        with _quiet_stdout():
+            pb.vhacd(src, dst, log)
+        parts = _read_obj_objects(Path(dst))
+    if not parts:
+        raise ValueError("convex decomposition of the mesh gave no parts")
+    # V-HACD's hulls bulge a little past the mesh; keep them inside its
+    # bounding box so flat faces (a bottom resting on the table) stay exact.
+    lo, hi = mesh.bounds
+    return tuple(tuple(_vec(v) for v in np.clip(part, lo, hi)) for part in parts)
+
+
+def _read_obj_objects(path: Path) -> list[np.ndarray]:
+    """Vertex sets of each ``o`` object of an OBJ file (V-HACD output)."""
+    verts: list[list[float]] = []
+    groups: list[set[int]] = []
+    for line in path.read_text().splitlines():
+        if line.startswith("v "):
+            verts.append([float(t) for t in line.split()[1:4]])
+        elif line.startswith("o ") or (line.startswith("f ") and not groups):
+            groups.append(set())
+        if line.startswith("f "):
+            groups[-1].update(int(t.split("/")[0]) - 1 for t in line.split()[1:])
+    arr = np.array(verts)
+    return [arr[sorted(g)] for g in groups if len(g) >= 4]
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence C-level stdout (V-HACD prints progress bars)."""
+    try:
+        fd = os.dup(1)
+    except OSError:
+        yield
+        return
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(fd, 1)
+            os.close(fd)
+
+
+RECT = box_type("rect", (0.10, 0.05, 0.05))
+"""The rectangular brick: 0.10 x 0.05 x 0.05 m (x, y, z)."""
+
+SL_UNIT = 0.03
+SL_VOXELS: tuple[tuple[int, int, int], ...] = (
+    (0, 0, 0), (1, 0, 0), (2, 0, 0), (2, 1, 0),  # L tetracube, bottom layer
+    (0, 0, 1), (1, 0, 1), (1, 1, 1), (2, 1, 1),  # S tetracube, top layer
+)  # fmt: skip
+"""Cells of the SL octocube: a notch under (1,1,1) and a step at (2,0,1)."""
+
+SL = voxel_type("sl", SL_VOXELS, SL_UNIT)
+"""The SL block: 8 cubes of 0.03 m (bounding box 0.09 x 0.06 x 0.06 m)."""
+
+BUILTIN_TYPES: dict[str, BlockType] = {RECT.name: RECT, SL.name: SL}
+"""Block types every spec can use by name."""

@@ -1,0 +1,156 @@
+"""Command line: plan (and later build) a structure from a spec.
+
+    python -m tamp.build [SPEC] --plan-only [--out DIR] [--debug]
+
+SPEC is a path, or the name of a shipped spec (``sl_tower.yaml`` or just
+``sl_tower``), found in the ``specs`` package when no such file exists in the
+current directory.  A ``TampError`` becomes one line on stderr starting with
+``error:`` and exit status 2 (``--debug`` shows the traceback instead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from tamp.errors import SpecError, TampError, did_you_mean
+
+if TYPE_CHECKING:
+    from tamp.plan import PlanOutcome
+
+DEFAULT_SPEC = "sl_tower.yaml"
+BACKENDS = ("sim", "ur10")
+
+
+def shipped_specs() -> dict[str, Path]:
+    """The specs shipped in the ``specs`` package, by file name."""
+    root = resources.files("specs")
+    return {p.name: Path(str(p)) for p in root.iterdir() if p.name.endswith(".yaml")}
+
+
+def resolve_spec(arg: str) -> Path:
+    """A spec argument as a path: an existing file, else a shipped spec of that name.
+
+    Raises ``SpecError`` with the shipped names (and a suggestion) when neither exists.
+    """
+    p = Path(arg)
+    if p.is_file():
+        return p
+    shipped = shipped_specs()
+    if p.parent == Path("."):
+        for name in (p.name, p.name + ".yaml"):
+            if name in shipped:
+                return shipped[name]
+    if p.exists():
+        raise SpecError(f"{arg}: not a file")
+    names = sorted(shipped)
+    hint = did_you_mean(p.name, names) or did_you_mean(p.name + ".yaml", names)
+    raise SpecError(f"{arg}: no such spec file{hint}; shipped specs: {', '.join(names)}")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m tamp.build",
+        description="Load a structure spec, validate it, compile its dependency graph and find a construction "
+        "order in which every intermediate structure is stable.",
+    )
+    parser.add_argument(
+        "spec",
+        nargs="?",
+        default=DEFAULT_SPEC,
+        metavar="SPEC",
+        help=f"spec file, or the name of a shipped spec (default: {DEFAULT_SPEC})",
+    )
+    parser.add_argument(
+        "--plan-only",
+        action="store_true",
+        help="stop after planning: print the order and write plan.json, graph.dot and graph.png",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="sim",
+        help="where to build: 'sim' (PyBullet) or 'ur10' (the real arm); building is not available yet, "
+        "so without --plan-only the spec is planned and the build is skipped (default: sim)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="folder for plan.json, graph.dot and graph.png (default: out/<structure name>)",
+    )
+    parser.add_argument(
+        "--settle-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="simulated seconds each intermediate structure must stand still (default: 1.0)",
+    )
+    parser.add_argument("-q", "--quiet", action="store_true", help="print only the order, one block id a line")
+    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    return parser
+
+
+def _print_plan(outcome: PlanOutcome, paths: dict[str, Path], *, quiet: bool) -> None:
+    res = outcome.order
+    if quiet:
+        for step in res.order:
+            print(step.block_id)
+        return
+    s = outcome.structure
+    print(f"{s.name} ({s.source}): {len(s.blocks)} blocks, {outcome.graph.number_of_edges()} ordering edges")
+    if res.first_failure is not None:
+        f = res.first_failure
+        print(f"  the spec's own order fails after [{', '.join(f.prefix)}] adding {f.step!r}: {f.result.describe()}")
+    print(f"construction order ({res.n_checks} stability checks, every prefix stable):")
+    width = max(len(st.block_id) for st in res.order)
+    for i, (step, check) in enumerate(zip(res.order, res.checks, strict=True)):
+        w = check.worst
+        motion = f"{w.displacement * 1000:.2f} mm {w.rotation_deg:.2f} deg" if w else "-"
+        kind = s.block(step.block_id).type.name
+        print(f"  {i + 1:3d}. {step.block_id:<{width}}  {kind:<6} max motion {motion}")
+    print(f"wrote {paths['report']}, {paths['dot'].name}, {paths['png'].name}")
+    t = outcome.timings
+    print(
+        f"planned in {t['total_s']:.2f} s (load {t['load_s']:.2f}, compile {t['compile_s']:.2f}, "
+        f"order {t['order_s']:.2f})"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Plan the spec; then, unless ``--plan-only``, say that building is not available yet."""
+    from tamp.plan import plan_structure, write_outputs
+
+    if not args.settle_s > 0:
+        raise SpecError(f"--settle-s must be positive, got {args.settle_s}")
+    outcome = plan_structure(resolve_spec(args.spec), settle_s=args.settle_s)
+    out_dir = args.out if args.out is not None else Path("out") / outcome.structure.name
+    paths = write_outputs(outcome, out_dir)
+    _print_plan(outcome, paths, quiet=args.quiet)
+    if not args.plan_only:
+        print(
+            f"the build pipeline (backend {args.backend!r}) is not available yet: "
+            "the spec was validated and planned only (as with --plan-only)"
+        )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 ok, 2 for a TampError)."""
+    args = make_parser().parse_args(argv)
+    try:
+        return run(args)
+    except TampError as exc:
+        if args.debug:
+            raise
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""Plan a structure without a robot: load, compile the graph, order, and report.
+
+This is what ``python -m tamp.build SPEC --plan-only`` runs.  The outputs are
+a JSON report, the graph in Graphviz dot and as a PNG picture, all written to
+one folder.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+
+from tamp.graph import compile_graph, describe_edges, expand_step, to_dot, to_png
+from tamp.order import OrderResult, find_order
+from tamp.spec import Structure, load_spec
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """A planned structure: its graph, its order, and how long each stage took (s)."""
+
+    structure: Structure
+    graph: nx.DiGraph
+    order: OrderResult
+    timings: dict[str, float]
+
+
+def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0) -> PlanOutcome:
+    """Load (unless given a ``Structure``), compile and order a structure.
+
+    Raises ``SpecError`` for an invalid spec and ``UnbuildableError`` (an
+    ``OrderError``) when no stable order exists.
+    """
+    t0 = time.perf_counter()
+    structure = spec if isinstance(spec, Structure) else load_spec(spec)
+    t1 = time.perf_counter()
+    graph = compile_graph(structure)
+    t2 = time.perf_counter()
+    order = find_order(structure, graph, settle_s=settle_s)
+    t3 = time.perf_counter()
+    timings = {"load_s": t1 - t0, "compile_s": t2 - t1, "order_s": t3 - t2, "total_s": t3 - t0}
+    return PlanOutcome(structure, graph, order, timings)
+
+
+def report_dict(outcome: PlanOutcome) -> dict[str, Any]:
+    """The plan as JSON-ready data: blocks, edges, order with each prefix's stability, timings."""
+    s, res = outcome.structure, outcome.order
+    steps = []
+    for i, (step, check) in enumerate(zip(res.order, res.checks, strict=True)):
+        worst = check.worst
+        steps.append(
+            {
+                "step": i + 1,
+                "block": step.block_id,
+                "type": s.block(step.block_id).type.name,
+                "skills": list(expand_step(step)),
+                "prefix_stable": check.stable,
+                "max_displacement_mm": round(worst.displacement * 1000, 3) if worst else 0.0,
+                "max_rotation_deg": round(worst.rotation_deg, 3) if worst else 0.0,
+            }
+        )
+    first = res.first_failure
+    return {
+        "structure": s.name,
+        "source": s.source,
+        "blocks": len(s.blocks),
+        "edges": describe_edges(outcome.graph),
+        "order": [st.block_id for st in res.order],
+        "steps": steps,
+        "search": {
+            "stability_checks": res.n_checks,
+            "backtracks": res.backtracks,
+            "spec_order_failed": (
+                None
+                if first is None
+                else {"prefix": list(first.prefix), "step": first.step, "why": first.result.describe()}
+            ),
+        },
+        "timings_s": {k: round(v, 4) for k, v in outcome.timings.items()},
+    }
+
+
+def write_outputs(outcome: PlanOutcome, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``plan.json``, ``graph.dot`` and ``graph.png`` into ``out_dir`` (created).  Returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"report": out / "plan.json", "dot": out / "graph.dot", "png": out / "graph.png"}
+    to_dot(outcome.graph, paths["dot"])
+    to_png(outcome.graph, paths["png"])
+    paths["report"].write_text(json.dumps(report_dict(outcome), indent=2) + "\n", encoding="utf-8")
+    return paths

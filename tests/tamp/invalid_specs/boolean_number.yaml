@@ -1,0 +1,5 @@
+blocks:
+  - id: a
+    type: rect
+    position: [0.0, 0.0, 0.025]
+    rotation: [0, 0, yes]

@@ -1,0 +1,3 @@
+blocks:
+  - {id: base, type: rect, position: [0.0, 0.0, 0.025]}
+  - {id: hover, type: rect, position: [0.0, 0.0, 0.09]}

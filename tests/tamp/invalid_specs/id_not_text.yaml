@@ -1,0 +1,4 @@
+blocks:
+  - id: 7
+    type: rect
+    position: [0.0, 0.0, 0.025]

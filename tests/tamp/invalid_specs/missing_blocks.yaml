@@ -1,0 +1,1 @@
+name: forgot_the_blocks

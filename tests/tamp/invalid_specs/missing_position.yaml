@@ -1,0 +1,3 @@
+blocks:
+  - id: a
+    type: rect

@@ -1,0 +1,2 @@
+name: nothing_to_build
+blocks: []

@@ -1,0 +1,4 @@
+blocks:
+  - id: a
+    type: rect
+    position: [.nan, 0.0, 0.025]

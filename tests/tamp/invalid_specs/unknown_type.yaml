@@ -1,0 +1,4 @@
+blocks:
+  - id: a
+    type: rct
+    position: [0.0, 0.0, 0.025]

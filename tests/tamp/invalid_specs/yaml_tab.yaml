@@ -1,0 +1,3 @@
+# A tab used for indentation.
+blocks:
+	- id: a
