@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from robots.assembly import RobotHandle, load_robot, pose_to_matrix
+from robots.assembly import RobotHandle, load_robot
 from tamp.backends.base import Backend, TimedTrajectory
 from tamp.errors import BackendError
 
@@ -79,11 +79,9 @@ class SimBackend(Backend):
         return self.robot.opening()
 
     def block_poses(self) -> dict[str, np.ndarray]:
-        out = {}
-        for bid, body in self.blocks.items():
-            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
-            out[bid] = pose_to_matrix(pos, orn)
-        return out
+        from tamp.sim_scene import block_pose
+
+        return {bid: block_pose(self.client, body) for bid, body in self.blocks.items()}
 
     def block_velocities(self, block_id: str) -> tuple[np.ndarray, np.ndarray]:
         v, w = p.getBaseVelocity(self.blocks[block_id], physicsClientId=self.client)

@@ -1,0 +1,926 @@
+"""The real UR10 backend, on ur_rtde (RTDE control, receive and I/O interfaces).
+
+How a trajectory reaches the arm
+--------------------------------
+1. The measured joint state is read (``getActualQ``) and copied into the
+   planning world (the paper's figure 8), with the gripper opening.
+2. The trajectory is validated (:func:`tamp.backends.validation.validate_trajectory`):
+   joint and velocity limits, continuity with the measured state, and no
+   collision in the planning world at the trajectory's margin (its
+   ``margin``/``held``/``ignore_fixture`` attributes where it has them, as
+   the skills planned it; else no contact at all, ``config.margin`` = 0,
+   with the world's held block).  A refused
+   trajectory raises ``TrajectoryRejected``; nothing is sent.
+3. With ``preview`` it is shown in a PyBullet window and, unless ``yes``,
+   the operator confirms it on the terminal.
+4. It is streamed with ``servoJ`` at the controller rate (125 Hz on a CB3
+   UR10, ``frequency``), one target per ``initPeriod``/``waitPeriod``
+   cycle, interpolated linearly between the trajectory's samples (the same
+   piecewise-linear path the validator checked).  The trajectory clock
+   advances by ``dt * getSpeedScalingCombined()`` per cycle, so the stream
+   slows down with the pendant's speed slider and the controller's reduced
+   mode instead of running ahead of the arm (what ur_robot_driver's scaled
+   trajectory controller does).  ``speed_scaling`` from the config is set
+   on the slider with ``RTDEIOInterface.setSpeedSlider`` at connection.
+   When the last target has been sent, the arm is held at it until it
+   settles, then ``servoStop``.
+5. Every cycle, before a command is sent, the controller state is checked:
+   both RTDE connections up and data fresh, no emergency or protective stop,
+   safety mode normal/reduced, robot mode running, the ur_rtde control script
+   running, and the tracking error bounded.  The first fault stops the
+   stream at once: nothing more is sent, the arm is stopped (the controller
+   already stopped it for a safety stop or a stopped script; ``servoStop``
+   otherwise) and ``RobotStopped`` / ``ConnectionFailed`` names the fault.
+   A ur_rtde watchdog (``watchdog_hz``) makes the controller stop the
+   program if the stream stalls, e.g. on a dropped network cable.
+
+Configuration
+-------------
+:class:`~tamp.backends.ur10_config.UR10Config` (host, speed scaling, gripper
+driver, servo and validation settings) from a YAML file, the environment and
+the flags of :func:`add_ur10_arguments`; see :mod:`tamp.backends.ur10_config`.
+:func:`open_ur10_backend` connects from parsed flags.
+
+Units and frames: metres, radians, seconds; the world frame is the UR base
+frame (DH frame 0, the frame of ``actual_TCP_pose``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import socket
+import struct
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from robots.kinematics import fk
+from robots.models import GRIPPERS, UR10
+from tamp.backends.base import Backend, TimedTrajectory
+from tamp.backends.grippers import (
+    DynamixelSdkTransport,
+    GripperDriver,
+    PymodbusTransport,
+    RHP12RNDriver,
+    SchunkEGHDriver,
+)
+from tamp.backends.ur10_config import (  # re-exported (see __all__): the CLI imports them from here
+    DEFAULT_HOST,
+    ENV_CONFIG,
+    ENV_GRIPPER,
+    ENV_HOST,
+    ENV_SPEED,
+    GRIPPER_DRIVERS,
+    GripperConfig,
+    UR10Config,
+    add_ur10_arguments,
+    default_config_path,
+    load_ur10_config,
+    ur10_config_from_args,
+)
+from tamp.backends.validation import validate_trajectory
+from tamp.errors import (
+    BackendError,
+    ConnectionFailed,
+    NotSupported,
+    RobotStopped,
+    TampError,
+    TrajectoryRejected,
+)
+
+__all__ = [
+    "DEFAULT_HOST",
+    "ENV_CONFIG",
+    "ENV_GRIPPER",
+    "ENV_HOST",
+    "ENV_SPEED",
+    "GRIPPER_DRIVERS",
+    "GripperConfig",
+    "RtdeInterfaces",
+    "SimPreview",
+    "UR10Backend",
+    "UR10Config",
+    "add_ur10_arguments",
+    "connect_rtde",
+    "default_config_path",
+    "load_ur10_config",
+    "make_gripper_driver",
+    "open_ur10_backend",
+    "pose_vector_to_matrix",
+    "probe_controller",
+    "set_speed_slider",
+    "ur10_config_from_args",
+]
+
+RTDE_PORT = 30004
+DASHBOARD_PORT = 29999
+
+SAFETY_MODES = {
+    1: "normal",
+    2: "reduced",
+    3: "protective stop",
+    4: "recovery mode",
+    5: "safeguard stop",
+    6: "system emergency stop",
+    7: "robot emergency stop",
+    8: "safety violation",
+    9: "safety fault",
+    10: "validate joint id",
+    11: "undefined safety mode",
+    12: "automatic mode safeguard stop",
+    13: "three-position enabling stop",
+}
+ROBOT_MODES = {
+    -1: "no controller",
+    0: "disconnected",
+    1: "confirm safety",
+    2: "booting",
+    3: "power off",
+    4: "power on",
+    5: "idle (brakes engaged)",
+    6: "backdrive",
+    7: "running",
+    8: "updating firmware",
+}
+ROBOT_MODE_RUNNING = 7
+
+
+# =============================================================================
+# connection
+# =============================================================================
+
+
+@dataclass
+class RtdeInterfaces:
+    """ur_rtde interfaces of one controller.
+
+    ``io`` (an ``RTDEIOInterface``), when given, is used once to set the speed
+    slider and then disconnected (see :func:`set_speed_slider`).
+    """
+
+    control: Any
+    receive: Any
+    io: Any = None
+
+    def disconnect(self) -> None:
+        for iface in (self.control, self.io, self.receive):
+            if iface is not None:
+                with contextlib.suppress(Exception):
+                    iface.disconnect()
+
+
+def probe_controller(host: str, *, timeout: float, hint: str) -> None:
+    """Check within ``timeout`` s that ``host`` answers RTDE on port 30004 and the dashboard on 29999.
+
+    Opens the RTDE port and negotiates the protocol version (RTDE package
+    ``V``, version 2), because ur_rtde's constructors block without a
+    timeout (and hold the GIL) on a port that accepts but does not speak
+    RTDE.  Raises ``ConnectionFailed`` naming the host and what to check.
+    """
+    deadline = time.monotonic() + timeout
+    what = f"cannot reach UR controller at {host}:{RTDE_PORT}"
+    check = f"check the robot is on, the network cable and {hint}"
+    try:
+        with socket.create_connection((host, RTDE_PORT), timeout=timeout) as s:
+            s.settimeout(max(0.05, deadline - time.monotonic()))
+            s.sendall(struct.pack(">HBH", 5, ord("V"), 2))
+            reply = b""
+            while len(reply) < 4:
+                chunk = s.recv(4 - len(reply))
+                if not chunk:
+                    raise ConnectionFailed(f"{what}: the connection closed during the RTDE handshake — {check}")
+                reply += chunk
+    except TimeoutError:
+        raise ConnectionFailed(f"{what}: no answer within {timeout:g} s — {check}") from None
+    except OSError as exc:
+        raise ConnectionFailed(f"{what} ({exc.strerror or exc}) — {check}") from None
+    _size, kind, accepted = struct.unpack(">HBB", reply)
+    if kind != ord("V") or not accepted:
+        raise ConnectionFailed(f"{what}: port {RTDE_PORT} does not speak RTDE protocol 2 — {check}")
+    try:
+        socket.create_connection((host, DASHBOARD_PORT), timeout=max(0.05, deadline - time.monotonic())).close()
+    except OSError as exc:
+        raise ConnectionFailed(
+            f"UR controller at {host} answers RTDE but not the dashboard server on port {DASHBOARD_PORT} "
+            f"({exc.strerror or exc}) — is this a UR controller? check {hint}"
+        ) from None
+
+
+def set_speed_slider(io, config: UR10Config) -> None:
+    """Set the speed slider to ``config.speed_scaling`` through ``io``, then disconnect ``io``.
+
+    The I/O interface lives only for this call: ur_rtde's ``RTDEIOInterface``
+    destructor aborts the whole process (an uncaught C++ exception) when its
+    connection was lost before, so it must not outlive a healthy connection.
+    The slider keeps its value after the interface disconnects.
+    """
+    try:
+        if not io.setSpeedSlider(float(config.speed_scaling)):
+            raise ConnectionFailed(f"UR controller at {config.host} refused the speed slider {config.speed_scaling:g}")
+    finally:
+        with contextlib.suppress(Exception):
+            io.disconnect()
+
+
+def connect_rtde(config: UR10Config) -> RtdeInterfaces:
+    """Open ur_rtde's receive, control and (with ``speed_scaling``) I/O interfaces, probing first.
+
+    Raises ``ConnectionFailed`` within about ``connect_timeout`` s when the
+    controller is unreachable, and ``TampError`` with an install hint
+    without ur_rtde.
+    """
+    try:
+        import rtde_control
+        import rtde_io
+        import rtde_receive
+    except ImportError:
+        raise TampError("the ur10 backend needs ur_rtde: pip install ur-rtde") from None
+    host = config.host
+    probe_controller(host, timeout=config.connect_timeout, hint=config.host_hint)
+    made = RtdeInterfaces(None, None, None)
+    try:
+        made.receive = rtde_receive.RTDEReceiveInterface(host, config.frequency)
+        made.control = rtde_control.RTDEControlInterface(host, config.frequency)
+        if config.speed_scaling is not None:
+            set_speed_slider(rtde_io.RTDEIOInterface(host), config)
+    except RuntimeError as exc:
+        made.disconnect()
+        raise ConnectionFailed(
+            f"UR controller at {host}: ur_rtde could not connect ({str(exc).strip() or type(exc).__name__}) — "
+            "check the robot is powered on with brakes released, in remote control, and that no other "
+            f"program holds it; {config.host_hint}"
+        ) from None
+    return made
+
+
+# =============================================================================
+# the backend
+# =============================================================================
+
+Validator = Callable[[TimedTrajectory, np.ndarray], None]
+Preview = Callable[[TimedTrajectory], None]
+Confirm = Callable[[str], bool]
+_DEFAULT: Any = object()
+
+
+def make_gripper_driver(config: UR10Config) -> GripperDriver | None:
+    """The configured gripper driver on its real transport (None for ``driver: none``)."""
+    g = config.gripper
+    if g.driver == "none":
+        return None
+    if g.driver == "schunk_egh":
+        transport = PymodbusTransport(g.host or config.host, g.port, unit=g.unit, timeout=min(g.timeout, 2.0))
+        return SchunkEGHDriver(transport, model=GRIPPERS["schunk_egh"], registers=g.registers, timeout=g.timeout)
+    if g.driver == "rh_p12_rn":
+        transport = DynamixelSdkTransport(g.serial_port, baudrate=g.baudrate, dxl_id=g.dxl_id)
+        return RHP12RNDriver(transport, model=GRIPPERS["rh_p12_rn"], timeout=g.timeout)
+    raise TampError(f"unknown gripper driver {g.driver!r}; known: {', '.join(GRIPPER_DRIVERS)}")  # pragma: no cover
+
+
+def pose_vector_to_matrix(pose) -> np.ndarray:
+    """4x4 transform of a UR pose ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad)."""
+    pose = np.asarray(pose, dtype=float)
+    T = np.eye(4)
+    T[:3, 3] = pose[:3]
+    r = pose[3:6]
+    th = float(np.linalg.norm(r))
+    if th > 1e-12:
+        k = r / th
+        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        T[:3, :3] = np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+    return T
+
+
+def _ask(prompt: str) -> bool:
+    """Ask on the terminal; only an explicit yes counts."""
+    try:
+        return input(prompt).strip().lower() in ("y", "yes")
+    except EOFError:
+        return False
+
+
+class SimPreview:
+    """Shows a trajectory in a PyBullet GUI window: the arm and its TCP path, played in real time.
+
+    ``client`` None opens a GUI client on first use (``NotSupported`` where
+    no display is available).
+    """
+
+    def __init__(self, gripper: str = "schunk_egh", *, client: int | None = None, speed: float = 1.0):
+        self.gripper = gripper if gripper in GRIPPERS else "schunk_egh"
+        self.client = client
+        self.speed = speed
+        self._robot = None
+
+    def __call__(self, traj: TimedTrajectory) -> None:
+        import pybullet as p
+
+        from robots.assembly import load_robot
+
+        if self.client is None:
+            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                raise NotSupported("--preview needs a display for the PyBullet window (DISPLAY is not set); run without --preview")
+            client = p.connect(p.GUI)
+            if client < 0:
+                raise NotSupported("--preview could not open the PyBullet window; run without --preview")
+            self.client = client
+        if self._robot is None:
+            self._robot = load_robot(self.client, gripper=self.gripper)
+        robot, c = self._robot, self.client
+        p.removeAllUserDebugItems(physicsClientId=c)
+        t, q = np.asarray(traj.t, dtype=float), np.asarray(traj.q, dtype=float)
+        prev = None
+        for qi in q[:: max(1, len(q) // 200)]:
+            robot.set_arm(qi)
+            pos = robot.tcp_pose()[:3, 3]
+            if prev is not None:
+                p.addUserDebugLine(prev, pos, [0.1, 0.4, 1.0], 2.0, physicsClientId=c)
+            prev = pos
+        start = time.monotonic()
+        while (now := (time.monotonic() - start) * self.speed) < t[-1]:
+            robot.set_arm([np.interp(now, t, q[:, j]) for j in range(q.shape[1])])
+            time.sleep(1.0 / 60.0)
+        robot.set_arm(q[-1])
+
+    def close(self) -> None:
+        import pybullet as p
+
+        if self.client is not None and self.client >= 0:
+            with contextlib.suppress(Exception):
+                p.disconnect(self.client)
+        self.client = None
+        self._robot = None
+
+
+class UR10Backend(Backend):
+    """A UR10 driven by ur_rtde, with a gripper driver (see the module doc for the execution path).
+
+    Connects in the constructor (within about ``config.connect_timeout`` s,
+    else ``ConnectionFailed`` naming the host and what to check).
+    ``planning_world`` (a :class:`tamp.world.PlanningWorld`) receives the
+    measured joint state before every motion and checks collisions during
+    validation; it may also be set later (``backend.planning_world = w``).
+    ``validator(traj, q_actual)`` replaces the default validation.
+    ``gripper`` replaces the configured driver (None: no gripper).
+    ``viewer(traj)``/``confirm(prompt) -> bool`` replace the PyBullet window
+    and the terminal prompt used with ``config.preview``.  ``interfaces``
+    injects already-open ur_rtde interfaces (tests, or a caller's own).
+    """
+
+    name = "ur10"
+
+    def __init__(
+        self,
+        config: UR10Config,
+        *,
+        planning_world=None,
+        validator: Validator | None = None,
+        gripper: GripperDriver | None = _DEFAULT,
+        viewer: Preview | None = None,
+        confirm: Confirm | None = None,
+        interfaces: RtdeInterfaces | None = None,
+    ):
+        self.config = config
+        self.planning_world = planning_world
+        self._validator = validator
+        self._preview = viewer
+        self._confirm = confirm or _ask
+        self._closed = False
+        self._teach = False
+        self._mode = "idle"  # "idle" | "servo" | "speed"
+        self.commands_sent = 0  # motion commands (servoJ/speedJ) sent, for diagnostics and tests
+        self.gripper: GripperDriver | None = None
+        self._rtde = interfaces if interfaces is not None else connect_rtde(config)
+        self._c, self._r, self._io = self._rtde.control, self._rtde.receive, self._rtde.io
+        try:
+            if self._io is not None and config.speed_scaling is not None:
+                try:
+                    set_speed_slider(self._io, config)
+                except RuntimeError as exc:
+                    raise self._lost("setting the speed slider", str(exc).strip()) from None
+                finally:
+                    self._io = self._rtde.io = None
+            self.gripper = make_gripper_driver(config) if gripper is _DEFAULT else gripper
+        except BaseException:
+            self._rtde.disconnect()
+            raise
+        gm = GRIPPERS.get(config.gripper.driver)
+        self._T_flange_tcp = gm.T_flange_tcp if gm is not None else np.eye(4)
+
+    # -- low level -------------------------------------------------------------
+    @property
+    def host(self) -> str:
+        return self.config.host
+
+    def _lost(self, during: str, detail: str = "") -> ConnectionFailed:
+        more = f" ({detail})" if detail else ""
+        return ConnectionFailed(
+            f"lost the connection to the UR controller at {self.host}:{RTDE_PORT} during {during}{more}; "
+            "nothing more was sent, so the arm stops at its last target (and the ur_rtde watchdog stops the "
+            "program) — check the network cable and the controller, then run the build again"
+        )
+
+    def _call(self, iface: str, method: str, *args: Any, during: str = "a command") -> Any:
+        """``self._<iface>.<method>(*args)``, turning ur_rtde's exceptions into ConnectionFailed.
+
+        The interface is looked up at call time and never kept in a local
+        variable, so a traceback that outlives the call does not keep the
+        ur_rtde object (and its threads) alive after :meth:`close`.
+        """
+        try:
+            return getattr(getattr(self, iface), method)(*args)
+        except RuntimeError as exc:
+            raise self._lost(during, f"{method}: {str(exc).strip()}") from None
+
+    def fault(self, during: str = "a command") -> BackendError | None:
+        """The controller fault that forbids motion now, as the error to raise, or None.
+
+        In order: a lost or silent RTDE connection, an emergency stop, a
+        protective stop, another non-normal safety mode, a robot mode other
+        than running, the ur_rtde control script not running.
+        """
+        r, c = self._r, self._c
+        try:
+            if not (r.isConnected() and c.isConnected()):
+                return self._lost(during)
+            if r.isEmergencyStopped():
+                return RobotStopped(
+                    f"UR10 at {self.host}: emergency stop during {during}; the arm is stopped — release the "
+                    "emergency stop button and re-enable the arm on the pendant, then run the build again"
+                )
+            if r.isProtectiveStopped():
+                return RobotStopped(
+                    f"UR10 at {self.host}: protective stop during {during}; the arm is stopped — find the cause "
+                    "(a collision? a limit?), unlock the protective stop on the pendant, then run the build again"
+                )
+            mode = int(r.getSafetyMode())
+            if mode not in (1, 2):
+                name = SAFETY_MODES.get(mode, f"safety mode {mode}")
+                return RobotStopped(f"UR10 at {self.host}: {name} during {during}; the arm is stopped — clear it on the pendant")
+            rmode = int(r.getRobotMode())
+            if rmode != ROBOT_MODE_RUNNING:
+                name = ROBOT_MODES.get(rmode, f"robot mode {rmode}")
+                return RobotStopped(
+                    f"UR10 at {self.host}: the robot is not running ({name}) during {during}; power it on and "
+                    "release the brakes on the pendant"
+                )
+            if not c.isProgramRunning():
+                return RobotStopped(
+                    f"UR10 at {self.host}: the ur_rtde control script stopped running during {during} "
+                    "(program stopped on the pendant or by another client?); the arm is stopped — run the build again"
+                )
+        except RuntimeError as exc:
+            return self._lost(during, str(exc).strip())
+        return None
+
+    def check(self, during: str = "a command") -> None:
+        """Raise the current controller fault (see :meth:`fault`), if any."""
+        err = self.fault(during)
+        if err is not None:
+            raise err
+
+    def _halt(self) -> None:
+        """Stop a motion we are commanding (best effort; the arm may already be stopped)."""
+        a = self.config.stop_deceleration
+        with contextlib.suppress(Exception):
+            if self._mode == "servo":
+                self._c.servoStop(a)
+            elif self._mode == "speed":
+                self._c.speedStop(a)
+            else:
+                self._c.stopJ(a)
+        self._mode = "idle"
+
+    def _stop_for(self, err: BackendError) -> BackendError:
+        """Leave the arm stopped after ``err``; returns it for raising.
+
+        A safety stop, a stopped script or a lost connection already stopped
+        the arm (or leave us no way to command it), so nothing is sent then.
+        """
+        if isinstance(err, ConnectionFailed) or (isinstance(err, RobotStopped) and self.fault() is not None):
+            self._mode = "idle"
+        else:
+            self._halt()
+        return err
+
+    # -- state -----------------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        """Measured joint positions (rad), shape (6,)."""
+        return np.asarray(self._call("_r", "getActualQ"), dtype=float)
+
+    def joint_velocities(self) -> np.ndarray:
+        """Measured joint velocities (rad/s), shape (6,)."""
+        return np.asarray(self._call("_r", "getActualQd"), dtype=float)
+
+    def tcp_pose(self) -> np.ndarray:
+        """TCP pose (4x4, base frame, m) from the measured joints and the gripper model's TCP offset.
+
+        Computed with this library's kinematics (the planning world's), so it
+        does not depend on the TCP configured on the pendant.
+        """
+        return self.tcp_pose_at(self.joint_positions())
+
+    def tcp_pose_at(self, q: np.ndarray) -> np.ndarray:
+        """TCP pose (4x4, base frame, m) at joints ``q`` (rad), with the configured gripper's TCP offset."""
+        return fk(np.asarray(q, dtype=float), UR10) @ self._T_flange_tcp
+
+    def still_joint_positions(self, *, samples: int = 10, timeout: float = 2.0, tol: float = 1e-3) -> np.ndarray:
+        """Mean of the next ``samples`` fresh RTDE joint readings (rad), for measuring with the arm at rest.
+
+        Waits for new packages (distinct timestamps), so a motion just before
+        the call is not missed.  Raises ``RobotStopped`` when a joint moved more
+        than ``tol`` rad meanwhile, ``ConnectionFailed`` when no data arrives
+        within ``timeout`` s.
+        """
+        readings: list[np.ndarray] = []
+        last = self._call("_r", "getTimestamp")
+        deadline = time.monotonic() + timeout
+        while len(readings) < samples:
+            stamp = self._call("_r", "getTimestamp")
+            if stamp != last:
+                last = stamp
+                readings.append(self.joint_positions())
+            elif time.monotonic() > deadline:
+                raise self._lost("a measurement", f"no RTDE data for {timeout:g} s")
+            else:
+                time.sleep(0.2 / self.config.frequency)
+        q = np.array(readings)
+        spread = q.max(axis=0) - q.min(axis=0)
+        if np.any(spread > tol):
+            j = int(np.argmax(spread))
+            raise RobotStopped(
+                f"UR10 at {self.host}: the arm moved while measuring (joint {j} by {spread[j]:.4f} rad); hold it still"
+            )
+        return q.mean(axis=0)
+
+    def controller_tcp_pose(self) -> np.ndarray:
+        """TCP pose (4x4, base frame) as the controller reports it (``getActualTCPPose``, pendant TCP)."""
+        return pose_vector_to_matrix(self._call("_r", "getActualTCPPose"))
+
+    def gripper_width(self) -> float:
+        if self.gripper is None:
+            raise NotSupported(f"the ur10 backend at {self.host} has no gripper driver (gripper.driver: none)")
+        return self.gripper.width()
+
+    def sync_planning_world(self) -> np.ndarray:
+        """Copy the measured joint state (and finger opening) into the planning world; returns q (rad)."""
+        q = self.joint_positions()
+        w = self.planning_world
+        if w is not None:
+            if hasattr(w, "sync") and hasattr(w, "state"):
+                w.sync(w.state.with_q(tuple(float(x) for x in q)))
+            else:
+                w.set_q(q)
+            if self.gripper is not None and hasattr(w, "set_opening"):
+                w.set_opening(self.gripper.width())
+        return q
+
+    # -- validation -------------------------------------------------------------
+    def validate(
+        self,
+        traj: TimedTrajectory,
+        q_actual: np.ndarray,
+        *,
+        held=None,
+        margin: float | None = None,
+        ignore_fixture: bool = False,
+        check_collisions: bool = True,
+    ) -> None:
+        """Raise ``TrajectoryRejected`` unless ``traj`` may be sent from ``q_actual`` (rad)."""
+        if self._validator is not None:
+            self._validator(traj, q_actual)
+            return
+        w = self.planning_world
+        m = self.config.margin if margin is None else margin
+        in_collision = explain = None
+        if w is not None and check_collisions:
+            if held is None:
+                held = getattr(w, "attachment", None)
+
+            def in_collision(q, *, margin):
+                return w.in_collision(q, margin=margin, held=held, ignore_fixture=ignore_fixture)
+
+            if hasattr(w, "describe_collisions"):
+
+                def explain(q, *, margin):
+                    return w.describe_collisions(q, margin=margin, held=held, ignore_fixture=ignore_fixture)
+
+        validate_trajectory(
+            traj,
+            q_actual,
+            model=UR10,
+            in_collision=in_collision,
+            explain=explain,
+            margin=m,
+            tol_start=self.config.tol_start,
+        )
+
+    # -- motion ----------------------------------------------------------------
+    def execute_trajectory(
+        self,
+        traj: TimedTrajectory,
+        *,
+        held=None,
+        margin: float | None = None,
+        ignore_fixture: bool = False,
+        check_collisions: bool = True,
+    ) -> None:
+        """Validate, optionally preview and confirm, then stream ``traj`` with servoJ; blocks until done.
+
+        ``held``/``margin``/``ignore_fixture``/``check_collisions`` select the
+        collision check; each defaults to the trajectory's attribute of that
+        name where it has one, else to the planning world's attachment,
+        ``config.margin``, False and True.
+        Raises ``TrajectoryRejected`` (nothing sent), ``RobotStopped`` or
+        ``ConnectionFailed`` (the stream stopped at once, the arm stopped).
+        """
+        self._ensure_open()
+        if margin is None:
+            margin = getattr(traj, "margin", None)
+        if held is None:
+            held = getattr(traj, "held", None)
+        ignore_fixture = ignore_fixture or bool(getattr(traj, "ignore_fixture", False))
+        check_collisions = check_collisions and bool(getattr(traj, "check_collisions", True))
+        self.check("the check before a trajectory")
+        q_actual = self.sync_planning_world()
+        self.validate(
+            traj, q_actual, held=held, margin=margin, ignore_fixture=ignore_fixture, check_collisions=check_collisions
+        )
+        if self.config.preview:
+            (self._preview or self._default_preview())(traj)
+            if not self.config.yes:
+                dur = float(np.asarray(traj.t)[-1])
+                if not self._confirm(f"Execute this trajectory ({dur:.2f} s) on the UR10 at {self.host}? [y/N] "):
+                    raise TrajectoryRejected("trajectory not confirmed by the operator after the preview; nothing was sent")
+            # The arm may have been moved while the operator looked: check the start again.
+            self.check("the check before a trajectory")
+            validate_trajectory(traj, self.joint_positions(), model=UR10, tol_start=self.config.tol_start)
+        if self._mode == "speed":
+            self._halt()
+        self._stream(np.asarray(traj.t, dtype=float), np.asarray(traj.q, dtype=float), np.asarray(traj.qd, dtype=float))
+
+    def _default_preview(self) -> Preview:
+        w = self.planning_world
+        if w is not None and hasattr(w, "preview"):
+            return w.preview
+        if not isinstance(self._preview, SimPreview):
+            self._preview = SimPreview(self.config.gripper.driver)
+        return self._preview
+
+    def _stream(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+        cfg = self.config
+        dt = 1.0 / cfg.frequency
+        T = float(t[-1])
+        during = f"a {T:.2f} s trajectory"
+        q_end = q[-1]
+        vmax = np.asarray(UR10.vel_max)
+        s = 0.0  # trajectory time, s
+        stalled_since: float | None = None
+        last_stamp, last_fresh = None, time.monotonic()
+        settle_deadline: float | None = None
+        watchdog = cfg.watchdog_hz > 0
+        # Every servoJ rewrites the watched command register, so while we stream the
+        # watchdog stays quiet; if the stream stops (a crash, a pulled cable) for
+        # 1/watchdog_hz s the controller stops the program and with it the arm.
+        if watchdog and not self._call("_c", "setWatchdog", cfg.watchdog_hz, during=during):
+            raise self._stop_for(self.fault(during) or RobotStopped(f"UR10 at {self.host}: ur_rtde rejected setWatchdog"))
+        c, r = self._c, self._r  # cleared in `finally`: see _call
+        try:
+            while True:
+                cycle = c.initPeriod()
+                now = time.monotonic()
+                err = self.fault(f"{during} at t={s:.2f} s")
+                if err is None:
+                    stamp = float(r.getTimestamp())
+                    if stamp != last_stamp:
+                        last_stamp, last_fresh = stamp, now
+                    elif now - last_fresh > cfg.stale_data_s:
+                        err = self._lost(f"{during} at t={s:.2f} s", f"no RTDE data for {now - last_fresh:.2f} s")
+                q_meas = np.asarray(r.getActualQ(), dtype=float) if err is None else None
+                if err is None and s < T:
+                    target = np.array([np.interp(s, t, q[:, j]) for j in range(6)])
+                    speed = np.abs([np.interp(s, t, qd[:, j]) for j in range(6)])
+                    allowed = cfg.path_tolerance + cfg.lookahead_time * np.minimum(speed, vmax) * 1.5
+                    dev = np.abs(q_meas - target)
+                    if self._mode == "servo" and np.any(dev > allowed):
+                        j = int(np.argmax(dev - allowed))
+                        err = RobotStopped(
+                            f"UR10 at {self.host}: tracking error {dev[j]:.3f} rad at joint {j} "
+                            f"({UR10.joint_names[j]}) exceeds {allowed[j]:.3f} rad during {during} at t={s:.2f} s; "
+                            "the arm was stopped — is the arm blocked or in reduced mode?"
+                        )
+                elif err is None:
+                    target = q_end
+                    if settle_deadline is None:
+                        settle_deadline = now + cfg.settle_timeout
+                    elif np.max(np.abs(q_meas - q_end)) <= cfg.settle_tolerance:
+                        break  # q_end has been commanded at least once and the arm is there
+                    if now > settle_deadline:
+                        j = int(np.argmax(np.abs(q_meas - q_end)))
+                        err = RobotStopped(
+                            f"UR10 at {self.host}: the arm did not settle at the end of {during} within "
+                            f"{cfg.settle_timeout:g} s (joint {j} ({UR10.joint_names[j]}) is "
+                            f"{q_meas[j] - q_end[j]:+.4f} rad off); the arm was stopped"
+                        )
+                if err is not None:
+                    raise self._stop_for(err)
+                try:
+                    ok = c.servoJ(target.tolist(), 0.0, 0.0, dt, cfg.lookahead_time, cfg.gain)
+                except ValueError as exc:  # ur_rtde checks its arguments (std::invalid_argument)
+                    raise self._stop_for(
+                        RobotStopped(f"UR10 at {self.host}: ur_rtde rejected servoJ during {during}: {exc}; the arm was stopped")
+                    ) from None
+                self.commands_sent += 1
+                if not ok:
+                    err = self.fault(f"{during} at t={s:.2f} s") or RobotStopped(
+                        f"UR10 at {self.host}: ur_rtde rejected servoJ during {during} at t={s:.2f} s; the arm was stopped"
+                    )
+                    raise self._stop_for(err)
+                self._mode = "servo"
+                scale = float(r.getSpeedScalingCombined())
+                if scale <= 1e-3:
+                    stalled_since = stalled_since or now
+                    if now - stalled_since > 60.0:
+                        raise self._stop_for(
+                            RobotStopped(f"UR10 at {self.host}: speed scaling at 0 for 60 s during {during}; stopped")
+                        )
+                else:
+                    stalled_since = None
+                s = min(T, s + dt * min(max(scale, 0.0), 1.0))
+                c.waitPeriod(cycle)
+        except RuntimeError as exc:  # ur_rtde lost its connection inside a call
+            raise self._stop_for(self._lost(f"{during} at t={s:.2f} s", str(exc).strip())) from None
+        except KeyboardInterrupt:
+            self._halt()
+            raise
+        finally:
+            c = r = None
+        self._finish_servo(watchdog)
+
+    def _finish_servo(self, watchdog: bool) -> None:
+        during = "the end of a trajectory"
+        ok = self._call("_c", "servoStop", self.config.stop_deceleration, during=during)
+        self._mode = "idle"
+        if watchdog:
+            # Frequency 0 turns the controller's RTDE watchdog off (idle: no commands stream).
+            self._call("_c", "setWatchdog", 0.0, during=during)
+        if not ok:
+            raise self._stop_for(self.fault("the end of a trajectory") or RobotStopped(
+                f"UR10 at {self.host}: ur_rtde rejected servoStop at the end of a trajectory"
+            ))
+
+    def command_joint_velocity(self, qd: np.ndarray, *, duration: float) -> None:
+        """Hold joint velocities ``qd`` (rad/s) for ``duration`` s with speedJ, then stop.
+
+        Refused (``TrajectoryRejected``, nothing sent) if a velocity exceeds
+        the joint's limit or the motion would leave the position limits.
+        """
+        self._ensure_open()
+        qd = np.asarray(qd, dtype=float)
+        vmax = np.asarray(UR10.vel_max)
+        if qd.shape != (6,) or not np.all(np.isfinite(qd)):
+            raise TrajectoryRejected(f"velocity command rejected: qd must be 6 finite values, got {qd!r}")
+        if np.any(np.abs(qd) > vmax):
+            j = int(np.argmax(np.abs(qd) - vmax))
+            raise TrajectoryRejected(
+                f"velocity command rejected: joint {j} ({UR10.joint_names[j]}) {qd[j]:.4f} rad/s exceeds its limit {vmax[j]:.4f} rad/s"
+            )
+        self.check("a velocity command")
+        q_end = self.sync_planning_world() + qd * duration
+        if not UR10.within_limits(q_end):
+            raise TrajectoryRejected("velocity command rejected: it would leave the joint position limits")
+        if self._mode == "servo":
+            self._halt()
+        c, dt = self._c, 1.0 / self.config.frequency
+        acc = float(np.max(np.asarray(UR10.acc_max)))
+        end = time.monotonic() + duration
+        try:
+            while time.monotonic() < end:
+                cycle = c.initPeriod()
+                err = self.fault("a velocity command")
+                if err is not None:
+                    raise self._stop_for(err)
+                ok = self._call("_c", "speedJ", qd.tolist(), acc, dt, during="a velocity command")
+                self.commands_sent += 1
+                self._mode = "speed"
+                if not ok:
+                    raise self._stop_for(self.fault("a velocity command") or RobotStopped(
+                        f"UR10 at {self.host}: ur_rtde rejected speedJ; the arm was stopped"
+                    ))
+                c.waitPeriod(cycle)
+        except RuntimeError as exc:  # ur_rtde lost its connection inside a call
+            raise self._stop_for(self._lost("a velocity command", str(exc).strip())) from None
+        finally:
+            c = None
+            if self._mode == "speed":
+                self._halt()
+
+    # -- gripper ---------------------------------------------------------------
+    def set_gripper(self, width: float, *, force: float | None = None, wait: bool = True) -> None:
+        """Move the fingers to ``width`` (m; inf = fully open), pressing at most ``force`` (N)."""
+        self._ensure_open()
+        if self.gripper is None:
+            raise NotSupported(f"the ur10 backend at {self.host} has no gripper driver (gripper.driver: none)")
+        self.check("a gripper command")
+        if math.isinf(width):
+            self.gripper.open(wait=wait)
+        else:
+            self.gripper.move(width, force, wait=wait)
+
+    # -- teach mode (calibration) ---------------------------------------------
+    @contextlib.contextmanager
+    def teach_mode(self) -> Iterator[None]:
+        """Free-drive the arm by hand inside the block (``teachMode`` / ``endTeachMode``)."""
+        self._ensure_open()
+        self.check("teach mode")
+        if not self._call("_c", "teachMode", during="teach mode"):
+            raise self.fault("teach mode") or RobotStopped(f"UR10 at {self.host}: ur_rtde refused teach mode")
+        self._teach = True
+        try:
+            yield
+        finally:
+            self._teach = False
+            with contextlib.suppress(Exception):
+                self._c.endTeachMode()
+
+    # -- safety / lifetime -----------------------------------------------------
+    def stop(self) -> None:
+        """Stop any motion now (servoStop/speedStop/stopJ at ``stop_deceleration``)."""
+        if not self._closed:
+            self._halt()
+
+    def _ensure_open(self) -> None:
+        if self._closed:
+            raise BackendError(f"the ur10 backend for {self.host} is closed")
+
+    def close(self) -> None:
+        """Stop, end teach mode, disconnect the gripper and ur_rtde (which stops its control script); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._mode != "idle":
+            self._halt()
+        if self._teach:
+            with contextlib.suppress(Exception):
+                self._c.endTeachMode()
+        if self.gripper is not None:
+            with contextlib.suppress(Exception):
+                self.gripper.disconnect()
+        with contextlib.suppress(Exception):
+            if self._c.isConnected() and self._c.isProgramRunning():
+                self._c.stopScript()
+        self._rtde.disconnect()
+        # Drop our references now, so ur_rtde's destructors (which join its threads) run here
+        # rather than at some later garbage collection.
+        self._rtde = RtdeInterfaces(None, None, None)
+        self._c = self._r = self._io = None
+        if isinstance(self._preview, SimPreview):
+            self._preview.close()
+
+
+def open_ur10_backend(
+    args_or_config: argparse.Namespace | UR10Config | None = None,
+    *,
+    planning_world=None,
+    env: Mapping[str, str] = os.environ,
+) -> UR10Backend:
+    """Connect a :class:`UR10Backend` from parsed CLI flags (see :func:`add_ur10_arguments`) or a config.
+
+    None reads the config file and the environment only.  Raises
+    ``ConnectionFailed`` (one line naming the host and what to check) within
+    about ``connect_timeout`` s when the controller is unreachable.
+    """
+    if isinstance(args_or_config, UR10Config):
+        config = args_or_config
+    elif args_or_config is None:
+        config = load_ur10_config(env=env)
+    else:
+        config = ur10_config_from_args(args_or_config, env=env)
+    return UR10Backend(config, planning_world=planning_world)
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """``python -m tamp.backends.ur10``: connect, print the state, disconnect (a connection check)."""
+    parser = add_ur10_arguments(argparse.ArgumentParser(prog="python -m tamp.backends.ur10", description=_main.__doc__))
+    args = parser.parse_args(argv)
+    try:
+        with open_ur10_backend(args) as b:
+            q = b.joint_positions()
+            print(f"connected to {b.host}: q = {np.array2string(q, precision=4)} rad")
+            if b.gripper is not None:
+                print(f"gripper {b.gripper.name}: {b.gripper.width() * 1000:.1f} mm")
+    except TampError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main())

@@ -1,0 +1,353 @@
+"""Connection settings of the real UR10: a typed config read once from YAML.
+
+:class:`UR10Config` is read by :func:`load_ur10_config` from a YAML file
+(``--robot-config PATH``, else ``$TAMP_UR_CONFIG``, else
+``~/.config/tamp/ur10.yaml`` when it exists), then overridden by the
+environment (``TAMP_UR_HOST``, ``TAMP_UR_SPEED_SCALING``, ``TAMP_GRIPPER``),
+then by command-line flags (:func:`add_ur10_arguments`)::
+
+    host: 192.168.1.10          # the UR controller
+    speed_scaling: 0.25         # speed slider fraction set at connection, (0, 1]
+    frequency: 125.0            # servoJ rate, Hz (CB3: 125, e-Series: 500)
+    gripper:
+      driver: schunk_egh        # schunk_egh | rh_p12_rn | none
+      host: null                # Schunk server (default: the robot host)
+      port: 502                 # Modbus TCP port of the Schunk server
+      serial_port: /dev/ttyUSB0 # RH-P12-RN (Dynamixel) serial device
+
+Every field of :class:`UR10Config` and :class:`GripperConfig` may appear
+(``yes`` only as a flag); unknown keys and bad values are errors naming the
+file, the line and the key, or the variable or flag.  This module is the only
+place the raw YAML is seen.  Units: metres, radians, seconds, hertz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tamp.backends.grippers import SchunkRegisterMap
+from tamp.errors import TampError, did_you_mean
+
+DEFAULT_HOST = "192.168.1.10"  # a placeholder: set your controller's address in the config file
+ENV_CONFIG = "TAMP_UR_CONFIG"
+ENV_HOST = "TAMP_UR_HOST"
+ENV_SPEED = "TAMP_UR_SPEED_SCALING"
+ENV_GRIPPER = "TAMP_GRIPPER"
+GRIPPER_DRIVERS = ("schunk_egh", "rh_p12_rn", "none")
+
+
+def default_config_path(env: Mapping[str, str] = os.environ) -> Path:
+    """``$XDG_CONFIG_HOME/tamp/ur10.yaml`` (default ``~/.config/tamp/ur10.yaml``)."""
+    base = env.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base) / "tamp" / "ur10.yaml"
+
+
+# =============================================================================
+# configuration
+# =============================================================================
+
+
+@dataclass(frozen=True)
+class GripperConfig:
+    """Which gripper driver, and how to reach its device.
+
+    ``driver``: ``schunk_egh`` (Modbus TCP to the Schunk server on the control
+    box at ``host:port``, unit ``unit``; ``host`` None means the robot's
+    host), ``rh_p12_rn`` (Dynamixel 2.0 on ``serial_port`` at ``baudrate``,
+    id ``dxl_id``) or ``none``.  ``timeout`` (s) bounds one finger motion;
+    ``registers`` overrides the assumed Schunk register map.
+    """
+
+    driver: str = "schunk_egh"
+    host: str | None = None
+    port: int = 502
+    unit: int = 1
+    serial_port: str = "/dev/ttyUSB0"
+    baudrate: int = 57600
+    dxl_id: int = 1
+    timeout: float = 5.0
+    registers: SchunkRegisterMap = SchunkRegisterMap()  # noqa: RUF009 - frozen, so sharing it is safe
+
+
+@dataclass(frozen=True)
+class UR10Config:
+    """Connection and execution settings of the real arm.
+
+    ``host``: controller address.  ``speed_scaling``: speed slider fraction
+    set at connection ((0, 1]; None leaves the slider alone).
+    ``frequency`` (Hz): servoJ/RTDE rate.  ``connect_timeout`` (s) bounds the
+    reachability probe (TCP connect and RTDE version handshake; ur_rtde's own
+    constructors have no timeout, the probe makes sure a controller answers
+    first).  ``lookahead_time`` (s, 0.03 to 0.2) and ``gain`` (100 to 2000)
+    are servoJ's.  ``margin`` (m): collision margin for validating a
+    trajectory that does not carry its own (0: no contact; the planners'
+    5 mm / 2 mm are theirs to certify).  ``tol_start`` (rad): allowed gap
+    between a trajectory's start and the measured joints.  ``path_tolerance`` (rad):
+    allowed tracking error on top of the servo lag (``lookahead_time`` times
+    the joint speed).  ``settle_tolerance`` (rad) / ``settle_timeout`` (s):
+    end-of-trajectory convergence.  ``stale_data_s``: age of the newest RTDE
+    sample after which the connection counts as lost.  ``watchdog_hz``:
+    ur_rtde watchdog minimum frequency while streaming (0: off).
+    ``stop_deceleration`` (rad/s^2): used by ``servoStop``/``speedStop``/``stopJ``.
+    ``preview``/``yes``: show each trajectory in the simulator first / skip
+    the confirmation.  ``source``: where the host came from (for messages).
+    """
+
+    host: str = DEFAULT_HOST
+    speed_scaling: float | None = 0.25
+    frequency: float = 125.0
+    connect_timeout: float = 3.0
+    lookahead_time: float = 0.1
+    gain: float = 300.0
+    margin: float = 0.0
+    tol_start: float = 0.01
+    path_tolerance: float = 0.1
+    settle_tolerance: float = 0.005
+    settle_timeout: float = 3.0
+    stale_data_s: float = 0.5
+    watchdog_hz: float = 10.0
+    stop_deceleration: float = 4.0
+    preview: bool = False
+    yes: bool = False
+    gripper: GripperConfig = GripperConfig()
+    source: str = "the default"
+
+    @property
+    def host_hint(self) -> str:
+        """Where to fix the host, for messages."""
+        if self.source == "--host":
+            return "the IP given with --host"
+        if self.source == f"${ENV_HOST}":
+            return f"the IP in ${ENV_HOST} (or --host / the robot config)"
+        return f"the IP in {self.source} / --host / {ENV_HOST}"
+
+
+_RANGES: dict[str, tuple[float, float]] = {
+    "speed_scaling": (1e-3, 1.0),
+    "frequency": (1.0, 1000.0),
+    "connect_timeout": (0.05, 60.0),
+    "lookahead_time": (0.03, 0.2),
+    "gain": (100.0, 2000.0),
+    "margin": (0.0, 0.1),
+    "tol_start": (0.0, 0.5),
+    "path_tolerance": (0.001, 3.2),
+    "settle_tolerance": (1e-4, 0.1),
+    "settle_timeout": (0.0, 60.0),
+    "stale_data_s": (0.01, 10.0),
+    "watchdog_hz": (0.0, 1000.0),
+    "stop_deceleration": (0.1, 40.0),
+    "timeout": (0.1, 120.0),
+}
+
+
+def _key_lines(node, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
+    """Line (1-based) of every mapping key in a composed YAML node tree."""
+    import yaml
+
+    out: dict[tuple[str, ...], int] = {}
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            path = prefix + (str(k.value),)
+            out[path] = k.start_mark.line + 1
+            out.update(_key_lines(v, path))
+    return out
+
+
+class _Where:
+    """Names a field for error messages: ``FILE:LINE: key.path``."""
+
+    def __init__(self, source: str, lines: Mapping[tuple[str, ...], int]):
+        self.source, self.lines = source, lines
+
+    def __call__(self, path: tuple[str, ...]) -> str:
+        line = self.lines.get(path)
+        at = f"{self.source}:{line}" if line else self.source
+        return f"{at}: {'.'.join(path)}"
+
+
+def _coerce(value: Any, typ: Any, path: tuple[str, ...], where: Callable[[tuple[str, ...]], str]) -> Any:
+    name = path[-1]
+    optional = typ in ("str | None", "float | None")
+    if value is None and optional:
+        return None
+    base = typ.replace(" | None", "") if isinstance(typ, str) else typ
+    try:
+        if base == "bool":
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        if base == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError
+            return value
+        if base == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError
+            v = float(value)
+            lo, hi = _RANGES.get(name, (-math.inf, math.inf))
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise TampError(f"{where(path)}: {v:g} is outside [{lo:g}, {hi:g}]")
+            return v
+        if base == "str":
+            if not isinstance(value, str) or not value.strip():
+                raise TypeError
+            return value.strip()
+    except TypeError:
+        raise TampError(f"{where(path)}: expected {typ}, got {value!r}") from None
+    raise AssertionError(f"unhandled field type {typ}")  # pragma: no cover - programming error
+
+
+def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, ...]], str], base=None):
+    """A frozen dataclass ``cls`` from a YAML mapping, every key checked."""
+    if not isinstance(data, Mapping):
+        raise TampError(f"{where(prefix) if prefix else where.source}: expected a mapping, got {data!r}")  # type: ignore[attr-defined]
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        if key is True and not prefix:  # YAML 1.1 reads a bare `yes:` key as True
+            key = "yes"
+        path = prefix + (str(key),)
+        if key == "yes" and not prefix:
+            raise TampError(f"{where(path)}: confirmation can only be skipped on the command line (--yes)")
+        if key not in fields:
+            known = [k for k in fields if k != "yes"]
+            raise TampError(f"{where(path)}: unknown key{did_you_mean(str(key), known)}; known: {', '.join(known)}")
+        f = fields[key]
+        if f.type in ("GripperConfig", "SchunkRegisterMap"):
+            sub = {"GripperConfig": GripperConfig, "SchunkRegisterMap": SchunkRegisterMap}[f.type]
+            values[key] = _build(sub, value, path, where)
+        else:
+            values[key] = _coerce(value, f.type, path, where)
+    if "driver" in values and values["driver"] not in GRIPPER_DRIVERS:
+        d = values["driver"]
+        raise TampError(f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}")
+    return dataclasses.replace(base, **values) if base is not None else cls(**values)
+
+
+def _read_file(path: Path) -> UR10Config:
+    import yaml
+
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise TampError(f"{path}: cannot read the robot config ({exc.strerror})") from None
+    try:
+        node = yaml.compose(text)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        raise TampError(f"{at}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    if data is None:
+        return UR10Config(source=str(path))
+    where = _Where(str(path), _key_lines(node))
+    cfg = _build(UR10Config, data, (), where)
+    return dataclasses.replace(cfg, source=str(path))
+
+
+def load_ur10_config(
+    path: str | os.PathLike | None = None,
+    *,
+    env: Mapping[str, str] = os.environ,
+    overrides: Mapping[str, Any] | None = None,
+) -> UR10Config:
+    """The robot config: defaults < file < environment < ``overrides`` (CLI flags).
+
+    ``path`` None looks at ``$TAMP_UR_CONFIG``, then the default path (used
+    only if it exists).  An explicit path that does not exist is an error.
+    ``overrides`` keys: any :class:`UR10Config` field, plus
+    ``gripper_driver``; None values are ignored.  Raises ``TampError`` naming
+    the file, key and line (or the variable) for an invalid value.
+    """
+    if path is None and env.get(ENV_CONFIG):
+        path = env[ENV_CONFIG]
+    if path is not None:
+        p = Path(path).expanduser()
+        if not p.is_file():
+            raise TampError(f"{p}: no such robot config file (from --robot-config or {ENV_CONFIG})")
+        cfg = _read_file(p)
+    else:
+        p = default_config_path(env)
+        cfg = _read_file(p) if p.is_file() else UR10Config(source=f"{p} (not present)")
+
+    def env_where(var: str) -> Callable[[tuple[str, ...]], str]:
+        return lambda _path: f"${var}"
+
+    if env.get(ENV_HOST):
+        cfg = dataclasses.replace(cfg, host=env[ENV_HOST].strip(), source=f"${ENV_HOST}")
+    if env.get(ENV_SPEED):
+        raw = env[ENV_SPEED]
+        try:
+            value = float(raw)
+        except ValueError:
+            raise TampError(f"${ENV_SPEED}: expected a number in (0, 1], got {raw!r}") from None
+        cfg = dataclasses.replace(cfg, speed_scaling=_coerce(value, "float", ("speed_scaling",), env_where(ENV_SPEED)))
+    if env.get(ENV_GRIPPER):
+        cfg = _with_driver(cfg, env[ENV_GRIPPER].strip(), f"${ENV_GRIPPER}")
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        if key == "gripper_driver":
+            cfg = _with_driver(cfg, value, "--gripper-driver")
+        elif key == "host":
+            cfg = dataclasses.replace(cfg, host=str(value), source="--host")
+        else:
+            f = {f.name: f for f in dataclasses.fields(UR10Config)}.get(key)
+            if f is None:
+                raise TampError(f"unknown robot setting {key!r}{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}")
+            cfg = dataclasses.replace(cfg, **{key: _coerce(value, f.type, (key,), lambda _p, k=key: f"--{k.replace('_', '-')}")})
+    return cfg
+
+
+def _with_driver(cfg: UR10Config, driver: str, where: str) -> UR10Config:
+    if driver not in GRIPPER_DRIVERS:
+        raise TampError(f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}")
+    return dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, driver=driver))
+
+
+def add_ur10_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the real-robot flags to a CLI parser (``--host``, ``--robot-config``, ...); returns it."""
+    g = parser.add_argument_group("real robot (--backend ur10)")
+    g.add_argument("--host", default=None, help=f"UR controller address (overrides the config file and ${ENV_HOST})")
+    g.add_argument(
+        "--robot-config",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help=f"robot config YAML (default: ${ENV_CONFIG}, else {default_config_path()})",
+    )
+    g.add_argument(
+        "--speed-scaling",
+        type=float,
+        default=None,
+        metavar="F",
+        help=f"speed slider fraction in (0, 1] set at connection (overrides ${ENV_SPEED})",
+    )
+    g.add_argument(
+        "--gripper-driver",
+        choices=GRIPPER_DRIVERS,
+        default=None,
+        help=f"gripper driver (overrides the config file and ${ENV_GRIPPER})",
+    )
+    g.add_argument("--preview", action="store_true", help="show every trajectory in the simulator before it runs")
+    g.add_argument("--yes", action="store_true", help="with --preview: run without asking for confirmation")
+    return parser
+
+
+def ur10_config_from_args(args: argparse.Namespace, *, env: Mapping[str, str] = os.environ) -> UR10Config:
+    """The robot config for parsed :func:`add_ur10_arguments` flags."""
+    overrides = {
+        "host": getattr(args, "host", None),
+        "speed_scaling": getattr(args, "speed_scaling", None),
+        "gripper_driver": getattr(args, "gripper_driver", None),
+        "preview": True if getattr(args, "preview", False) else None,
+        "yes": True if getattr(args, "yes", False) else None,
+    }
+    return load_ur10_config(getattr(args, "robot_config", None), env=env, overrides=overrides)

@@ -1,0 +1,81 @@
+"""The physical scene of a structure for the simulation backend.
+
+Unlike the planning world (which may be conservative: a solid pickup table),
+the physics scene must let blocks rest where they really are: the pickup
+table's slab top lies ``pocket_depth`` below the table surface and each
+pocket is a rim of four boxes around its block, rising to the surface, so a
+waiting block sits in a hole in the table (paper, fig. 6) and touches it.
+
+Frames: world = robot base frame.  Units: metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+
+from tamp.blocks import get_block_pose
+from tamp.geometry import quat_xyzw_from_matrix
+
+BLOCK_FRICTION = 0.6
+"""Lateral friction of blocks and tables (the placing environment's value)."""
+POCKET_CLEARANCE = 0.0015
+"""Gap (m) between a block and its pocket's rim on each side."""
+RIM_WIDTH = 0.012
+"""Width (m) of a pocket's rim."""
+
+
+def _static_box(client: int, centre, half, quat=(0, 0, 0, 1), rgba=(0.55, 0.55, 0.6, 1.0)) -> int:
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=client)
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=client)
+    body = p.createMultiBody(0.0, col, vis, list(centre), list(quat), physicsClientId=client)
+    p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, physicsClientId=client)
+    return body
+
+
+def build_sim_scene(client: int, structure) -> dict[str, int]:  # noqa: ANN001 - tamp.spec.Structure
+    """Tables, pockets and every block of ``structure`` waiting in its pocket.
+
+    Returns block id -> PyBullet body.
+    """
+    scene = structure.scene
+    Tp = scene.T_world_place
+    pt = scene.place_table
+    c = Tp @ np.array([pt.center[0], pt.center[1], pt.center[2] - pt.thickness / 2, 1.0])
+    _static_box(client, c[:3], (pt.size[0] / 2, pt.size[1] / 2, pt.thickness / 2), quat_xyzw_from_matrix(Tp[:3, :3]),
+                rgba=(0.8, 0.8, 0.82, 1))  # fmt: skip
+    kt = scene.pickup_table
+    depth = scene.pickup.pocket_depth
+    slab_top = kt.center[2] - depth
+    _static_box(client, (kt.center[0], kt.center[1], slab_top - kt.thickness / 2),
+                (kt.size[0] / 2, kt.size[1] / 2, kt.thickness / 2), rgba=(0.6, 0.5, 0.45, 1))  # fmt: skip
+    blocks: dict[str, int] = {}
+    for i, b in enumerate(structure.blocks):
+        T = np.asarray(structure.pocket_pose(b.id), dtype=float)
+        corners = b.type.bbox_vertices() @ T[:3, :3].T + T[:3, 3]
+        lo, hi = corners.min(axis=0) - POCKET_CLEARANCE, corners.max(axis=0) + POCKET_CLEARANCE
+        zc, hz = slab_top + depth / 2, depth / 2
+        w = RIM_WIDTH
+        cx, cy = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
+        hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
+        for centre, half in (
+            ((cx, hi[1] + w / 2, zc), (hx + w, w / 2, hz)),
+            ((cx, lo[1] - w / 2, zc), (hx + w, w / 2, hz)),
+            ((hi[0] + w / 2, cy, zc), (w / 2, hy, hz)),
+            ((lo[0] - w / 2, cy, zc), (w / 2, hy, hz)),
+        ):
+            _static_box(client, centre, half, rgba=(0.45, 0.38, 0.33, 1))
+        colour = (0.85, 0.55 + 0.3 * (i % 2), 0.3, 1.0)
+        body = b.type.create_body(client, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3]), rgba=colour)
+        p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, physicsClientId=client)
+        blocks[b.id] = body
+    return blocks
+
+
+def block_pose(client: int, body: int) -> np.ndarray:
+    """World pose (4x4) of a block's frame (not its centre of mass)."""
+    pos, quat = get_block_pose(client, body)
+    T = np.eye(4)
+    T[:3, :3] = np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+    T[:3, 3] = pos
+    return T
