@@ -1,0 +1,793 @@
+"""Joint-space motion: RRT-connect, shortcut smoothing, fine re-check, time scaling.
+
+The planners are functions of callables (sampling, extension, distance,
+collision) and know nothing about PyBullet:
+
+* :func:`plan_joint_path` tries the straight line first (pybullet-planning's
+  ``direct_path``), then straight lines through given via points (e.g. up out
+  of a pocket and across), then pybullet-planning's ``rrt_connect`` with
+  explicit iteration, restart and time limits;
+* :func:`smooth_and_check` drops detours greedily (:func:`reduce_vertices`),
+  shortcuts the path with pybullet-planning's ``smooth_path`` and re-checks
+  the result at a fine resolution (:func:`first_collision`, or the
+  clearance-adaptive :func:`certify_path` with the same guarantee);
+* :func:`plan_motion` chains the two and plans again if a re-check fails;
+* :func:`time_parameterize` turns the waypoints into a timed trajectory
+  within the joint velocity and acceleration limits (ruckig, rest to rest on
+  each straight segment, so the executed motion is the path that was checked).
+
+Resolution.  Configurations along a segment are spaced by a *swept
+displacement* bound: ``sum_i weights[i] * |dq_i|`` (m), where ``weights[i]``
+(m/rad) bounds how far any point of the robot (and held block) moves per
+radian of joint ``i`` (see ``PlanningWorld.sweep_radii``).  Between two
+checked configurations ``step`` apart no point moves more than ``step/2``
+from the nearer one, so a path checked with margin ``d + step/2`` keeps at
+least ``d`` clearance everywhere in between.  The skills plan with that
+inflated margin and re-check at ``d``, so a re-check failure means the
+bound is wrong, not bad luck.
+
+Determinism: for a given ``seed`` the sampler and the smoother's random
+choices are reproducible (the smoother uses the global ``random`` and
+``numpy.random`` generators; they are seeded for the call and restored
+afterwards).  Time limits still cut a search short on a slow machine.
+
+Units: radians, seconds, metres for margins and steps.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import math
+import random
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pybullet_planning.motion_planners.meta import direct_path
+from pybullet_planning.motion_planners.rrt_connect import rrt_connect
+from pybullet_planning.motion_planners.smoothing import smooth_path
+
+from skills.base import Failure
+
+Config = tuple[float, ...]
+CollisionFn = Callable[..., bool]
+
+
+# --------------------------------------------------------------------------- trajectory
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A timed joint trajectory, ready for a backend.
+
+    ``t`` (N,) s from 0, strictly increasing; ``q`` (N, 6) rad; ``qd`` (N, 6)
+    rad/s; ``qdd`` (N, 6) rad/s^2.  ``waypoints`` (M, 6) rad are the corners
+    of the checked path it follows (the motion stops at each).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    waypoints: np.ndarray | None = None
+
+    @property
+    def duration(self) -> float:
+        """Length in time (s)."""
+        return float(self.t[-1])
+
+    @property
+    def start(self) -> np.ndarray:
+        """First configuration (rad)."""
+        return self.q[0]
+
+    @property
+    def end(self) -> np.ndarray:
+        """Last configuration (rad)."""
+        return self.q[-1]
+
+    def sample(self, t: float) -> np.ndarray:
+        """Joint positions (rad) at time ``t`` (s), clamped to [0, duration].
+
+        Cubic Hermite interpolation between samples, using the stored velocities.
+        """
+        q, _ = self.sample_state(t)
+        return q
+
+    def sample_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions (rad) and velocities (rad/s) at time ``t`` (s)."""
+        t = float(min(max(t, 0.0), self.duration))
+        i = int(np.searchsorted(self.t, t, side="right")) - 1
+        i = min(max(i, 0), len(self.t) - 2)
+        h = float(self.t[i + 1] - self.t[i])
+        s = (t - float(self.t[i])) / h
+        p0, p1, v0, v1 = self.q[i], self.q[i + 1], self.qd[i] * h, self.qd[i + 1] * h
+        s2, s3 = s * s, s * s * s
+        q = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * v1
+        dq = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * v1) / h
+        return q, dq
+
+
+# --------------------------------------------------------------------------- primitives
+
+
+def path_length(path: Sequence[Sequence[float]]) -> float:
+    """Length (rad) of a piecewise-linear joint path: sum of Euclidean segment lengths."""
+    return float(sum(math.dist(a, b) for a, b in itertools.pairwise(path)))
+
+
+def distance_fn(q1: Sequence[float], q2: Sequence[float]) -> float:
+    """Euclidean joint-space distance (rad): the planner's metric and the smoother's cost."""
+    return math.dist(q1, q2)
+
+
+def make_sample_fn(lower: Sequence[float], upper: Sequence[float], rng: np.random.Generator) -> Callable[[], Config]:
+    """Uniform samples (rad) in the box ``[lower, upper]`` from ``rng``."""
+    lo = np.asarray(lower, dtype=float)
+    span = np.asarray(upper, dtype=float) - lo
+
+    def sample() -> Config:
+        return tuple((lo + span * rng.random(len(lo))).tolist())
+
+    return sample
+
+
+def sweep(q1: Sequence[float], q2: Sequence[float], weights: Sequence[float]) -> float:
+    """Bound (m) on how far any robot point moves along the straight segment ``q1 -> q2``."""
+    return float(sum(w * abs(b - a) for w, a, b in zip(weights, q1, q2)))
+
+
+def make_extend_fn(weights: Sequence[float], step: float) -> Callable[[Sequence[float], Sequence[float]], list[Config]]:
+    """``extend(q1, q2)``: configurations from ``q1`` (excluded) to ``q2`` (included), ``step`` (m) of sweep apart."""
+    w = np.asarray(weights, dtype=float)
+
+    def extend(q1: Sequence[float], q2: Sequence[float]) -> list[Config]:
+        a = np.asarray(q1, dtype=float)
+        d = np.asarray(q2, dtype=float) - a
+        n = max(1, math.ceil(float(w @ np.abs(d)) / step))
+        out = list(map(tuple, (a + np.outer(np.arange(1, n) / n, d)).tolist())) if n > 1 else []
+        out.append(tuple(float(x) for x in q2))
+        return out
+
+    return extend
+
+
+def waypoints(path: Sequence[Sequence[float]], *, tol: float = 1e-9) -> list[Config]:
+    """The corners of a piecewise-linear path: drops repeated and collinear configurations."""
+    pts = np.asarray(path, dtype=float)
+    if len(pts) <= 2:
+        return [tuple(q) for q in pts.tolist()]
+    keep = [0]
+    for i in range(1, len(pts) - 1):
+        a, b, c = pts[keep[-1]], pts[i], pts[i + 1]
+        u, v = b - a, c - b
+        nu, nv = float(np.linalg.norm(u)), float(np.linalg.norm(v))
+        if nu < tol:
+            continue
+        if nv < tol or float(np.linalg.norm(u / nu - v / nv)) > 1e-7:
+            keep.append(i)
+    keep.append(len(pts) - 1)
+    return [tuple(q) for q in pts[keep].tolist()]
+
+
+def _bisect_order(n: int) -> Iterator[int]:
+    """Indices 0..n-1, middle first, then the middles of the halves (finds collisions early)."""
+    todo = [(0, n - 1)]
+    while todo:
+        lo, hi = todo.pop(0)
+        if lo > hi:
+            continue
+        mid = (lo + hi) // 2
+        yield mid
+        todo.append((lo, mid - 1))
+        todo.append((mid + 1, hi))
+
+
+def first_collision(
+    path: Sequence[Sequence[float]], collision_fn: CollisionFn, *, weights: Sequence[float], step: float
+) -> tuple[int, Config] | None:
+    """Check a piecewise-linear path at ``step`` (m of sweep); ``(segment, q)`` of a collision, or ``None``.
+
+    Every waypoint and every interpolated configuration is checked.
+    """
+    extend = make_extend_fn(weights, step)
+    if collision_fn(tuple(path[0])):
+        return 0, tuple(path[0])
+    for i, (a, b) in enumerate(itertools.pairwise(path)):
+        qs = extend(a, b)
+        for k in _bisect_order(len(qs)):
+            if collision_fn(qs[k]):
+                return i, qs[k]
+    return None
+
+
+def certify_path(
+    path: Sequence[Sequence[float]],
+    clearance_fn: Callable[..., float],
+    *,
+    weights: Sequence[float],
+    d_min: float,
+    fine_step: float,
+) -> tuple[int, Config] | None:
+    """Re-check a path with its clearance: ``(segment, q)`` of a configuration closer than ``d_min``, or ``None``.
+
+    ``clearance_fn(q, stop_below=...) -> float`` (m) is the smallest distance
+    at ``q`` (capped).  Along each segment the next configuration is at most
+    ``fine_step`` (m of sweep) on, or farther where the measured clearance
+    ``c`` allows: no point moves more than ``c - d_min + fine_step / 2``
+    before the next check, so every configuration in between keeps at least
+    ``d_min - fine_step / 2``, the guarantee of checking every ``fine_step``.
+    """
+    w = [float(x) for x in weights]
+    for i, (a, b) in enumerate(itertools.pairwise(path)):
+        a = [float(x) for x in a]
+        b = [float(x) for x in b]
+        total = sweep(a, b, w)
+        s = 0.0
+        while True:
+            f = min(s / total, 1.0) if total > 0 else 1.0
+            q = tuple(x + f * (y - x) for x, y in zip(a, b))
+            c = clearance_fn(q, stop_below=d_min)
+            if c < d_min:
+                return i, q
+            if f >= 1.0:
+                break
+            s = min(s + max(fine_step, c - d_min + fine_step / 2), total)
+    if len(path) == 1:
+        q = tuple(float(x) for x in path[0])
+        return (0, q) if clearance_fn(q, stop_below=d_min) < d_min else None
+    return None
+
+
+@contextlib.contextmanager
+def seeded_global_rngs(seed: int) -> Iterator[None]:
+    """Seed ``random`` and ``numpy.random`` for a block, then restore their states."""
+    py_state, np_state = random.getstate(), np.random.get_state()
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    try:
+        yield
+    finally:
+        random.setstate(py_state)
+        np.random.set_state(np_state)
+
+
+class _Counter:
+    """Wraps a collision function and counts its calls."""
+
+    def __init__(self, fn: CollisionFn) -> None:
+        self.fn = fn
+        self.n = 0
+
+    def __call__(self, q: Sequence[float], **_: object) -> bool:
+        self.n += 1
+        return self.fn(q)
+
+
+# --------------------------------------------------------------------------- planning
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Limits and resolutions of one motion query.
+
+    ``step`` (m): swept displacement between configurations checked while
+    planning and smoothing.  ``fine_step`` (m): the re-check's resolution.
+    ``max_iterations``: RRT-connect iterations per attempt; ``restarts``:
+    further attempts (new random seed) after the first; ``time_limit`` (s):
+    for planning, all attempts together.  ``tree_frequency``: keep every
+    n-th configuration of an extension as a tree node (the others lie on the
+    same checked straight line).  ``smooth_iterations`` and ``smooth_time``
+    (s) bound the shortcut smoother; ``waypoint_cost`` (rad) is what it
+    charges per segment on top of the length (the motion stops at each
+    corner, so fewer corners make it faster).  ``span_pad`` (rad): the sampling box is
+    the joint limits cut to [min(start, goal) - pad, max(start, goal) + pad].
+    ``rrt=False`` stops after the straight line and the via points (a cheap
+    first pass over many goals); ``direct=False`` skips the straight line
+    (to benchmark RRT-connect itself).
+    """
+
+    step: float = 0.01
+    fine_step: float = 0.004
+    max_iterations: int = 1500
+    restarts: int = 3
+    time_limit: float = 2.0
+    tree_frequency: int = 4
+    smooth_iterations: int = 40
+    smooth_time: float = 0.2
+    waypoint_cost: float = 0.1
+    span_pad: float = math.pi
+    rrt: bool = True
+    direct: bool = True
+
+
+DEFAULT_SETTINGS = PlannerSettings()
+"""The planner settings the skills use unless given others."""
+
+
+@dataclass(frozen=True, eq=False)
+class PathResult:
+    """A planned joint path, or why there is none.
+
+    ``path``: waypoints (K, 6) rad (start first, goal last) or ``None``;
+    ``failure``/``reason`` when ``path`` is ``None``; ``stats``: seconds,
+    collision checks, lengths (rad), whether the straight line worked, ...
+    """
+
+    path: np.ndarray | None
+    failure: Failure | None = None
+    reason: str = ""
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.path is not None
+
+
+def sampling_bounds(
+    q_start: Sequence[float], q_goal: Sequence[float], lower: Sequence[float], upper: Sequence[float], pad: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The box (rad) RRT-connect samples in: the joint limits cut to the start-goal span plus ``pad``."""
+    qs, qg = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
+    lo = np.maximum(np.asarray(lower, dtype=float), np.minimum(qs, qg) - pad)
+    hi = np.minimum(np.asarray(upper, dtype=float), np.maximum(qs, qg) + pad)
+    return lo, hi
+
+
+def _limits_problem(q: Sequence[float], lower: Sequence[float], upper: Sequence[float]) -> str:
+    for j, (x, lo, hi) in enumerate(zip(q, lower, upper)):
+        if not lo - 1e-9 <= x <= hi + 1e-9:
+            return f"joint {j} at {x:.3f} rad is outside [{lo:.3f}, {hi:.3f}]"
+    return ""
+
+
+def plan_joint_path(
+    q_start: Sequence[float],
+    q_goal: Sequence[float],
+    collision_fn: CollisionFn,
+    *,
+    lower: Sequence[float],
+    upper: Sequence[float],
+    weights: Sequence[float],
+    settings: PlannerSettings = DEFAULT_SETTINGS,
+    seed: int = 0,
+    describe: Callable[[Sequence[float]], str] | None = None,
+    via: Sequence[Sequence[Sequence[float]]] = (),
+) -> PathResult:
+    """A collision-free joint path from ``q_start`` to ``q_goal`` (rad), unsmoothed.
+
+    Tries the straight line first (pybullet-planning's ``direct_path``), then
+    each of the ``via`` waypoint lists as straight lines through them (e.g.
+    up out of a pocket, across, down), then
+    pybullet-planning's ``rrt_connect`` with ``settings.max_iterations`` per
+    attempt and ``1 + settings.restarts`` attempts, all within
+    ``settings.time_limit`` seconds.  ``collision_fn(q) -> bool`` is the
+    planning check (with its margin); ``describe(q)`` may explain a
+    collision for the failure reason.  Failure codes: ``OUT_OF_LIMITS``,
+    ``START_IN_COLLISION``, ``GOAL_IN_COLLISION``, ``NO_PATH``.
+    """
+    t0 = time.perf_counter()
+    qs = tuple(float(x) for x in q_start)
+    qg = tuple(float(x) for x in q_goal)
+    cf = _Counter(collision_fn)
+    stats: dict[str, Any] = {"direct": False, "via": 0, "attempts": 0, "checks": 0}
+
+    def done(path: list | None, failure: Failure | None = None, reason: str = "") -> PathResult:
+        stats["checks"] = cf.n
+        stats["plan_s"] = time.perf_counter() - t0
+        arr = None if path is None else np.array(path, dtype=float)
+        if arr is not None:
+            stats["raw_len_rad"] = path_length(arr)
+        return PathResult(arr, failure, reason, stats)
+
+    for name, q in (("start", qs), ("goal", qg)):
+        why = _limits_problem(q, lower, upper)
+        if why:
+            return done(None, Failure.OUT_OF_LIMITS, f"{name} configuration breaks the joint limits: {why}")
+    if cf(qs):
+        extra = f": {describe(qs)}" if describe else ""
+        return done(None, Failure.START_IN_COLLISION, f"start configuration is in collision{extra}")
+    if cf(qg):
+        extra = f": {describe(qg)}" if describe else ""
+        return done(None, Failure.GOAL_IN_COLLISION, f"goal configuration is in collision{extra}")
+    extend = make_extend_fn(weights, settings.step)
+    path = direct_path(qs, qg, extend, cf) if settings.direct else None
+    if path is not None:
+        stats["direct"] = True
+        return done([qs, qg])
+    for i, pts in enumerate(via):
+        wps = [qs, *[tuple(float(x) for x in v) for v in pts], qg]
+        if any(_limits_problem(v, lower, upper) for v in wps[1:-1]):
+            continue
+        if all(direct_path(a, b, extend, cf) is not None for a, b in itertools.pairwise(wps)):
+            stats["via"] = i + 1
+            return done(wps)
+    if not settings.rrt:
+        return done(
+            None, Failure.NO_PATH, "neither the straight line nor the via points are free (RRT-connect not run)"
+        )
+    lo, hi = sampling_bounds(qs, qg, lower, upper, settings.span_pad)
+    for attempt in range(settings.restarts + 1):
+        remaining = settings.time_limit - (time.perf_counter() - t0)
+        if remaining <= 0:
+            break
+        stats["attempts"] = attempt + 1
+        sample = make_sample_fn(lo, hi, np.random.default_rng([seed, attempt]))
+        path = rrt_connect(
+            qs,
+            qg,
+            distance_fn,
+            sample,
+            extend,
+            cf,
+            max_iterations=settings.max_iterations,
+            max_time=remaining,
+            tree_frequency=settings.tree_frequency,
+        )
+        if path is not None:
+            return done(waypoints([qs, *[tuple(q) for q in path[1:-1]], qg]))
+    elapsed = time.perf_counter() - t0
+    return done(
+        None,
+        Failure.NO_PATH,
+        f"no collision-free path within {stats['attempts']} attempt(s) of {settings.max_iterations} "
+        f"RRT-connect iterations ({elapsed:.2f} s of a {settings.time_limit:.2f} s limit)",
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothResult:
+    """A smoothed, re-checked path; ``revalidation_failed`` when the smoothed one failed the re-check."""
+
+    path: np.ndarray | None
+    revalidation_failed: bool
+    stats: dict[str, Any]
+
+
+def smooth_and_check(
+    path: np.ndarray,
+    collision_fn: CollisionFn,
+    check_fn: CollisionFn,
+    *,
+    weights: Sequence[float],
+    settings: PlannerSettings = DEFAULT_SETTINGS,
+    seed: int = 0,
+    clearance_fn: Callable[..., float] | None = None,
+    d_min: float | None = None,
+) -> SmoothResult:
+    """Shortcut-smooth ``path`` and re-check it at ``settings.fine_step``.
+
+    ``collision_fn`` (the planning check) guards the shortcuts, which are
+    checked at ``settings.step``; ``check_fn`` (the check at the real margin)
+    re-checks every configuration of the smoothed path at the fine
+    resolution.  With ``clearance_fn`` and ``d_min`` the re-check is
+    :func:`certify_path` instead: the same guarantee, with fewer checks far
+    from obstacles.  If the smoothed path fails, the unsmoothed ``path`` is
+    re-checked the same way and returned instead; if that fails too,
+    ``path`` is ``None``.
+    """
+    t0 = time.perf_counter()
+    cf = _Counter(collision_fn)
+    extend = _memoized(make_extend_fn(weights, settings.step))
+    raw = [tuple(float(x) for x in q) for q in path]
+    stats: dict[str, Any] = {}
+    if len(raw) > 2 and settings.smooth_iterations > 0:
+        reduced = reduce_vertices(raw, extend, cf)
+        with seeded_global_rngs(seed):
+            smoothed = smooth_path(
+                reduced,
+                extend,
+                cf,
+                distance_fn=distance_fn,
+                cost_fn=_segment_cost(settings.waypoint_cost),
+                max_smooth_iterations=settings.smooth_iterations,
+                max_time=settings.smooth_time,
+            )
+        smoothed = [tuple(float(x) for x in q) for q in smoothed]
+        if smoothed[0] != raw[0] or smoothed[-1] != raw[-1]:  # smooth_path keeps the ends; make sure
+            smoothed = [raw[0], *smoothed[1:-1], raw[-1]]
+    else:
+        smoothed = raw
+    t1 = time.perf_counter()
+    ck = _Counter(check_fn)
+    n_clear = [0]
+    if clearance_fn is not None and d_min is not None:
+
+        def counted(q: Config, stop_below: float = -math.inf) -> float:
+            n_clear[0] += 1
+            return clearance_fn(q, stop_below=stop_below)
+
+        def bad_at(p_: list[Config]) -> object:
+            return certify_path(p_, counted, weights=weights, d_min=d_min, fine_step=settings.fine_step)
+    else:
+
+        def bad_at(p_: list[Config]) -> object:
+            return first_collision(p_, ck, weights=weights, step=settings.fine_step)
+
+    failed = bad_at(smoothed) is not None
+    out: list[Config] | None = smoothed
+    if failed:
+        out = raw if bad_at(raw) is None else None
+    t2 = time.perf_counter()
+    stats.update(
+        smooth_s=t1 - t0,
+        recheck_s=t2 - t1,
+        smooth_checks=cf.n,
+        recheck_checks=ck.n + n_clear[0],
+        smoothed_len_rad=path_length(smoothed),
+        waypoints=len(smoothed),
+    )
+    return SmoothResult(None if out is None else np.array(out, dtype=float), failed, stats)
+
+
+@dataclass(frozen=True, eq=False)
+class MotionResult:
+    """A planned, smoothed and re-checked motion; see :func:`plan_motion`."""
+
+    path: np.ndarray | None
+    failure: Failure | None
+    reason: str
+    stats: dict[str, Any]
+
+    @property
+    def success(self) -> bool:
+        return self.path is not None
+
+
+def plan_motion(
+    q_start: Sequence[float],
+    q_goal: Sequence[float],
+    collision_fn: CollisionFn,
+    check_fn: CollisionFn,
+    *,
+    lower: Sequence[float],
+    upper: Sequence[float],
+    weights: Sequence[float],
+    settings: PlannerSettings = DEFAULT_SETTINGS,
+    seed: int = 0,
+    describe: Callable[[Sequence[float]], str] | None = None,
+    clearance_fn: Callable[..., float] | None = None,
+    d_min: float | None = None,
+    via: Sequence[Sequence[Sequence[float]]] = (),
+) -> MotionResult:
+    """Plan (:func:`plan_joint_path`), smooth and re-check (:func:`smooth_and_check`).
+
+    ``clearance_fn`` and ``d_min`` switch the re-check to :func:`certify_path`.
+
+    A path whose re-check fails is planned again with the next seed while
+    time is left.  ``stats`` adds up both stages; ``total_s`` is the whole
+    query (planning, smoothing and re-check).
+    """
+    t0 = time.perf_counter()
+    stats: dict[str, Any] = {"revalidation_failures": 0}
+    for k in range(settings.restarts + 1):
+        left = settings.time_limit - (time.perf_counter() - t0)
+        s = settings if k == 0 else _with_time(settings, max(left, 0.0))
+        pr = plan_joint_path(
+            q_start,
+            q_goal,
+            collision_fn,
+            lower=lower,
+            upper=upper,
+            weights=weights,
+            settings=s,
+            seed=seed + 7919 * k,
+            describe=describe,
+            via=via,
+        )
+        _add(stats, pr.stats)
+        if pr.path is None:
+            stats["total_s"] = time.perf_counter() - t0
+            return MotionResult(None, pr.failure, pr.reason, stats)
+        sr = smooth_and_check(
+            pr.path,
+            collision_fn,
+            check_fn,
+            weights=weights,
+            settings=settings,
+            seed=seed + k,
+            clearance_fn=clearance_fn,
+            d_min=d_min,
+        )
+        _add(stats, sr.stats)
+        stats["revalidation_failures"] += int(sr.revalidation_failed)
+        if sr.path is not None:
+            stats["total_s"] = time.perf_counter() - t0
+            stats["len_rad"] = path_length(sr.path)
+            return MotionResult(sr.path, None, "", stats)
+        if time.perf_counter() - t0 >= settings.time_limit:
+            break
+    stats["total_s"] = time.perf_counter() - t0
+    return MotionResult(
+        None,
+        Failure.REVALIDATION,
+        "every planned path failed the fine-resolution re-check; the sweep bound (weights) is too small",
+        stats,
+    )
+
+
+def reduce_vertices(
+    path: Sequence[Config],
+    extend: Callable[[Sequence[float], Sequence[float]], list[Config]],
+    collision_fn: CollisionFn,
+) -> list[Config]:
+    """Greedy shortcut through waypoints: from each kept waypoint, straight to the farthest one that is free.
+
+    A deterministic first pass before pybullet-planning's random shortcuts
+    (``smooth_path`` picks points inside segments, so it rarely lands on
+    the one line that drops a whole detour).  Segments are checked with
+    ``collision_fn`` at ``extend``'s resolution.
+    """
+    pts = list(path)
+    out = [pts[0]]
+    i = 0
+    while i < len(pts) - 1:
+        j = len(pts) - 1
+        while j > i + 1 and direct_path(pts[i], pts[j], extend, collision_fn) is None:
+            j -= 1
+        out.append(pts[j])
+        i = j
+    return out
+
+
+def _memoized(extend: Callable[[Sequence[float], Sequence[float]], list[Config]]) -> Callable[..., list[Config]]:
+    """``extend`` with a cache: the smoother re-extends every unchanged segment on each iteration."""
+    cache: dict[tuple[Config, Config], list[Config]] = {}
+
+    def cached(q1: Sequence[float], q2: Sequence[float]) -> list[Config]:
+        key = (tuple(q1), tuple(q2))
+        out = cache.get(key)
+        if out is None:
+            out = cache[key] = extend(q1, q2)
+        return out
+
+    return cached
+
+
+def _segment_cost(per_segment: float) -> Callable[[Sequence[float], Sequence[float]], float]:
+    """Smoother cost of a segment: its length (rad) plus ``per_segment`` (rad).
+
+    The timed motion stops at every waypoint, so a shortcut that saves a
+    little length but adds corners makes the motion slower; the constant
+    charges each corner.
+    """
+
+    def cost(q1: Sequence[float], q2: Sequence[float]) -> float:
+        return math.dist(q1, q2) + per_segment
+
+    return cost
+
+
+def _with_time(s: PlannerSettings, t: float) -> PlannerSettings:
+    from dataclasses import replace
+
+    return replace(s, time_limit=t)
+
+
+def _add(acc: dict[str, Any], new: dict[str, Any]) -> None:
+    for k, v in new.items():
+        if isinstance(v, bool):
+            acc[k] = acc.get(k, False) or v
+        elif isinstance(v, (int, float)) and k in acc and k not in ("raw_len_rad", "smoothed_len_rad", "waypoints"):
+            acc[k] = acc[k] + v
+        else:
+            acc[k] = v
+
+
+def raised(
+    q: Sequence[float], dz: float, T_flange_tcp: np.ndarray, *, max_joint_step: float = 1.0
+) -> np.ndarray | None:
+    """The configuration (rad) with the TCP ``dz`` (m) higher in the world, same orientation,
+    on the IK branch nearest ``q``; ``None`` if out of reach or only on a far branch.
+
+    A candidate via point for :func:`plan_joint_path`: up out of a pocket or
+    away from a structure before moving across.
+    """
+    from robots.kinematics import fk, ik_tcp
+
+    q = np.asarray(q, dtype=float)
+    T = fk(q) @ T_flange_tcp
+    T[2, 3] += dz
+    sol = ik_tcp(T, T_flange_tcp, seed=q).nearest(q)
+    if sol is None or float(np.max(np.abs(sol - q))) > max_joint_step:
+        return None
+    return sol
+
+
+def via_candidates(
+    q_start: Sequence[float], q_goal: Sequence[float], dz: float, T_flange_tcp: np.ndarray
+) -> list[list[np.ndarray]]:
+    """Via-point lists to try before RRT-connect: up from the start, up over the goal, both."""
+    a = raised(q_start, dz, T_flange_tcp)
+    b = raised(q_goal, dz, T_flange_tcp)
+    out: list[list[np.ndarray]] = []
+    if a is not None:
+        out.append([a])
+    if b is not None:
+        out.append([b])
+    if a is not None and b is not None:
+        out.append([a, b])
+    return out
+
+
+# --------------------------------------------------------------------------- timing
+
+
+def time_parameterize(
+    path: Sequence[Sequence[float]],
+    vel_max: Sequence[float],
+    acc_max: Sequence[float],
+    *,
+    dt: float = 0.008,
+    jerk_max: Sequence[float] | None = None,
+) -> Trajectory:
+    """Time a piecewise-linear joint path within velocity and acceleration limits.
+
+    Each straight segment is a time-optimal rest-to-rest motion computed by
+    ruckig with phase synchronization, so every joint moves in proportion
+    and the robot stays on the checked segment; the motion stops at each
+    waypoint (smoothed paths have few).  ``vel_max`` (rad/s), ``acc_max``
+    (rad/s^2), ``jerk_max`` (rad/s^3, ``None``: unlimited); samples every
+    ``dt`` s plus the exact end.  Raises ``ValueError`` for a bad path.
+    """
+    from ruckig import InputParameter, Result, Ruckig, Synchronization
+    from ruckig import Trajectory as RuckigTrajectory
+
+    pts = np.asarray(path, dtype=float)
+    if pts.ndim != 2 or len(pts) < 1:
+        raise ValueError(f"path must be (K, dof) with K >= 1, got shape {pts.shape}")
+    dof = pts.shape[1]
+    keep = [pts[0]]
+    for q in pts[1:]:
+        if np.max(np.abs(q - keep[-1])) > 1e-12:
+            keep.append(q)
+    pts = np.array(keep)
+    segments: list[tuple[float, Any]] = []
+    otg = Ruckig(dof)
+    t_start = 0.0
+    for a, b in itertools.pairwise(pts):
+        inp = InputParameter(dof)
+        inp.current_position = a.tolist()
+        inp.target_position = b.tolist()
+        inp.current_velocity = [0.0] * dof
+        inp.current_acceleration = [0.0] * dof
+        inp.target_velocity = [0.0] * dof
+        inp.target_acceleration = [0.0] * dof
+        inp.max_velocity = [float(v) for v in vel_max]
+        inp.max_acceleration = [float(v) for v in acc_max]
+        inp.max_jerk = [math.inf] * dof if jerk_max is None else [float(v) for v in jerk_max]
+        inp.synchronization = Synchronization.Phase
+        traj = RuckigTrajectory(dof)
+        res = otg.calculate(inp, traj)
+        if res not in (Result.Working, Result.Finished):
+            raise ValueError(f"ruckig could not time the segment {a.round(3)} -> {b.round(3)}: {res}")
+        segments.append((t_start, traj))
+        t_start += traj.duration
+    total = t_start
+    if not segments:
+        q = np.vstack([pts[0], pts[0]])
+        z = np.zeros_like(q)
+        return Trajectory(np.array([0.0, dt]), q, z, z.copy(), pts.copy())
+    n = math.floor(total / dt + 1e-9)
+    times = [k * dt for k in range(n + 1)]
+    if total - times[-1] > 1e-9:
+        times.append(total)
+    else:
+        times[-1] = total
+    T, Q, QD, QDD = [], [], [], []
+    si = 0
+    for t in times:
+        while si + 1 < len(segments) and t >= segments[si + 1][0]:
+            si += 1
+        t0, traj = segments[si]
+        q, qd, qdd = traj.at_time(min(t - t0, traj.duration))
+        T.append(t)
+        Q.append(q)
+        QD.append(qd)
+        QDD.append(qdd)
+    Q_arr = np.array(Q)
+    Q_arr[-1] = pts[-1]
+    return Trajectory(np.array(T), Q_arr, np.array(QD), np.array(QDD), pts.copy())
