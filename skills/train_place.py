@@ -49,10 +49,13 @@ class TrainConfig:
     policy_delay: int = 2
     action_noise: float = 0.1
     net_arch: tuple[int, ...] = (128, 128)
+    zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
     eval_every: int = 25_000
     eval_episodes: int = 50
     checkpoint_every: int = 25_000
-    env_kwargs: dict = field(default_factory=lambda: {"action_space": "cartesian", "residual": True})
+    env_kwargs: dict = field(
+        default_factory=lambda: {"action_space": "cartesian", "residual": True, "residual_scale": 0.2}
+    )
 
 
 PAPER_ENV = {"action_space": "joint", "residual": False}
@@ -77,7 +80,7 @@ def _make_model(cfg: TrainConfig, env):
     torch.set_num_threads(1)
     n = env.action_space.shape[0]
     lr = paper_lr_schedule(cfg.learning_rate) if cfg.lr_schedule == "paper" else cfg.learning_rate
-    return TD3(
+    model = TD3(
         "MlpPolicy",
         env,
         learning_rate=lr,
@@ -95,6 +98,16 @@ def _make_model(cfg: TrainConfig, env):
         device="cpu",
         verbose=0,
     )
+    if cfg.zero_init_actor and cfg.env_kwargs.get("residual"):
+        # The actor's last layer starts at zero, so the residual is zero and
+        # the first policy is the scripted controller itself; learning starts
+        # from its accuracy instead of from a random perturbation of it.
+        with torch.no_grad():
+            for net in (model.actor.mu, model.actor_target.mu):
+                last = [m for m in net if isinstance(m, torch.nn.Linear)][-1]
+                last.weight.zero_()
+                last.bias.zero_()
+    return model
 
 
 def _write_env_json(path: Path, cfg: TrainConfig) -> None:
@@ -145,6 +158,8 @@ class _Periodic:
 
             def _on_training_start(self) -> None:
                 n = self.model.num_timesteps
+                if n == 0:
+                    self._evaluate(0)
                 self.next_eval = (n // self.cfg.eval_every + 1) * self.cfg.eval_every
                 self.next_ckpt = (n // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
 
@@ -152,11 +167,20 @@ class _Periodic:
                 n = self.model.num_timesteps
                 if n >= self.next_eval:
                     self.next_eval += self.cfg.eval_every
-                    evaluate_into_csv(self.model, self.cfg, self.out, n, self.wall())
+                    self._evaluate(n)
                 if n >= self.next_ckpt:
                     self.next_ckpt += self.cfg.checkpoint_every
                     save_checkpoint(self.model, self.out, self.wall())
                 return True
+
+            def _evaluate(self, n: int) -> None:
+                row = evaluate_into_csv(self.model, self.cfg, self.out, n, self.wall())
+                # Keep the best policy on the held-out seeds (success first, then mean error).
+                score = (-row["success_rate"], row["pos_err_mm_mean"])
+                best = self.out / "best.json"
+                if not best.exists() or score < tuple(json.loads(best.read_text())["score"]):
+                    self.model.save(self.out / "best.zip")
+                    best.write_text(json.dumps({"score": list(score), "steps": n, "row": row}))
 
             def wall(self) -> float:
                 return self.wall_before + time.time() - self.t0
@@ -164,14 +188,23 @@ class _Periodic:
         return Periodic(*a, **kw)
 
 
-def evaluate_into_csv(model, cfg: TrainConfig, out: Path, steps: int, wall_s: float) -> dict:
+def held_out_episodes(model, cfg: TrainConfig, episodes: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Costs, final position errors (mm) and success rate on the first held-out seeds."""
     from skills.evaluate_place import evaluate
 
     res = evaluate(
-        model, block=cfg.block, episodes=cfg.eval_episodes, seed=0, env_kwargs=cfg.env_kwargs, progress=False
+        model, block=cfg.block, episodes=episodes, env_kwargs=cfg.env_kwargs, progress=False, per_episode=True
     )
-    costs = -np.asarray(res["returns"])
-    errs = np.asarray(res["pos_errs_mm"])
+    rows = res["per_episode"]
+    return (
+        np.array([-r["return"] for r in rows]),
+        np.array([r["pos_err"] * 1000.0 for r in rows]),
+        float(res["success_rate"]),
+    )
+
+
+def evaluate_into_csv(model, cfg: TrainConfig, out: Path, steps: int, wall_s: float) -> dict:
+    costs, errs, success = held_out_episodes(model, cfg, cfg.eval_episodes)
     row = {
         "steps": steps,
         "wall_s": round(wall_s, 1),
@@ -181,7 +214,7 @@ def evaluate_into_csv(model, cfg: TrainConfig, out: Path, steps: int, wall_s: fl
         "pos_err_mm_mean": float(errs.mean()),
         "pos_err_mm_p5": float(np.percentile(errs, 5)),
         "pos_err_mm_p95": float(np.percentile(errs, 95)),
-        "success_rate": float(res["success_rate"]),
+        "success_rate": success,
     }
     path = out / "eval.csv"
     new = not path.exists()
@@ -276,6 +309,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-every", type=int, default=d.eval_every, help="steps between held-out evaluations")
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="steps between checkpoints")
+    ap.add_argument("--residual-scale", type=float, help="scale of the learned residual (default 0.2)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -289,6 +323,9 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs["action_space"] = a.action_space
     if a.no_residual:
         env_kwargs["residual"] = False
+        env_kwargs.pop("residual_scale", None)
+    if a.residual_scale is not None:
+        env_kwargs["residual_scale"] = a.residual_scale
     if a.net_arch:
         net = tuple(a.net_arch)
     return TrainConfig(

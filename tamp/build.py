@@ -1,6 +1,7 @@
-"""Command line: plan (and later build) a structure from a spec.
+"""Command line: plan and build a structure from a spec.
 
-    python -m tamp.build [SPEC] --plan-only [--out DIR] [--debug]
+    python -m tamp.build [SPEC] [--backend {sim,ur10}] [--plan-only] [--gui]
+                         [--report PATH] [--render DIR] [--out DIR] [--debug]
 
 SPEC is a path, or the name of a shipped spec (``sl_tower.yaml`` or just
 ``sl_tower``), found in the ``specs`` package when no such file exists in the
@@ -74,9 +75,23 @@ def make_parser() -> argparse.ArgumentParser:
         "--backend",
         choices=BACKENDS,
         default="sim",
-        help="where to build: 'sim' (PyBullet) or 'ur10' (the real arm); building is not available yet, "
-        "so without --plan-only the spec is planned and the build is skipped (default: sim)",
+        help="where to build: 'sim' (PyBullet with physics) or 'ur10' (the real arm through ur_rtde) "
+        "(default: sim)",
     )
+    parser.add_argument("--gui", action="store_true", help="show the PyBullet window (sim backend)")
+    parser.add_argument("--report", type=Path, metavar="PATH", help="write the build report (JSON) here")
+    parser.add_argument(
+        "--render", type=Path, metavar="DIR", help="write a PNG of the scene after each step and build.gif (sim)"
+    )
+    parser.add_argument(
+        "--place-policy",
+        default="td3",
+        metavar="POLICY",
+        help="placing controller: 'td3' (the shipped policy), 'scripted', or a path to an SB3 zip (default: td3)",
+    )
+    parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
+    parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--out",
         type=Path,
@@ -93,6 +108,9 @@ def make_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="print only the order, one block id a line")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    from tamp.backends.ur10_config import add_ur10_arguments
+
+    add_ur10_arguments(parser)
     return parser
 
 
@@ -132,12 +150,42 @@ def run(args: argparse.Namespace) -> int:
     out_dir = args.out if args.out is not None else Path("out") / outcome.structure.name
     paths = write_outputs(outcome, out_dir)
     _print_plan(outcome, paths, quiet=args.quiet)
-    if not args.plan_only:
-        print(
-            f"the build pipeline (backend {args.backend!r}) is not available yet: "
-            "the spec was validated and planned only (as with --plan-only)"
-        )
-    return 0
+    if args.plan_only:
+        return 0
+    return build_structure(outcome, args)
+
+
+def _open_backend(structure, args: argparse.Namespace):  # noqa: ANN001, ANN202
+    if args.backend == "sim":
+        from tamp.backends.sim import SimBackend
+        from tamp.sim_scene import build_sim_scene
+
+        return SimBackend(gui=args.gui, scene_builder=lambda client: build_sim_scene(client, structure))
+    from tamp.backends.ur10 import open_ur10_backend
+
+    return open_ur10_backend(args)
+
+
+def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
+    """Build the planned structure on the chosen backend; exit 0 only if every block is placed."""
+    from tamp.pipeline import BuildOptions, build
+
+    if args.max_attempts < 1:
+        raise SpecError(f"--max-attempts must be at least 1, got {args.max_attempts}")
+    opts = BuildOptions(
+        max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed,
+        progress=not args.no_progress and not args.quiet, render_dir=args.render,
+        observe_blocks=args.backend == "sim",
+    )  # fmt: skip
+    with _open_backend(outcome.structure, args) as backend:
+        report = build(outcome.structure, backend, order=outcome.order.order, options=opts)
+    print(report.table())
+    if args.report is not None:
+        report.write(args.report)
+        print(f"wrote {args.report}")
+    if args.render is not None:
+        print(f"wrote {args.render}/step_*.png and {args.render}/build.gif")
+    return 0 if report.success else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

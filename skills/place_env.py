@@ -1,0 +1,1208 @@
+"""The placing task of the paper (section III) as a gymnasium environment.
+
+A UR10 with an RH-P12-RN gripper holds a block 0.3 m above the place table and
+must set it on a block already lying there, in a target configuration drawn
+from :func:`skills.place_targets.target_configs`, without moving that block.
+Registered as ``tamp/PlaceBlock-v0`` (``import skills`` registers it)::
+
+    env = gymnasium.make("tamp/PlaceBlock-v0", block="rect")
+
+Task (III-A): the base block lies at a uniform position in a 0.6 m square
+centred 0.7 m in front of the robot, with a uniform yaw; the held block spawns
+uniformly in a 2 cm cube 0.3 m above the square's centre, its orientation the
+target's perturbed by Euler angles uniform in +-5 deg; the grasp is sampled
+along the block's ridge and up axis (:data:`skills.place_targets.GRASPS`).
+The arm starts at the inverse-kinematics solution nearest :data:`Q_REF` that
+puts the TCP at that grasp (of the two equivalent gripper turns), the fingers
+closed on the block; 12 physics steps with the grip force ramped up let the
+contacts settle before the first observation.
+
+Control (III-A, III-B): 20 Hz, 12 physics steps at 240 Hz each; an episode
+lasts at most 60 steps (3 s) and ends early when the TCP is more than 0.1 m
+from the held block's centre.  Both endings are terminal states
+(``terminated=True``): the time step is part of the observation and the final
+cost is charged there, so nothing is to be bootstrapped past it.
+
+Action (``action_space="joint"``, the paper's): 7 numbers; the first 6 in
+[-1, 1] are the arm's target joint velocities as fractions of
+``max_joint_velocity`` (rad/s), the 7th in [0, 1] is the gripper's target
+closure (1 closed, 0 open).  The arm follows the velocity command like a UR's
+``speedj``: joint velocities change by at most ``max_joint_acceleration``
+(rad/s^2) and a position servo tracks their integral at every physics step.
+The gripper is a position servo limited to ``grip_force`` (N) and its finger
+speed: a finger pressing on the block pushes with ``grip_force``.
+``action_space="cartesian"`` reads the first 6 as the TCP's linear (fractions
+of ``max_tcp_speed``, m/s) and angular (fractions of ``max_tcp_rate``, rad/s)
+velocity in the world frame, turned into joint velocities through the
+Jacobian.  ``residual=True`` adds the action, times ``residual_scale``, to
+:class:`skills.scripted.ScriptedPlacer`'s.
+
+Observation: a flat float32 vector laid out by :data:`OBS_LAYOUT` (decode it
+with ``OBS_LAYOUT.decode(obs)``); orientations are the first two columns of
+the rotation matrix, joint angles their sine and cosine.  ``obs_noise`` adds
+Gaussian noise to the sensed entries (not to the targets nor the time).
+
+Reward = -cost (III-B): ``-phi_i / T`` every step (``T`` = 60) and
+``-phi_f`` at the final step; see :class:`CostParams` and the ``phi_*``
+functions.  ``info`` carries every cost term and the placement errors
+(``pos_err`` m, ``rot_err`` rad, ``base_disp`` m, ``released``, ``is_success``).
+
+Seeds: ``reset(seed=s)`` builds episode ``s`` exactly (scene, grasp, start
+configuration, noise).  ``reset()`` without a seed draws the episode from
+``range(train_structures)``.  The held-out test set is :func:`held_out_seeds`
+(from 1,000,000 on), never drawn in training.  A rollout is bit-for-bit the
+same for the same calls on a new env.  Between episodes PyBullet keeps some
+solver state in the robot that no API call resets, so in a long-lived env the
+same seed's rollout can differ at solver precision (seen with the sl block;
+contact events can grow that into a different outcome); ``exact_reset=True``
+rebuilds the simulation at every reset (about 10 ms) for bit-for-bit
+repeatable episodes whatever came before.
+
+Simulation choices beyond the paper (each a module constant): the place table
+is a finite slab and a floor catches what falls off it; blocks and table have
+friction 0.6; each finger link weighs :data:`FINGER_MASS` to stand for the
+gripper drive's inertia; :data:`SOLVER_ITERATIONS` per block type.
+
+Frames: world = robot base frame, z up, the table top at z = 0.  Units:
+metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+import pybullet as p
+from gymnasium import spaces
+
+from robots.assembly import RobotHandle, load_robot
+from robots.kinematics import fk_all, ik_tcp
+from robots.models import UR10
+from skills.place_targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
+from tamp.blocks import BlockType
+from tamp.errors import PlanningError, did_you_mean
+from tamp.geometry import quat_xyzw_from_matrix
+
+CONTROL_HZ = 20
+PHYSICS_HZ = 240
+SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+DT = 1.0 / CONTROL_HZ
+MAX_STEPS = 60
+"""Episode length T (steps): 3 s at 20 Hz."""
+
+TEST_SEED_START = 1_000_000
+"""First seed of the held-out test episodes; training draws seeds below it."""
+
+AREA_CENTER = (0.7, 0.0)
+"""Centre (m, world x y) of the square the base block is placed in."""
+AREA_SIZE = 0.6
+"""Side (m) of that square."""
+SPAWN_HEIGHT = 0.3
+"""Height (m) of the held block's spawn cube centre above the square's centre."""
+SPAWN_CUBE = 0.02
+"""Side (m) of the cube the held block's centre spawns in."""
+SPAWN_TILT = math.radians(5.0)
+"""Bound (rad) of the Euler angles that perturb the held block's start orientation."""
+
+Q_REF = (math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
+"""Reference arm configuration (rad): elbow up, TCP pointing down over the table (+x)."""
+
+RELEASE_DISTANCE = 0.01
+"""A block is released when a finger is farther than this (m) from it."""
+MAX_GRIPPER_DISTANCE = 0.1
+"""The episode ends when the TCP is farther than this (m) from the held block's centre."""
+
+SUCCESS_POS_TOL = 0.005
+SUCCESS_ROT_TOL = math.radians(3.0)
+SUCCESS_BASE_TOL = 0.002
+"""Success: released, centre within 5 mm and 3 deg of the target, base block moved < 2 mm."""
+
+TABLE_CENTER = (0.7, 0.0, -0.025)
+TABLE_HALF = (0.6, 0.6, 0.025)
+"""The place table: a 1.2 m square slab, its top at z = 0, centred 0.7 m in front of the robot."""
+FLOOR_CENTER = (0.0, 0.0, -0.75)
+FLOOR_HALF = (5.0, 5.0, 0.05)
+"""A floor 0.7 m below the table top, to catch what falls off it."""
+
+BLOCK_FRICTION = 0.6
+"""Lateral friction coefficient of the blocks and the table (PyBullet multiplies pairs)."""
+
+SOLVER_ITERATIONS = {"rect": 10, "sl": 20}
+"""PyBullet solver iterations per block type by default: with fewer, a finger
+pressing on the SL block sinks into it by millimetres (measured: 3-6 mm at 10,
+< 0.5 mm at 20); the rect block holds at 10 (< 1 mm)."""
+
+ARM_POSITION_GAIN = 0.1
+"""Gain of the arm's joint servo on the integrated velocity command (PyBullet units)."""
+MAX_TRACKING_LAG = 0.05
+"""Bound (rad) of the integrated command's lead over the measured joint angle (anti wind-up)."""
+
+PARK_SWEEPS = 10
+"""Collision-detection passes at reset with the arm clear of everything: Bullet's
+broadphase drops stale pairs a fraction at a time."""
+
+FINGER_MASS = 0.5
+"""Mass (kg) given to each finger link (the URDF's 50 g): it stands for the gripper
+drive's inertia and keeps a finger that loses the block from shooting off."""
+
+FINGER_CONTACT = 0.001
+"""A finger closer than this (m) to the held block pushes with the grip force."""
+
+SETTLE_SUBSTEPS = 12
+"""Physics steps run at reset, arm held, so the grip and the base block settle."""
+
+
+# --------------------------------------------------------------------------- cost
+
+
+@dataclass(frozen=True)
+class CostParams:
+    """Weights and scales of the paper's cost (section III-B, III-E).
+
+    ``alpha_*`` weight the terms; ``phi_*_max`` clip/scale them; ``log_eps``
+    and ``log_weight`` are the epsilon and the 0.01 of delta_log.
+    """
+
+    alpha_pose: float = 0.6
+    alpha_rel: float = 0.39
+    alpha_acc: float = 0.005
+    alpha_time: float = 0.005
+    phi_pose_max: float = 0.2
+    phi_vel_max: float = 0.1 + math.pi / 4
+    phi_acc_max: float = 100.0
+    log_eps: float = 1e-5
+    log_weight: float = 0.01
+
+
+def delta_log(d2: float, params: CostParams = CostParams()) -> float:
+    """delta_log(d^2) = d^2 + 0.01 (ln(d^2 + eps) - ln eps), d^2 in m^2."""
+    return d2 + params.log_weight * (math.log(d2 + params.log_eps) - math.log(params.log_eps))
+
+
+def bbox_sq_error(vertices: np.ndarray, T_actual: np.ndarray, T_target: np.ndarray) -> float:
+    """d_k^2 (m^2): mean squared distance of the 8 bounding-box vertices (block frame, 8x3)."""
+    R = T_actual[:3, :3] - T_target[:3, :3]
+    diff = vertices @ R.T + (T_actual[:3, 3] - T_target[:3, 3])
+    return float(np.mean(np.sum(diff * diff, axis=1)))
+
+
+def phi_pose(d2s: Sequence[float], params: CostParams = CostParams()) -> float:
+    """phi_pose = min(mean_k delta_log(d_k^2) / phi_pose_max, 1)."""
+    return min(sum(delta_log(d, params) for d in d2s) / len(d2s) / params.phi_pose_max, 1.0)
+
+
+def phi_vel(v_lin: np.ndarray, v_ang: np.ndarray, params: CostParams = CostParams()) -> float:
+    """phi_vel = min((|v|^2 + |w|^2) / phi_vel_max, 1), v in m/s and w in rad/s."""
+    return min((float(v_lin @ v_lin) + float(v_ang @ v_ang)) / params.phi_vel_max, 1.0)
+
+
+def phi_acc(dv_lin: np.ndarray, dv_ang: np.ndarray, params: CostParams = CostParams()) -> float:
+    """phi_acc = (|dv|^2 + |dw|^2) / phi_acc_max: change of the TCP velocity over one step."""
+    return (float(dv_lin @ dv_lin) + float(dv_ang @ dv_ang)) / params.phi_acc_max
+
+
+# --------------------------------------------------------------------------- observations
+
+
+def rot6(R: np.ndarray) -> np.ndarray:
+    """The first two columns of a rotation matrix, stacked (6,)."""
+    return R.T[:2].ravel()
+
+
+def rot_from6(v: np.ndarray) -> np.ndarray:
+    """Rotation matrix from two (possibly noisy) columns, by Gram-Schmidt (Zhou et al.)."""
+    a, b = np.asarray(v[:3], dtype=float), np.asarray(v[3:6], dtype=float)
+    x = a / max(np.linalg.norm(a), 1e-12)
+    b = b - (x @ b) * x
+    y = b / max(np.linalg.norm(b), 1e-12)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+@dataclass(frozen=True)
+class PlaceObs:
+    """A decoded observation; world frame, metres, radians, seconds.
+
+    ``gripper_closure`` is 1 - opening / stroke (1 closed), ``gripper_rate``
+    its rate (1/s).  ``*_rot`` are 3x3 rotation matrices; ``time`` is t / T.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    gripper_closure: float
+    gripper_rate: float
+    tcp_pos: np.ndarray
+    tcp_rot: np.ndarray
+    tcp_vel: np.ndarray
+    tcp_angvel: np.ndarray
+    held_pos: np.ndarray
+    held_rot: np.ndarray
+    held_vel: np.ndarray
+    held_angvel: np.ndarray
+    base_pos: np.ndarray
+    base_rot: np.ndarray
+    base_vel: np.ndarray
+    base_angvel: np.ndarray
+    held_target_pos: np.ndarray
+    held_target_rot: np.ndarray
+    base_target_pos: np.ndarray
+    base_target_rot: np.ndarray
+    time: float
+
+    def pose(self, name: str) -> np.ndarray:
+        """4x4 pose of ``tcp``, ``held``, ``base``, ``held_target`` or ``base_target``."""
+        T = np.eye(4)
+        T[:3, :3] = getattr(self, f"{name}_rot")
+        T[:3, 3] = getattr(self, f"{name}_pos")
+        return T
+
+
+class ObsLayout:
+    """Where each quantity sits in the observation vector.
+
+    Fields in order (name: size): joint_sin 6, joint_cos 6, joint_vel 6
+    (rad/s), gripper 2 (closure, closure rate), tcp_pos 3, tcp_rot 6,
+    tcp_vel 3, tcp_angvel 3, then for ``held`` and ``base`` blocks: pos 3,
+    rot 6, vel 3, angvel 3; held_target_pos 3, held_target_rot 6,
+    base_target_pos 3, base_target_rot 6; time 1 (t / T).  Block positions are
+    the centres of their bounding boxes; velocities are of those points.
+    """
+
+    FIELDS: tuple[tuple[str, int], ...] = (
+        ("joint_sin", 6),
+        ("joint_cos", 6),
+        ("joint_vel", 6),
+        ("gripper", 2),
+        ("tcp_pos", 3),
+        ("tcp_rot", 6),
+        ("tcp_vel", 3),
+        ("tcp_angvel", 3),
+        ("held_pos", 3),
+        ("held_rot", 6),
+        ("held_vel", 3),
+        ("held_angvel", 3),
+        ("base_pos", 3),
+        ("base_rot", 6),
+        ("base_vel", 3),
+        ("base_angvel", 3),
+        ("held_target_pos", 3),
+        ("held_target_rot", 6),
+        ("base_target_pos", 3),
+        ("base_target_rot", 6),
+        ("time", 1),
+    )
+
+    def __init__(self) -> None:
+        self.slices: dict[str, slice] = {}
+        i = 0
+        for name, n in self.FIELDS:
+            self.slices[name] = slice(i, i + n)
+            i += n
+        self.size = i
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+    def decode(self, obs: np.ndarray) -> PlaceObs:
+        """Split one observation (``size``,) into named quantities."""
+        o = np.asarray(obs, dtype=float)
+        if o.shape != (self.size,):
+            raise ValueError(f"observation must have shape ({self.size},), got {o.shape}")
+        s = self.slices
+        g = o[s["gripper"]]
+        kw: dict[str, Any] = {
+            "q": np.arctan2(o[s["joint_sin"]], o[s["joint_cos"]]),
+            "qd": o[s["joint_vel"]],
+            "gripper_closure": float(g[0]),
+            "gripper_rate": float(g[1]),
+            "time": float(o[s["time"]][0]),
+        }
+        for name in ("tcp", "held", "base", "held_target", "base_target"):
+            kw[f"{name}_pos"] = o[s[f"{name}_pos"]]
+            kw[f"{name}_rot"] = rot_from6(o[s[f"{name}_rot"]])
+        for name in ("tcp", "held", "base"):
+            kw[f"{name}_vel"] = o[s[f"{name}_vel"]]
+            kw[f"{name}_angvel"] = o[s[f"{name}_angvel"]]
+        return PlaceObs(**kw)
+
+
+OBS_LAYOUT = ObsLayout()
+"""The layout of :class:`PlaceBlockEnv`'s observations."""
+
+
+# --------------------------------------------------------------------------- kinematics
+
+
+def tcp_jacobian(q: np.ndarray, tcp_offset: float) -> np.ndarray:
+    """Geometric Jacobian (6x6) of the TCP: rows (v, w) in the base frame, per rad/s.
+
+    ``tcp_offset`` (m) is the TCP's distance from the flange along its z axis.
+    """
+    frames = fk_all(q, UR10)
+    p_tcp = frames[-1][:3, 3] + tcp_offset * frames[-1][:3, 2]
+    J = np.zeros((6, 6))
+    z, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    for i in range(6):
+        J[:3, i] = np.cross(z, p_tcp - o)
+        J[3:, i] = z
+        z, o = frames[i][:3, 2], frames[i][:3, 3]
+    return J
+
+
+def twist_to_joint_velocity(J: np.ndarray, twist: np.ndarray, limits: np.ndarray, damping: float = 0.02) -> np.ndarray:
+    """Joint velocities (rad/s) that realize a TCP ``twist`` (v m/s, w rad/s).
+
+    Damped least squares (``damping`` in the twist's units), then scaled down
+    uniformly so that no joint exceeds ``limits`` (rad/s).
+    """
+    JJt = J @ J.T + damping**2 * np.eye(6)
+    qd = J.T @ np.linalg.solve(JJt, twist)
+    over = float(np.max(np.abs(qd) / limits))
+    return qd / over if over > 1.0 else qd
+
+
+# --------------------------------------------------------------------------- config
+
+
+ACTION_SPACES = ("joint", "cartesian")
+
+
+@dataclass(frozen=True)
+class PlaceEnvConfig:
+    """Options of :class:`PlaceBlockEnv` (see its docstring); plain values, JSON-able.
+
+    This is the schema of a policy's ``.env.json`` (:func:`save_env_kwargs`);
+    :meth:`from_dict` parses one, missing keys taking their defaults.
+    Raises ValueError naming a bad option (KeyError for the block type).
+    """
+
+    block: str = "rect"
+    action_space: str = "joint"
+    residual: bool = False
+    residual_scale: float = 1.0
+    obs_noise: float = 0.0
+    max_joint_velocity: float = 1.0
+    max_joint_acceleration: float = 10.0
+    max_tcp_speed: float = 0.5
+    max_tcp_rate: float = 1.0
+    grip_force: float = 60.0
+    configurations: tuple[str, ...] | None = None
+    train_structures: int = TEST_SEED_START
+    solver_iterations: int | None = None
+    exact_reset: bool = False
+    cost: CostParams = field(default_factory=CostParams)
+
+    def __post_init__(self) -> None:
+        block_type(self.block)  # KeyError naming the known types
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(
+                f"unknown action_space '{self.action_space}'{did_you_mean(self.action_space, ACTION_SPACES)};"
+                f" known: {', '.join(ACTION_SPACES)}"
+            )
+        for name in ("max_joint_velocity", "max_joint_acceleration", "max_tcp_speed", "max_tcp_rate", "grip_force"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.obs_noise < 0:
+            raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if not 1 <= self.train_structures <= TEST_SEED_START:
+            raise ValueError(f"train_structures must be in [1, {TEST_SEED_START}], got {self.train_structures}")
+        if self.configurations is not None:
+            known = [c.name for c in target_configs(self.block)]
+            for name in self.configurations:
+                if name not in known:
+                    raise ValueError(
+                        f"unknown target configuration '{name}' for {self.block} blocks{did_you_mean(name, known)}"
+                    )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options as a JSON-able dict (the env kwargs)."""
+        d = dataclasses.asdict(self)
+        d["configurations"] = list(self.configurations) if self.configurations is not None else None
+        return d
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any]) -> PlaceEnvConfig:
+        """Parse env kwargs (e.g. a ``.env.json``); unknown keys raise ValueError."""
+        names = {f.name for f in dataclasses.fields(PlaceEnvConfig)}
+        bad = [k for k in d if k not in names]
+        if bad:
+            raise ValueError(f"unknown env option '{bad[0]}'{did_you_mean(bad[0], names)}")
+        kw = dict(d)
+        if isinstance(kw.get("cost"), Mapping):
+            kw["cost"] = CostParams(**kw["cost"])
+        if kw.get("configurations") is not None:
+            kw["configurations"] = tuple(kw["configurations"])
+        return PlaceEnvConfig(**kw)
+
+
+def env_kwargs_path(policy_zip: str | Path) -> Path:
+    """Where a trained policy's env kwargs live: ``<zip stem>.env.json`` next to the zip."""
+    z = Path(policy_zip)
+    return z.with_name(z.stem + ".env.json") if z.suffix == ".zip" else z.with_name(z.name + ".env.json")
+
+
+def save_env_kwargs(policy_zip: str | Path, config: PlaceEnvConfig) -> Path:
+    """Write ``config`` next to a policy zip (see :func:`env_kwargs_path`); returns the path."""
+    path = env_kwargs_path(policy_zip)
+    path.write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True) + "\n")
+    return path
+
+
+def load_env_kwargs(policy_zip: str | Path) -> dict[str, Any] | None:
+    """The env kwargs saved next to a policy zip, or ``None`` when there are none."""
+    path = env_kwargs_path(policy_zip)
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text())
+
+
+def held_out_seeds(n: int, start: int = TEST_SEED_START) -> range:
+    """Seeds of the first ``n`` held-out test episodes."""
+    return range(start, start + n)
+
+
+# --------------------------------------------------------------------------- environment
+
+
+@dataclass
+class _Episode:
+    seed: int
+    config: TargetConfig
+    T_base: np.ndarray
+    T_held_target: np.ndarray
+    T_spawn: np.ndarray
+    grasp: np.ndarray  # T_block_tcp at the start
+    q0: np.ndarray
+
+
+class PlaceBlockEnv(gymnasium.Env):
+    """Place a held block on a base block (paper, section III); see the module docstring.
+
+    Keyword options (all JSON-able, see :class:`PlaceEnvConfig`; every default
+    is the paper's choice or off): ``block`` ("rect" | "sl"),
+    ``action_space`` ("joint" | "cartesian"), ``residual`` (bool) and
+    ``residual_scale``, ``obs_noise`` (std of Gaussian noise on the sensed
+    entries, in their units), ``max_joint_velocity`` (rad/s),
+    ``max_joint_acceleration`` (rad/s^2), ``max_tcp_speed`` (m/s),
+    ``max_tcp_rate`` (rad/s), ``grip_force`` (N), ``configurations`` (names of
+    the target configurations to draw from; all by default),
+    ``train_structures`` (how many distinct episodes ``reset()`` draws from;
+    the paper trained on 10,000), ``solver_iterations`` (PyBullet; default
+    :data:`SOLVER_ITERATIONS`), ``exact_reset`` (rebuild the simulation at
+    every reset), ``cost`` (:class:`CostParams` or a dict of its fields).
+    ``render_mode="rgb_array"`` renders with PyBullet's software renderer.
+    Raises ValueError (KeyError for the block type) naming a bad option.
+
+    ``info`` (every step and at reset): ``episode_seed``, ``target`` (the
+    configuration's name), ``step``; the held block's ``pos_err`` (m, centre
+    to target centre) and ``rot_err`` (rad), the base block's ``base_disp``
+    (m) and ``base_rot_err`` (rad) from where it started; ``released``
+    (a finger > 1 cm from the held block), ``is_success`` (released, within
+    5 mm and 3 deg, base moved < 2 mm; meaningful at the end); the cost
+    terms ``phi_pose``, ``phi_rel``, ``phi_acc``, ``cost_intermediate``
+    (phi_i), ``cost_final`` (phi_f, non-zero at the last step only); and why
+    the episode ended, ``too_far`` or ``time_limit``.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(
+        self,
+        *,
+        block: str = "rect",
+        action_space: str = "joint",
+        residual: bool = False,
+        residual_scale: float = 1.0,
+        obs_noise: float = 0.0,
+        max_joint_velocity: float = 1.0,
+        max_joint_acceleration: float = 10.0,
+        max_tcp_speed: float = 0.5,
+        max_tcp_rate: float = 1.0,
+        grip_force: float = 60.0,
+        configurations: Sequence[str] | None = None,
+        train_structures: int = TEST_SEED_START,
+        solver_iterations: int | None = None,
+        exact_reset: bool = False,
+        cost: CostParams | Mapping[str, float] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = PlaceEnvConfig(
+            block=block,
+            action_space=action_space,
+            residual=bool(residual),
+            residual_scale=float(residual_scale),
+            obs_noise=float(obs_noise),
+            max_joint_velocity=float(max_joint_velocity),
+            max_joint_acceleration=float(max_joint_acceleration),
+            max_tcp_speed=float(max_tcp_speed),
+            max_tcp_rate=float(max_tcp_rate),
+            grip_force=float(grip_force),
+            configurations=tuple(configurations) if configurations is not None else None,
+            train_structures=int(train_structures),
+            solver_iterations=None if solver_iterations is None else int(solver_iterations),
+            exact_reset=bool(exact_reset),
+            cost=cost if isinstance(cost, CostParams) else CostParams(**(cost or {})),
+        )
+        cfg = self.config
+        self.block_type = block_type(cfg.block)
+        self.grasp_region = GRASPS[cfg.block]
+        all_targets = target_configs(cfg.block)
+        names = cfg.configurations
+        self.targets: tuple[TargetConfig, ...] = (
+            all_targets if names is None else tuple(c for c in all_targets if c.name in names)
+        )
+
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_LAYOUT.size,), dtype=np.float32)
+        low = np.array([-1.0] * 6 + [0.0], dtype=np.float32)
+        self.action_space = spaces.Box(low, np.ones(7, dtype=np.float32), dtype=np.float32)
+
+        self._client = p.connect(p.DIRECT)
+        self._build_world()
+        self._scripted = None
+        if cfg.residual:
+            from skills.scripted import ScriptedPlacer
+
+            self._scripted = ScriptedPlacer.for_config(cfg)
+        self._ep: _Episode | None = None
+        self._attached: tuple[Any, ...] | None = None
+        self._t = 0
+        self._done = True
+
+    # -- world ----------------------------------------------------------------
+    def _build_world(self) -> None:
+        c = self._client
+        cfg = self.config
+        p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / PHYSICS_HZ,
+            numSubSteps=0,
+            numSolverIterations=cfg.solver_iterations or SOLVER_ITERATIONS[cfg.block],
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        # Finite boxes, not planes: a plane's infinite bounding box would keep a
+        # contact manifold with every block alive across episodes.
+        for centre, half in ((TABLE_CENTER, TABLE_HALF), (FLOOR_CENTER, FLOOR_HALF)):
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+            body = p.createMultiBody(0.0, shape, basePosition=centre, physicsClientId=c)
+            p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, physicsClientId=c)
+        self.robot: RobotHandle = load_robot(c)
+        r = self.robot
+        # A multibody that moves little for 2 s falls asleep in Bullet, and its
+        # sleep timer would carry from one episode into the next.
+        p.changeDynamics(r.body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c)
+        _tune_fingers(c, r)
+        bt = self.block_type
+        # One collision shape for both blocks, made once; the bodies are made
+        # anew every episode (see _make_blocks).
+        boxes = collision_boxes(self.config.block)
+        col = p.createCollisionShapeArray(
+            [p.GEOM_BOX] * len(boxes),
+            halfExtents=[list(h) for _, h in boxes],
+            collisionFramePositions=[list(ctr) for ctr, _ in boxes],
+            physicsClientId=c,
+        )
+        vis = [-1, -1]
+        if self.render_mode is not None:
+            vis = [
+                p.createVisualShapeArray(
+                    [p.GEOM_BOX] * len(boxes),
+                    halfExtents=[list(h) for _, h in boxes],
+                    visualFramePositions=[list(ctr) for ctr, _ in boxes],
+                    rgbaColors=[rgba] * len(boxes),
+                    physicsClientId=c,
+                )
+                for rgba in ((0.8, 0.2, 0.2, 1.0), (0.2, 0.35, 0.85, 1.0))
+            ]
+        self._block_shapes = (col, vis)
+        self._base = self._held = -1
+        self._virtual_base: np.ndarray | None = None
+        self._com = self._com_base = np.asarray(bt.com, dtype=float)
+        self._width = self.grasp_region.width
+        self._bind_blocks(bt)
+        self._bind_robot(r)
+
+    def _bind_blocks(self, bt: BlockType) -> None:
+        self._vertices = bt.bbox_vertices()
+        self._v_moment_diag = np.mean(self._vertices**2, axis=0)
+
+    def _bind_robot(self, r: RobotHandle) -> None:
+        """Cache the robot's indices and limits used at every step."""
+        self.robot = r
+        self._arm = list(r.arm_joints)
+        self._joints = list(r.arm_joints) + list(r.finger_joints)
+        self._fingers = tuple(r.finger_joints)
+        self._tcp_link = r.tcp_link
+        self._effort = list(r.robot.effort_max)
+        self._kp = [ARM_POSITION_GAIN] * 6
+        self._kd = [1.0] * 6
+        self._vel_cap = np.minimum(np.asarray(r.robot.vel_max), self.config.max_joint_velocity)
+        self._stroke = r.gripper.stroke
+        # Largest velocity change (rad/s) from the last command at each physics step of a control step.
+        self._dv_ramp = np.arange(1, SUBSTEPS + 1)[:, None] * (DT / SUBSTEPS) * self.config.max_joint_acceleration
+        self._tcp_offset = r.gripper.tcp_offset
+        self._T_flange_tcp = r.gripper.T_flange_tcp
+
+    def _make_blocks(self, T_base: np.ndarray, T_held: np.ndarray) -> None:
+        """Replace both block bodies by new ones at the given block-frame poses.
+
+        Removing the bodies is the one way to drop every contact manifold and
+        broadphase pair they had: kept, those would carry warm-start impulses
+        and an order of constraints from one episode into the next and make
+        an episode depend on the ones before it.  The bodies are what
+        :meth:`tamp.blocks.BlockType.create_body` makes (same shape, mass,
+        centre of mass, inertia), from a collision shape made once.
+        """
+        c, bt = self._client, self.block_type
+        col, vis = self._block_shapes
+        for b in (self._held, self._base):
+            if b >= 0:
+                p.removeBody(b, physicsClientId=c)
+        # Let the broadphase drop the robot's stale pairs too (a fraction of
+        # the pairs per pass) while nothing is near the arm.
+        self.robot.set_arm(np.array(Q_REF))
+        for _ in range(PARK_SWEEPS):
+            p.performCollisionDetection(physicsClientId=c)
+        bodies = []
+        for T, v in ((T_base, vis[0]), (T_held, vis[1])):
+            # createMultiBody takes the block (link) frame; the inertial frame
+            # sits at com in it (tamp.blocks.BlockType.create_body does the same).
+            b = p.createMultiBody(
+                baseMass=bt.mass,
+                baseCollisionShapeIndex=col,
+                baseVisualShapeIndex=v,
+                basePosition=list(T[:3, 3]),
+                baseOrientation=list(quat_xyzw_from_matrix(T[:3, :3])),
+                baseInertialFramePosition=list(bt.com),
+                physicsClientId=c,
+            )
+            p.changeDynamics(
+                b, -1, localInertiaDiagonal=[bt.inertia[i][i] for i in range(3)], lateralFriction=BLOCK_FRICTION,
+                activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c,
+            )  # fmt: skip
+            bodies.append(b)
+        self._base, self._held = bodies
+
+    def _set_block(self, body: int, T: np.ndarray) -> None:
+        # PyBullet poses a base by its centre-of-mass frame (block frame shifted by com).
+        pos = T[:3, :3] @ self._com + T[:3, 3]
+        p.resetBasePositionAndOrientation(body, pos, quat_xyzw_from_matrix(T[:3, :3]), physicsClientId=self._client)
+        p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self._client)
+
+    def _block_state(self, body: int, com: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Block-frame origin (m), rotation, and that point's linear and angular velocity.
+
+        ``com``: the centre of mass in the block frame (PyBullet reports the
+        centre-of-mass frame).
+        """
+        c = self._client
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        v, w = p.getBaseVelocity(body, physicsClientId=c)
+        R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        r = R @ com
+        w = np.array(w)
+        return np.array(pos) - r, R, np.array(v) - _cross(w, r), w
+
+    # -- episodes ---------------------------------------------------------------
+    def _sample_episode(self, seed: int, target: TargetConfig | None = None) -> _Episode:
+        rng = np.random.default_rng(seed)
+        bt, grasp = self.block_type, self.grasp_region
+        cfg = self.targets[int(rng.integers(len(self.targets)))]
+        cfg = target if target is not None else cfg
+        xy = np.array(AREA_CENTER) + rng.uniform(-AREA_SIZE / 2, AREA_SIZE / 2, size=2)
+        T_base = _pose(np.array([xy[0], xy[1], bt.extents[2] / 2]), _rot_z(rng.uniform(-math.pi, math.pi)))
+        T_target = T_base @ cfg.T_base_held
+        spawn = np.array([*AREA_CENTER, SPAWN_HEIGHT]) + rng.uniform(-SPAWN_CUBE / 2, SPAWN_CUBE / 2, size=3)
+        rpy = rng.uniform(-SPAWN_TILT, SPAWN_TILT, size=3)
+        R_tilt = np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3)
+        T_spawn = _pose(spawn, R_tilt @ T_target[:3, :3])
+        s = rng.uniform(*grasp.ridge_range)
+        h = rng.uniform(*grasp.up_range)
+        q_ref = np.array(Q_REF)
+        sols = ik_tcp(T_spawn @ grasp.T_block_tcp(s, h), self._T_flange_tcp, seed=q_ref).solutions
+        if not sols:
+            raise PlanningError(f"episode {seed}: no arm configuration holds the block at its spawn pose")
+        # The flipped grasp (gripper turned by pi about the TCP z axis) has
+        # the same solutions with the last joint turned by pi.  Take the
+        # configuration nearest the reference over both grasps.
+        cands = []
+        for q in sols:
+            cands.append((q, False))
+            qf = q.copy()
+            qf[5] += -math.pi if qf[5] > q_ref[5] else math.pi
+            cands.append((qf, True))
+        q, flip = min(cands, key=lambda c: float(np.max(np.abs(c[0] - q_ref))))
+        T_bt = grasp.T_block_tcp(s, h, flip=flip)
+        return _Episode(seed, cfg, T_base, T_target, T_spawn, T_bt, q)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode; ``seed`` picks it exactly (see the module docstring).
+
+        ``options`` may hold ``"target"``: the name of the configuration to use.
+        """
+        if self._attached is not None:
+            raise RuntimeError("reset() on an attached env; call detach() first")
+        super().reset(seed=seed)
+        ep_seed = int(seed) if seed is not None else int(self.np_random.integers(self.config.train_structures))
+        forced = None
+        if options and "target" in options:
+            name = options["target"]
+            known = {c.name: c for c in target_configs(self.config.block)}
+            if name not in known:
+                raise ValueError(f"unknown target configuration '{name}'{did_you_mean(name, known)}")
+            forced = known[name]
+        ep = self._sample_episode(ep_seed, forced)
+        self._ep = ep
+        self._reset_sim(ep)
+        self._t = 0
+        self._done = False
+        if self._scripted is not None:
+            self._scripted.reset()
+        obs = self._observe()
+        info = self._info(self._phi_pose(self.config.cost), 0.0, 0.0, 0.0, 0.0)
+        info["too_far"] = info["time_limit"] = False
+        return obs, info
+
+    def _reset_sim(self, ep: _Episode) -> None:
+        if self.config.exact_reset:
+            p.resetSimulation(physicsClientId=self._client)
+            self._build_world()
+        c, r = self._client, self.robot
+        self._make_blocks(ep.T_base, ep.T_spawn)
+        r.set_arm(ep.q0)
+        width = self._width
+        for j in self._fingers:
+            p.resetJointState(r.body, j, width / 2, 0.0, physicsClientId=c)
+        # The fingers touch the block: they squeeze from the first physics step.
+        self._finger_force = [False, False]
+        self._finger_dist = [0.0, 0.0]
+        self._q_fingers = np.full(2, width / 2)
+        self._closure_cmd = -1.0
+        self._command_gripper(1.0)
+        self._q_cmd = ep.q0.copy()
+        self._qd_cmd = np.zeros(6)
+        p.setJointMotorControlArray(
+            r.body, self._arm, p.POSITION_CONTROL, targetPositions=list(ep.q0), targetVelocities=[0.0] * 6,
+            forces=self._effort, positionGains=self._kp, velocityGains=self._kd, physicsClientId=c,
+        )  # fmt: skip
+        # Ramp the grip force up: all of it at once would push the fingers into
+        # the block before the contact builds up its force.
+        squeeze = self._squeeze()
+        for k in range(1, SETTLE_SUBSTEPS + 1):
+            squeeze(k / SETTLE_SUBSTEPS)
+            p.stepSimulation(physicsClientId=c)
+        self._read_state()
+        self._prev_tcp_vel = (self._tcp_v.copy(), self._tcp_w.copy())
+
+    # -- stepping -------------------------------------------------------------------
+    def _joint_velocity(self, a: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        if cfg.action_space == "joint":
+            return np.clip(a[:6], -1.0, 1.0) * cfg.max_joint_velocity
+        twist = np.concatenate([a[:3] * cfg.max_tcp_speed, a[3:6] * cfg.max_tcp_rate])
+        J = tcp_jacobian(self._q, self._tcp_offset)
+        return twist_to_joint_velocity(J, twist, self._vel_cap)
+
+    def step(self, action: np.ndarray):
+        """Apply one 20 Hz action; returns (obs, reward, terminated, truncated, info)."""
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        a = np.asarray(action, dtype=float).reshape(7)
+        if self._scripted is not None:
+            a = self._scripted(self._last_obs) + self.config.residual_scale * a
+        a = np.clip(np.nan_to_num(a), self.action_space.low, self.action_space.high)
+        qd = np.clip(self._joint_velocity(a), -self._vel_cap, self._vel_cap)
+        self._apply(qd, float(a[6]))
+        self._t += 1
+        self._read_state()
+        return self._evaluate()
+
+    def _apply(self, qd: np.ndarray, closure: float) -> None:
+        c, body = self._client, self.robot.body
+        self._command_gripper(closure)
+        squeeze = self._squeeze()
+        # Integrate the velocity command into a position ramp the joint servo
+        # tracks at every physics step (like the UR's speedj): velocity motors
+        # alone drift under the grip's contact forces.
+        q0 = self._q + np.clip(self._q_cmd - self._q, -MAX_TRACKING_LAG, MAX_TRACKING_LAG)
+        # Joint velocities move towards the command at most max_joint_acceleration.
+        v = self._qd_cmd + np.clip(qd - self._qd_cmd, -self._dv_ramp, self._dv_ramp)
+        q = q0 + np.cumsum(v, axis=0) * (DT / SUBSTEPS)
+        arm, eff, kp, kd = self._arm, self._effort, self._kp, self._kd
+        ctrl, mode, step = p.setJointMotorControlArray, p.POSITION_CONTROL, p.stepSimulation
+        for target, tv in zip(q.tolist(), v.tolist()):
+            ctrl(body, arm, mode, targetPositions=target, targetVelocities=tv, forces=eff,
+                 positionGains=kp, velocityGains=kd, physicsClientId=c)  # fmt: skip
+            squeeze()
+            step(physicsClientId=c)
+        self._q_cmd = q[-1]
+        self._qd_cmd = v[-1]
+
+    def _command_gripper(self, closure: float) -> None:
+        """Servo the fingers to the opening ``(1 - closure) * stroke``, force-limited.
+
+        Like a current-limited gripper servo: in free motion the fingers are
+        position-controlled (PyBullet's motor, at most ``finger_speed``); a
+        finger that touches the held block (< 1 mm) and is told to close
+        further pushes with ``grip_force`` instead.  PyBullet's position motor
+        would hold a blocked finger by a velocity constraint that the contact
+        fights, and the finger creeps into the block (mm per step at 10
+        solver iterations); a plain force does not.
+        """
+        c, body = self._client, self.robot.body
+        half = (1.0 - closure) * self._stroke / 2
+        force = [d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers)]
+        if closure == self._closure_cmd and force == self._finger_force:
+            return
+        g = self.robot.gripper
+        for j, f in zip(self._fingers, force):
+            if f:
+                p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
+            else:
+                p.setJointMotorControl2(
+                    body, j, p.POSITION_CONTROL, targetPosition=half, force=self.config.grip_force,
+                    maxVelocity=g.finger_speed, physicsClientId=c,
+                )  # fmt: skip
+        self._closure_cmd = closure
+        self._finger_force = force
+
+    def _squeeze(self):
+        """A per-physics-step callable applying the grip force to fingers in force mode.
+
+        Called as ``squeeze()`` (full force) or ``squeeze(fraction)``.  A
+        finger that closes faster than ``finger_speed`` (it lost the block)
+        gets no force for that physics step.
+        """
+        joints = [j for j, f in zip(self._fingers, self._finger_force) if f]
+        if not joints:
+            return _nothing
+        c, body, force = self._client, self.robot.body, -self.config.grip_force
+        v_max = self.robot.gripper.finger_speed
+        ctrl, mode, states = p.setJointMotorControlArray, p.TORQUE_CONTROL, p.getJointStates
+
+        def squeeze(fraction: float = 1.0) -> None:
+            f = [force * fraction if s[1] > -v_max else 0.0 for s in states(body, joints, physicsClientId=c)]
+            ctrl(body, joints, mode, forces=f, physicsClientId=c)
+
+        return squeeze
+
+    def _read_state(self) -> None:
+        c, r = self._client, self.robot
+        js = p.getJointStates(r.body, self._joints, physicsClientId=c)
+        self._q = np.array([s[0] for s in js[:6]])
+        self._qd = np.array([s[1] for s in js[:6]])
+        self._opening = js[6][0] + js[7][0]
+        self._opening_rate = js[6][1] + js[7][1]
+        ls = p.getLinkState(
+            r.body, self._tcp_link, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c
+        )
+        self._tcp_p = np.array(ls[4])
+        self._tcp_R = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        self._tcp_v = np.array(ls[6])
+        self._tcp_w = np.array(ls[7])
+        self._held_s = self._block_state(self._held, self._com)
+        if self._virtual_base is None:
+            self._base_s = self._block_state(self._base, self._com_base)
+        else:
+            T, z = self._virtual_base, np.zeros(3)
+            self._base_s = (T[:3, 3].copy(), T[:3, :3].copy(), z, z)
+        self._q_fingers = np.array([js[6][0], js[7][0]])
+        dist = []
+        for f in self._fingers:
+            pts = p.getClosestPoints(self._held, r.body, RELEASE_DISTANCE, -1, f, physicsClientId=c)
+            dist.append(min(pt[8] for pt in pts) if pts else math.inf)
+        self._finger_dist = dist
+        self._released = max(dist) > RELEASE_DISTANCE
+
+    def _evaluate(self):
+        cp = self.config.cost
+        ep = self._ep
+        assert ep is not None
+        hp, _, hv, hw = self._held_s
+        # Intermediate cost (eq. 2), entering as its mean over T steps.
+        f_rel = phi_vel(hv, hw, cp) if self._released else 0.0
+        pv, pw = self._prev_tcp_vel
+        f_acc = phi_acc(self._tcp_v - pv, self._tcp_w - pw, cp)
+        self._prev_tcp_vel = (self._tcp_v, self._tcp_w)
+        phi_i = cp.alpha_time + cp.alpha_rel * f_rel + cp.alpha_acc * f_acc
+        too_far = float(np.linalg.norm(self._tcp_p - hp)) > MAX_GRIPPER_DISTANCE
+        time_up = self._t >= MAX_STEPS
+        terminated = too_far or time_up
+        f_pose = self._phi_pose(cp)
+        phi_f = cp.alpha_pose * f_pose if terminated else 0.0
+        reward = -phi_i / MAX_STEPS - phi_f
+        self._done = terminated
+        info = self._info(f_pose, f_rel, f_acc, phi_i, phi_f)
+        info["too_far"] = too_far
+        info["time_limit"] = time_up
+        obs = self._observe()
+        return obs, float(reward), terminated, False, info
+
+    def _phi_pose(self, cp: CostParams) -> float:
+        ep = self._ep
+        assert ep is not None
+        d_held = self._bbox_d2(self._held_s[0], self._held_s[1], ep.T_held_target)
+        d_base = self._bbox_d2(self._base_s[0], self._base_s[1], ep.T_base)
+        self._d2 = (d_held, d_base)
+        return phi_pose(self._d2, cp)
+
+    def _bbox_d2(self, pos: np.ndarray, R: np.ndarray, T_target: np.ndarray) -> float:
+        # bbox_sq_error in closed form: the box is centred on the block frame,
+        # so the vertices' mean is 0 and their second moment diag(e^2), e the
+        # half extents: mean |dR v + dp|^2 = |dp|^2 + sum_j e_j^2 |dR[:, j]|^2.
+        dR = R - T_target[:3, :3]
+        dp = pos - T_target[:3, 3]
+        return float(dp @ dp + (dR * dR).sum(axis=0) @ self._v_moment_diag)
+
+    def _info(self, f_pose: float, f_rel: float, f_acc: float, phi_i: float, phi_f: float) -> dict[str, Any]:
+        ep = self._ep
+        assert ep is not None
+        hp, hR = self._held_s[0], self._held_s[1]
+        bp, bR = self._base_s[0], self._base_s[1]
+        pos_err = float(np.linalg.norm(hp - ep.T_held_target[:3, 3]))
+        rot_err = _angle(hR, ep.T_held_target[:3, :3])
+        base_disp = float(np.linalg.norm(bp - ep.T_base[:3, 3]))
+        base_rot = _angle(bR, ep.T_base[:3, :3])
+        success = (
+            self._released and pos_err < SUCCESS_POS_TOL and rot_err < SUCCESS_ROT_TOL and base_disp < SUCCESS_BASE_TOL
+        )
+        return {
+            "episode_seed": ep.seed,
+            "target": ep.config.name,
+            "step": self._t,
+            "pos_err": pos_err,
+            "rot_err": rot_err,
+            "base_disp": base_disp,
+            "base_rot_err": base_rot,
+            "released": bool(self._released),
+            "is_success": bool(success),
+            "phi_pose": f_pose,
+            "phi_rel": f_rel,
+            "phi_acc": f_acc,
+            "cost_intermediate": phi_i,
+            "cost_final": phi_f,
+        }
+
+    def _observe(self) -> np.ndarray:
+        ep = self._ep
+        assert ep is not None
+        hp, hR, hv, hw = self._held_s
+        bp, bR, bv, bw = self._base_s
+        o = np.concatenate(
+            [
+                np.sin(self._q),
+                np.cos(self._q),
+                self._qd,
+                [1.0 - self._opening / self._stroke, -self._opening_rate / self._stroke],
+                self._tcp_p,
+                rot6(self._tcp_R),
+                self._tcp_v,
+                self._tcp_w,
+                hp,
+                rot6(hR),
+                hv,
+                hw,
+                bp,
+                rot6(bR),
+                bv,
+                bw,
+                ep.T_held_target[:3, 3],
+                rot6(ep.T_held_target[:3, :3]),
+                ep.T_base[:3, 3],
+                rot6(ep.T_base[:3, :3]),
+                [self._t / MAX_STEPS],
+            ]
+        )
+        if self.config.obs_noise > 0:
+            # Sensed quantities only: the targets come from the plan, the time is exact.
+            n = OBS_LAYOUT.slices["held_target_pos"].start
+            o[:n] += self.np_random.normal(0.0, self.config.obs_noise, size=n)
+        obs = o.astype(np.float32)
+        self._last_obs = obs
+        return obs
+
+    # -- a world that is not the env's (the simulation backend) ---------------------
+    def attach(
+        self,
+        *,
+        client: int,
+        robot: RobotHandle,
+        held_body: int,
+        held_type: BlockType,
+        T_held_target: np.ndarray,
+        base_body: int | None = None,
+        T_base: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Run this env's control, observation and cost on another PyBullet world.
+
+        For placing on a simulation backend with a trained policy: the robot
+        ``robot`` (holding ``held_body``, a block of ``held_type``) in client
+        ``client`` is driven exactly as in training; ``step`` works as usual
+        and ``reset`` is refused until :meth:`detach`.  ``T_held_target`` is
+        the held block's target pose (world, block frame).  ``base_body`` is
+        the block the observation takes as the base one; without it a
+        *virtual* base block rests at ``T_base`` (observed, never moving).
+        The world must step at 240 Hz.  The fingers get this env's dynamics
+        (mass, no spinning friction) until :meth:`detach` restores them.
+        Returns the first observation.  Raises ValueError for a world at
+        another time step or a missing ``T_base``.
+        """
+        if self._attached is not None:
+            raise RuntimeError("already attached; call detach() first")
+        dt = p.getPhysicsEngineParameters(physicsClientId=client)["fixedTimeStep"]
+        if abs(dt - 1.0 / PHYSICS_HZ) > 1e-9:
+            raise ValueError(f"the world steps at {1.0 / dt:.1f} Hz; placing needs {PHYSICS_HZ} Hz")
+        if base_body is None and T_base is None:
+            raise ValueError("give base_body or T_base (the pose of a virtual base block)")
+        fingers = [p.getDynamicsInfo(robot.body, j, physicsClientId=client) for j in robot.finger_joints]
+        self._attached = (
+            self._client, self.robot, self._held, self._base, self._com, self._com_base, self._width,
+            self._vertices, self._v_moment_diag, self._ep, self._done, self._t,
+            [(f[0], f[7]) for f in fingers],
+        )  # fmt: skip
+        self._client = client
+        self._bind_robot(robot)
+        _tune_fingers(client, robot)
+        self._bind_blocks(held_type)
+        self._held = held_body
+        self._com = np.asarray(held_type.com, dtype=float)
+        if base_body is None:
+            self._base, self._virtual_base = -1, np.asarray(T_base, dtype=float)
+        else:
+            self._base, self._virtual_base = base_body, None
+            self._com_base = np.asarray(p.getDynamicsInfo(base_body, -1, physicsClientId=client)[3], dtype=float)
+        grasp = GRASPS.get(held_type.name)
+        self._width = grasp.width if grasp is not None else robot.opening()
+        self._read_state()
+        q = self._q.copy()
+        T_held = _pose(self._held_s[0], self._held_s[1])
+        T_b = _pose(self._base_s[0], self._base_s[1]) if T_base is None else np.asarray(T_base, dtype=float)
+        T_tcp = _pose(self._tcp_p, self._tcp_R)
+        self._ep = _Episode(
+            -1, TargetConfig("attached", (0.0, 0.0, 0.0), 0.0), T_b, np.asarray(T_held_target, dtype=float),
+            T_held, np.linalg.inv(T_held) @ T_tcp, q,
+        )  # fmt: skip
+        self._closure_cmd = -1.0
+        self._finger_force = [False, False]
+        self._command_gripper(1.0)
+        self._q_cmd, self._qd_cmd = q, np.zeros(6)
+        p.setJointMotorControlArray(
+            robot.body, self._arm, p.POSITION_CONTROL, targetPositions=list(q), targetVelocities=[0.0] * 6,
+            forces=self._effort, positionGains=self._kp, velocityGains=self._kd, physicsClientId=client,
+        )  # fmt: skip
+        self._prev_tcp_vel = (self._tcp_v.copy(), self._tcp_w.copy())
+        self._t, self._done = 0, False
+        return self._observe()
+
+    def detach(self) -> None:
+        """Give the world of :meth:`attach` back (fingers as they were) and return to the env's own."""
+        if self._attached is None:
+            return
+        client, robot = self._client, self.robot
+        # The fingers keep their last command; a finger in force mode gets a position hold.
+        for j, f in zip(self._fingers, self._finger_force):
+            if f:
+                q = p.getJointState(robot.body, j, physicsClientId=client)[0]
+                p.setJointMotorControl2(
+                    robot.body, j, p.POSITION_CONTROL, targetPosition=q, force=self.config.grip_force,
+                    maxVelocity=robot.gripper.finger_speed, physicsClientId=client,
+                )  # fmt: skip
+        (
+            own_client, own_robot, self._held, self._base, self._com, self._com_base, self._width,
+            self._vertices, self._v_moment_diag, self._ep, self._done, self._t, finger_dyn,
+        ) = self._attached  # fmt: skip
+        for j, (mass, spin) in zip(robot.finger_joints, finger_dyn):
+            p.changeDynamics(robot.body, j, mass=mass, spinningFriction=spin, physicsClientId=client)
+        self._client = own_client
+        self._bind_robot(own_robot)
+        self._virtual_base = None
+        self._attached = None
+        self._finger_force = [False, False]
+
+    # -- inspection (tests, analysis) -------------------------------------------------
+    def set_block_pose(self, which: str, T: np.ndarray) -> None:
+        """Teleport the ``"held"`` or ``"base"`` block's frame to pose ``T`` (world), at rest.
+
+        For tests and analysis: the next observation and :meth:`pose_cost`
+        see the new state; nothing is simulated.
+        """
+        bodies = {"held": self._held, "base": self._base}
+        if which not in bodies:
+            raise ValueError(f"which must be 'held' or 'base', got {which!r}")
+        self._set_block(bodies[which], np.asarray(T, dtype=float))
+        self._read_state()
+
+    def pose_cost(self) -> dict[str, float]:
+        """The final-cost terms of the current state: ``d2_held``, ``d2_base`` (m^2), ``phi_pose``."""
+        f = self._phi_pose(self.config.cost)
+        return {"d2_held": self._d2[0], "d2_base": self._d2[1], "phi_pose": f}
+
+    # -- misc -------------------------------------------------------------------------
+    @property
+    def episode(self) -> _Episode | None:
+        """The current episode's sampled scene (seed, target, poses, start configuration)."""
+        return self._ep
+
+    def render(self) -> np.ndarray | None:
+        """An RGB image (240x320x3, uint8) of the scene for ``render_mode="rgb_array"``."""
+        if self.render_mode != "rgb_array":
+            return None
+        view = p.computeViewMatrixFromYawPitchRoll(
+            (0.7, 0.0, 0.1), 1.2, 60.0, -30.0, 0.0, 2, physicsClientId=self._client
+        )
+        proj = p.computeProjectionMatrixFOV(50.0, 320 / 240, 0.05, 5.0, physicsClientId=self._client)
+        img = p.getCameraImage(320, 240, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self._client)
+        return np.asarray(img[2], dtype=np.uint8).reshape(240, 320, 4)[:, :, :3]
+
+    def close(self) -> None:
+        if getattr(self, "_client", None) is not None and p.isConnected(self._client):
+            p.disconnect(self._client)
+        self._client = None
+
+
+def _tune_fingers(client: int, robot: RobotHandle) -> None:
+    """The fingers' simulation dynamics (see :data:`FINGER_MASS`).
+
+    Torsion about a finger's normal is carried by the pad's contact patch;
+    spinning friction would add solver rows at no gain.
+    """
+    for j in robot.finger_joints:
+        p.changeDynamics(robot.body, j, spinningFriction=0.0, mass=FINGER_MASS, physicsClientId=client)
+
+
+def _nothing(fraction: float = 1.0) -> None:
+    return None
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross costs ~20 us per call on 3-vectors; this is the hot path.
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _pose(pos: np.ndarray, R: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = pos
+    return T
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle (rad) between two rotations (stable near 0, like tamp.geometry.rotation_angle)."""
+    Rr = Ra.T @ Rb
+    c = max(-1.0, min(1.0, (Rr[0, 0] + Rr[1, 1] + Rr[2, 2] - 1.0) / 2.0))
+    s = 0.5 * math.sqrt((Rr[2, 1] - Rr[1, 2]) ** 2 + (Rr[0, 2] - Rr[2, 0]) ** 2 + (Rr[1, 0] - Rr[0, 1]) ** 2)
+    return math.atan2(s, c)

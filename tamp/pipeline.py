@@ -1,0 +1,269 @@
+"""The build pipeline: spec -> graph -> order -> grasp, transport, place per step.
+
+:func:`build` runs a whole structure on a backend.  After every step the build
+state is updated from what the backend observes (in simulation the actual
+block poses, so an error in one block is seen by the next; on the real arm,
+which cannot see blocks, the target poses).  A skill that fails to plan is
+retried with another planner seed, a bounded number of times; a build that
+cannot continue stops with the arm at rest and says which block and why.
+
+Frames: world = robot base frame.  Units: metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tamp.errors import BackendError, TampError
+from tamp.report import BlockOutcome, BuildReport, SkillOutcome
+
+SUCCESS_POS_MM = 5.0
+SUCCESS_ROT_DEG = 3.0
+
+
+def rotation_error_deg(A: np.ndarray, B: np.ndarray) -> float:
+    """Angle (deg) of the rotation between two poses' orientations."""
+    R = A[:3, :3].T @ B[:3, :3]
+    c = max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))
+    return math.degrees(math.acos(c))
+
+
+@dataclass
+class BuildOptions:
+    """Knobs of :func:`build` (all have working defaults)."""
+
+    max_attempts: int = 3
+    place_policy: str = "td3"  # "td3" (shipped policy), "scripted", or a path to an SB3 zip
+    seed: int = 0
+    progress: bool = True
+    render_dir: Path | None = None
+    gif_every_s: float = 0.25
+    on_step: Callable[[str, str], None] | None = None  # (block id, skill name) before each skill
+    observe_blocks: bool = True
+    extra: dict = field(default_factory=dict)
+
+
+def _skill_outcome(name: str, res, exec_s: float = 0.0) -> SkillOutcome:  # noqa: ANN001 - SkillResult
+    plan_s = float(res.stats.get("total_s", res.stats.get("plan_s", 0.0))) if res is not None else 0.0
+    return SkillOutcome(name, bool(res), "" if res else res.reason, round(plan_s, 4), round(exec_s, 3))
+
+
+def build(structure, backend, *, order=None, options: BuildOptions | None = None, gripper: str = "rh_p12_rn") -> BuildReport:  # noqa: ANN001,E501
+    """Build ``structure`` (a :class:`tamp.spec.Structure`) on ``backend``.
+
+    ``order`` is a list of ``AddBlock`` steps (default: the construction
+    order).  Returns the :class:`BuildReport`; never raises for a failed
+    skill (the report says what failed), but lets a :class:`BackendError`
+    through after stopping the arm.
+    """
+    from skills.grasp import GraspSkill
+    from skills.place import PlaceSkill
+    from skills.transport import TransportSkill
+    from tamp.order import construction_order
+    from tamp.world import BuildState, PlanningWorld
+
+    opt = options or BuildOptions()
+    t_wall = time.perf_counter()
+    steps = order if order is not None else construction_order(structure)
+    ids = [s.block_id for s in steps]
+    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids)
+    place = PlaceSkill(policy=opt.place_policy)
+    renderer = _Renderer(backend, opt) if opt.render_dir else None
+    state = BuildState(q=tuple(backend.joint_positions()))
+    bar = _progress(ids, opt.progress)
+    world = PlanningWorld(structure, gripper=gripper)
+    if hasattr(backend, "planning_world"):
+        backend.planning_world = world  # the ur10 backend validates every trajectory against it
+    try:
+        for i, bid in enumerate(ids):
+            out = BlockOutcome(bid)
+            report.blocks.append(out)
+            state = _add_block(structure, backend, world, state, bid, out, place, opt, bar,
+                               GraspSkill, TransportSkill)  # fmt: skip
+            if renderer:
+                renderer.step_png(i, bid)
+            if not out.success and out.pos_err_mm is None:
+                report.message = f"stopped at block {bid!r}: {out.reason}"
+                break
+        else:
+            report.message = ""
+        _final_errors(structure, backend, report, opt)
+    except BackendError as exc:
+        _stop(backend)
+        report.message = f"stopped: {exc}"
+        raise
+    finally:
+        world.close()
+        bar.close()
+        if renderer:
+            renderer.finish()
+        report.finish()
+        report.wall_s = round(time.perf_counter() - t_wall, 2)
+        done = [b for b in report.blocks if b.success]
+        report.success = len(done) == len(ids) and not report.message
+    return report
+
+
+def _add_block(structure, backend, world, state, bid, out, place, opt, bar, GraspSkill, TransportSkill):  # noqa: ANN001,ANN202,PLR0913
+    """Grasp, transport and place one block; returns the new build state."""
+    for attempt in range(opt.max_attempts):
+        out.attempts = attempt + 1
+        seed = opt.seed + 101 * attempt
+        state = state.with_q(tuple(backend.joint_positions()))
+        world.sync(state)
+        bar.set(bid, "grasp")
+        g = GraspSkill(seed=seed).plan(world, state, bid)
+        out.skills.append(_skill_outcome("grasp", g))
+        if not g:
+            out.reason = f"grasp: {g.reason}"
+            continue
+        GraspSkill(seed=seed).execute(g, backend)
+        out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
+        held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
+        bar.set(bid, "transport")
+        tr = TransportSkill(seed=seed).plan(world, held_state, bid, g)
+        out.skills.append(_skill_outcome("transport", tr))
+        if not tr:
+            out.reason = f"transport: {tr.reason}"
+            _put_back(backend, g)
+            continue
+        TransportSkill(seed=seed).execute(tr, backend)
+        out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
+        bar.set(bid, "place")
+        t0 = time.perf_counter()
+        placed = {k: v for k, v in state.placed.items()}
+        pr = place.run(backend, structure, bid, placed=placed, grasp=g.data["grasp"])
+        out.skills.append(_skill_outcome("place", pr, time.perf_counter() - t0))
+        T_obs = _observed_pose(backend, structure, bid, opt)
+        out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
+        out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
+        out.success = bool(pr) and out.pos_err_mm <= SUCCESS_POS_MM and out.rot_err_deg <= SUCCESS_ROT_DEG
+        out.reason = "" if out.success else (f"place: {pr.reason}" if not pr else "placed outside 5 mm / 3 deg")
+        new = state.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
+        if opt.observe_blocks:
+            try:
+                poses = backend.block_poses()
+                new = _with_observed(new, poses)
+            except TampError:
+                pass
+        return new
+    out.success = False
+    return state
+
+
+def _with_observed(state, poses):  # noqa: ANN001,ANN202
+    from tamp.world import BuildState
+
+    placed = {k: poses.get(k, v) for k, v in state.placed.items()}
+    return BuildState(placed, None, state.q, None)
+
+
+def _observed_pose(backend, structure, bid, opt) -> np.ndarray:  # noqa: ANN001
+    if opt.observe_blocks:
+        try:
+            return np.asarray(backend.block_poses()[bid])
+        except (TampError, KeyError):
+            pass
+    return np.asarray(structure.world_pose(bid))
+
+
+def _put_back(backend, grasp_result) -> None:  # noqa: ANN001
+    """Release a block that cannot be transported back into its pocket and back off."""
+    backend.set_gripper(float(grasp_result.data["opening"]))
+    for traj in reversed(grasp_result.trajectories):
+        backend.execute_trajectory(_reversed(traj))
+
+
+def _reversed(traj):  # noqa: ANN001,ANN202
+    from skills.motion import Trajectory
+
+    T = traj.t[-1]
+    return Trajectory(t=(T - traj.t)[::-1].copy(), q=traj.q[::-1].copy(), qd=-traj.qd[::-1].copy(),
+                      qdd=traj.qdd[::-1].copy())  # fmt: skip
+
+
+def _final_errors(structure, backend, report: BuildReport, opt: BuildOptions) -> None:  # noqa: ANN001
+    """Re-measure every placed block at the end: errors and how far it was disturbed."""
+    if not opt.observe_blocks:
+        return
+    try:
+        poses = backend.block_poses()
+    except TampError:
+        return
+    worst = 0.0
+    for b in report.blocks:
+        if b.pos_err_mm is None or b.id not in poses:
+            continue
+        T = poses[b.id]
+        err = float(np.linalg.norm(T[:3, 3] - structure.world_pose(b.id)[:3, 3])) * 1000
+        worst = max(worst, err - b.pos_err_mm)
+        b.pos_err_mm = round(err, 3)
+        b.rot_err_deg = round(rotation_error_deg(T, structure.world_pose(b.id)), 3)
+        b.success = b.success and err <= SUCCESS_POS_MM and b.rot_err_deg <= SUCCESS_ROT_DEG
+        if not b.success and not b.reason:
+            b.reason = "disturbed by later blocks"
+    report.max_disturbance_mm = round(max(0.0, worst), 3)
+
+
+def _stop(backend) -> None:  # noqa: ANN001
+    try:
+        backend.stop()
+    except TampError:
+        pass
+
+
+class _progress:  # noqa: N801 - a tiny wrapper used like a function
+    def __init__(self, ids: list[str], enabled: bool) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=len(ids), unit="block", desc="build", leave=True)
+        self.current: str | None = None
+
+    def set(self, bid: str, skill: str) -> None:
+        if self.bar is None:
+            return
+        if self.current is not None and self.current != bid:
+            self.bar.update(1)
+        self.current = bid
+        self.bar.set_postfix_str(f"{bid}: {skill}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            if self.current is not None:
+                self.bar.update(1)
+            self.bar.close()
+
+
+class _Renderer:
+    """PNG of the scene after each step and a GIF of the whole build (sim only)."""
+
+    def __init__(self, backend, opt: BuildOptions) -> None:  # noqa: ANN001
+        self.backend, self.dir = backend, Path(opt.render_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        if not hasattr(backend, "render"):
+            from tamp.errors import NotSupported
+
+            raise NotSupported(f"the {backend.name} backend cannot render; drop --render")
+        backend.record_every = max(1, round(opt.gif_every_s / backend.dt))
+        backend.frames = []
+
+    def step_png(self, i: int, bid: str) -> None:
+        from PIL import Image
+
+        Image.fromarray(self.backend.render(width=640, height=480)).save(self.dir / f"step_{i + 1:02d}_{bid}.png")
+
+    def finish(self) -> None:
+        from PIL import Image
+
+        frames = [Image.fromarray(f) for f in self.backend.frames]
+        self.backend.record_every = 0
+        if frames:
+            frames[0].save(self.dir / "build.gif", save_all=True, append_images=frames[1:], duration=80, loop=0)
