@@ -50,11 +50,12 @@ class TrainConfig:
     action_noise: float = 0.1
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
+    actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
     eval_every: int = 25_000
     eval_episodes: int = 50
     checkpoint_every: int = 25_000
     env_kwargs: dict = field(
-        default_factory=lambda: {"action_space": "cartesian", "residual": True, "residual_scale": 0.2}
+        default_factory=lambda: {"action_space": "cartesian", "residual": True, "residual_scale": 0.1}
     )
 
 
@@ -158,13 +159,25 @@ class _Periodic:
 
             def _on_training_start(self) -> None:
                 n = self.model.num_timesteps
-                if n == 0:
-                    self._evaluate(0)
+                self._freeze_actor(n < self.cfg.actor_warmup)
                 self.next_eval = (n // self.cfg.eval_every + 1) * self.cfg.eval_every
                 self.next_ckpt = (n // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
+                if n == 0:
+                    self._evaluate(0)
+
+            def _freeze_actor(self, frozen: bool) -> None:
+                # A frozen actor (no gradients) lets the critics learn the value of
+                # the starting policy first; updating the actor against an untrained
+                # critic degraded the residual policy (see README).  Target networks
+                # keep their Polyak updates.
+                self.frozen = frozen
+                for prm in self.model.actor.parameters():
+                    prm.requires_grad_(not frozen)
 
             def _on_step(self) -> bool:
                 n = self.model.num_timesteps
+                if self.frozen and n >= self.cfg.actor_warmup:
+                    self._freeze_actor(False)
                 if n >= self.next_eval:
                     self.next_eval += self.cfg.eval_every
                     self._evaluate(n)
@@ -309,7 +322,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-every", type=int, default=d.eval_every, help="steps between held-out evaluations")
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="steps between checkpoints")
-    ap.add_argument("--residual-scale", type=float, help="scale of the learned residual (default 0.2)")
+    ap.add_argument("--residual-scale", type=float, help="scale of the learned residual (default 0.1)")
+    ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -333,6 +347,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
         gradient_steps=a.gradient_steps, action_noise=a.action_noise, net_arch=net, eval_every=a.eval_every,
         eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every, env_kwargs=env_kwargs,
+        actor_warmup=0 if a.paper else a.actor_warmup,
     )
 
 
