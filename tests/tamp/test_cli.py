@@ -92,11 +92,16 @@ def test_unknown_spec_suggests_a_shipped_one(capsys, tmp_path, monkeypatch):
     assert err.count("\n") == 1
 
 
-def test_without_plan_only_says_what_was_done(capsys, tmp_path):
-    assert main(["rect_stack_2", "--backend", "ur10", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "build pipeline (backend 'ur10') is not available yet" in out
-    assert (tmp_path / "plan.json").is_file()
+def test_ur10_build_with_no_robot_fails_in_one_line_after_planning(capsys, tmp_path):
+    import time
+
+    t0 = time.perf_counter()
+    code = main(["rect_stack_2", "--backend", "ur10", "--host", "127.0.0.251", "--out", str(tmp_path), "--yes"])
+    assert code == 2
+    assert time.perf_counter() - t0 < 10.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "127.0.0.251" in err[0]
+    assert (tmp_path / "plan.json").is_file()  # the plan was made before connecting
 
 
 def test_quiet_prints_only_the_order(capsys, tmp_path):

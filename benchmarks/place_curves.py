@@ -1,0 +1,59 @@
+"""Compare training curves (held-out position error vs. environment steps); prints JSON.
+
+    python benchmarks/place_curves.py runs/rect runs/rect_paper --png benchmarks/results/place_curves.png
+
+Each argument is a training output folder of ``python -m skills.train_place``
+(its ``eval.csv`` and ``config.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--png", type=Path)
+    a = ap.parse_args()
+    out = {}
+    for run in a.runs:
+        rows = list(csv.DictReader((run / "eval.csv").open()))
+        cfg = json.loads((run / "config.json").read_text())
+        out[str(run)] = {
+            "block": cfg["block"],
+            "env_kwargs": cfg["env_kwargs"],
+            "net_arch": cfg["net_arch"],
+            "steps": [int(r["steps"]) for r in rows],
+            "pos_err_mm_mean": [round(float(r["pos_err_mm_mean"]), 3) for r in rows],
+            "pos_err_mm_p95": [round(float(r["pos_err_mm_p95"]), 3) for r in rows],
+            "success_rate": [float(r["success_rate"]) for r in rows],
+            "wall_s": [float(r["wall_s"]) for r in rows],
+        }
+    if a.png:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for name, d in out.items():
+            kw = d["env_kwargs"]
+            label = f"{Path(name).name}: {kw.get('action_space')} actions, residual={kw.get('residual', False)}"
+            ax.plot(d["steps"], d["pos_err_mm_mean"], marker="o", label=label)
+        ax.axhline(8.0, color="grey", ls="--", label="paper, 12M steps (≈ 8 mm)")
+        ax.set_yscale("log")
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("mean final position error [mm] (held-out)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(a.png, dpi=110)
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

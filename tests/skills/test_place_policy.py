@@ -1,0 +1,60 @@
+"""The shipped placing policies load, and on 20 held-out episodes reach the
+accuracy recorded next to them (the README's figures, from 1,000 episodes),
+within a tolerance that a broken or missing policy cannot meet."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from skills.evaluate_place import evaluate
+from skills.place import PolicyMissing, load_policy, shipped_policy, support_block
+
+BLOCKS = ["rect", "sl"]
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_shipped_policy_is_there_with_its_record(block):
+    zip_path = shipped_policy(block)
+    assert zip_path.is_file(), f"{zip_path} missing"
+    env = json.loads(zip_path.with_name(f"place_{block}.env.json").read_text())
+    assert env["block"] == block
+    meta = json.loads(zip_path.with_name(f"place_{block}.train.json").read_text())
+    for key in ("command", "seed", "steps", "wall_s", "eval"):
+        assert key in meta
+    assert meta["steps"] > 0 and meta["wall_s"] > 0
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_shipped_policy_reaches_its_recorded_accuracy(block):
+    predictor, env_kwargs, name = load_policy("td3", block)
+    assert name == f"place_{block}.zip"
+    meta = json.loads(shipped_policy(block).with_name(f"place_{block}.train.json").read_text())
+    stated = meta["eval"]
+    res = evaluate(predictor, block=block, episodes=20, env_kwargs=env_kwargs, progress=False)
+    assert res["mean_pos_err_mm"] <= max(2.0 * stated["mean_pos_err_mm"], stated["mean_pos_err_mm"] + 1.0)
+    assert res["success_rate"] >= stated["success_rate"] - 0.15
+
+
+def test_missing_policy_is_a_clear_error(tmp_path):
+    with pytest.raises(PolicyMissing, match="train_place"):
+        load_policy(str(tmp_path / "nope.zip"), "rect")
+    # asked-for fallback to the script
+    predictor, _, name = load_policy(str(tmp_path / "nope.zip"), "rect", fallback="scripted")
+    assert name == "scripted"
+
+
+def test_support_block_takes_the_block_below_or_a_virtual_one():
+    from tamp.spec import load_spec
+    from tamp.build import resolve_spec
+
+    s = load_spec(resolve_spec("rect_stack_2"))
+    base, T = support_block(s, "base", {})
+    assert base is None
+    assert T[2, 3] == pytest.approx(s.world_pose("base")[2, 3] - 0.05)  # virtual block right under it
+    placed = {"base": s.world_pose("base")}
+    base, T = support_block(s, "top", placed)
+    assert base == "base"
+    assert np.allclose(T, s.world_pose("base"))
