@@ -23,7 +23,11 @@ RRT-connect to a pre-grasp pose directly above the grasp with margin
 ``d_min`` (5 mm), then the short approach down to the grasp with the reduced
 margin ``d_min_approach`` (2 mm).  Executing it opens the gripper, runs both
 trajectories and closes the gripper; the block is then attached (see
-:meth:`GraspSkill.next_state`).
+:meth:`GraspSkill.next_state`).  Each trajectory says how it was checked
+(:class:`skills.motion.Trajectory` ``margin``: the clearance certified
+everywhere, the stage's margin less half its re-check step -- 3 mm to the
+pre-grasp, 1 mm for the approach and the retreat; nothing held), for a
+backend that validates it again.
 
 Frames: block frame at the block's bounding-box centre; TCP frame with z out
 of the flange (down for a top grasp), fingers closing along y.  World =
@@ -47,6 +51,7 @@ from skills.motion import (
     DEFAULT_SETTINGS,
     PlannerSettings,
     Trajectory,
+    certified,
     distance_fn,
     first_collision,
     plan_motion,
@@ -132,6 +137,8 @@ def grasp_candidates(
     palm_clearance: float = 0.008,
     bottom_clearance: float = 0.015,
     min_contact: float = 0.25,
+    raises: Sequence[float] = (0.0,),
+    tip_clearance: float = 0.0,
     tol: float = 1e-6,
 ) -> list[Grasp]:
     """Grasps of a box-union block where both fingers meet flat faces, best first.
@@ -144,7 +151,15 @@ def grasp_candidates(
     ``bottom_clearance`` (m): least height of the fingertips above the
     block's far face (a pocketed block is sunk 10 mm into the table, so
     15 mm keeps the tips 5 mm above it).  ``min_contact``: least overlap of
-    the two contact patches as a fraction of the pad area.  Each grasp
+    the two contact patches as a fraction of the pad area.  ``raises`` (m):
+    heights above the deepest grasp at which grasps are also made (each
+    kept only where it still meets ``min_contact``): a shallower grasp holds
+    only the block's upper part and keeps the fingers off whatever lies
+    beside its lower part at the target (the layer an interlocking block
+    drops into); the default, ``(0.0,)``, makes the deepest only.
+    ``tip_clearance`` (m): least gap between the fingertips and a part of
+    the block below them (a shallow grasp's tips above a lower step of the
+    block; 0 lets them touch it).  Each grasp
     appears with both TCP yaws (see :meth:`Grasp.flipped`).  Score: the
     contact overlap as a fraction of the pad, minus a quarter of the
     distance from the centre of mass along the ridge (as a fraction of the
@@ -171,18 +186,20 @@ def grasp_candidates(
                 boxes.append((cc - hh, cc + hh))
             lo = np.min([b[0] for b in boxes], axis=0)
             hi = np.max([b[1] for b in boxes], axis=0)
-            # As deep as the palm and fingertip clearances allow (TCP z grows into the block).
-            z_tcp = min(lo[2] + PALM_GAP - palm_clearance, hi[2] - bottom_clearance - tip)
-            pad = (z_tcp - pad_h / 2, z_tcp + pad_h / 2)
-            finger = (z_tcp - PALM_GAP, z_tcp + tip)
+            # As deep as the palm and fingertip clearances allow (TCP z grows into the
+            # block), and ``raises`` above that.
+            z_deep = min(lo[2] + PALM_GAP - palm_clearance, hi[2] - bottom_clearance - tip)
             com_t = R.T @ com
             half_len = (hi[0] - lo[0]) / 2
             # Grasp centres on a grid symmetric about the middle of the ridge.
             mid = (lo[0] + hi[0]) / 2
             n = math.floor((hi[0] - lo[0] - FINGER_DEPTH) / (2 * ridge_step) + 1e-9)
-            for k in range(-n, n + 1):
+            for z_tcp, k in [(z_deep - r, k) for r in raises for k in range(-n, n + 1)]:
+                pad = (z_tcp - pad_h / 2, z_tcp + pad_h / 2)
+                finger = (z_tcp - PALM_GAP, z_tcp + tip)
                 u = mid + k * ridge_step
-                g = _grasp_at(boxes, u, z_tcp, pad, finger, tol)
+                reach = (finger[0], finger[1] + tip_clearance)
+                g = _grasp_at(boxes, u, z_tcp, pad, reach, tol)
                 if g is None:
                     continue
                 y_plus, y_minus, area = g
@@ -643,8 +660,12 @@ class GraspSkill(Skill):
         vel = np.asarray(model.vel_max)
         acc = np.asarray(model.acc_max)
         try:
-            tr1 = time_parameterize(m1.path, vel, acc)
-            tr2 = time_parameterize(m2.path, vel * self.approach_speed, acc * self.approach_speed)
+            # Each carries the clearance it is certified to keep everywhere (the re-check's
+            # margin less half its resolution; nothing held yet), for a backend that validates again.
+            tr1 = time_parameterize(m1.path, vel, acc).checked_with(margin=certified(self.d_min, s1.fine_step))
+            tr2 = time_parameterize(m2.path, vel * self.approach_speed, acc * self.approach_speed).checked_with(
+                margin=certified(self.d_min_approach, s2.fine_step)
+            )
         except ValueError as exc:
             return SkillResult.fail(self.name, Failure.TIMING, str(exc))
         T_tcp_block = g.T_tcp_block
@@ -684,13 +705,14 @@ class GraspSkill(Skill):
         up = raised(q, self.retreat_height, Tf) if self.retreat_height > 0 else None
         if up is None:
             return q, None, "it is within the planning margin of an obstacle and cannot back off straight up"
-        bad = first_collision([q, up], cf, weights=world.sweep_radii(), step=min(self.approach_step / 2, margin))
+        fine = min(self.approach_step / 2, margin)
+        bad = first_collision([q, up], cf, weights=world.sweep_radii(), step=fine)
         if bad is not None:
             return q, None, f"backing off straight up is blocked: {world.describe_collisions(bad[1], margin=margin)}"
         model = world.robot.robot
         vel, acc = np.asarray(model.vel_max), np.asarray(model.acc_max)
         traj = time_parameterize([q, up], vel * self.approach_speed, acc * self.approach_speed)
-        return up, traj, ""
+        return up, traj.checked_with(margin=certified(margin, fine)), ""
 
     # -- execution ------------------------------------------------------------------
     def execute(self, result: SkillResult, backend: Backend) -> None:

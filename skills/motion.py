@@ -42,8 +42,8 @@ import math
 import random
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pybullet_planning.motion_planners.meta import direct_path
@@ -51,6 +51,9 @@ from pybullet_planning.motion_planners.rrt_connect import rrt_connect
 from pybullet_planning.motion_planners.smoothing import smooth_path
 
 from skills.base import Failure
+
+if TYPE_CHECKING:  # pragma: no cover
+    from tamp.world import Attachment
 
 Config = tuple[float, ...]
 CollisionFn = Callable[..., bool]
@@ -66,6 +69,17 @@ class Trajectory:
     ``t`` (N,) s from 0, strictly increasing; ``q`` (N, 6) rad; ``qd`` (N, 6)
     rad/s; ``qdd`` (N, 6) rad/s^2.  ``waypoints`` (M, 6) rad are the corners
     of the checked path it follows (the motion stops at each).
+
+    How it was checked, for a backend that validates it again before sending
+    it (the UR10 backend, :mod:`tamp.backends.ur10`): ``margin`` (m), the
+    collision margin the path is certified free at (``None``: not stated, the
+    backend uses its own strict default); ``held``, the
+    :class:`tamp.world.Attachment` carried (block id, block pose in the TCP
+    frame, finger opening), ``None`` for nothing held -- taken literally
+    only when ``margin`` is set, otherwise the backend uses its planning
+    world's attachment; ``ignore_fixture``: the held block's checks against
+    the pickup table and floor were off (the lift out of a pocket).  Set
+    them with :meth:`checked_with`.
     """
 
     t: np.ndarray
@@ -73,6 +87,24 @@ class Trajectory:
     qd: np.ndarray
     qdd: np.ndarray
     waypoints: np.ndarray | None = None
+    margin: float | None = None
+    held: Attachment | None = None
+    ignore_fixture: bool = False
+
+    def checked_with(
+        self, *, margin: float, held: Attachment | None = None, ignore_fixture: bool = False
+    ) -> Trajectory:
+        """The same trajectory, saying it was checked at ``margin`` (m) carrying ``held``."""
+        return replace(self, margin=float(margin), held=held, ignore_fixture=bool(ignore_fixture))
+
+    def backwards(self) -> Trajectory:
+        """The same path backwards in time (rest to rest), with the same check metadata."""
+        T = self.t[-1]
+        wp = None if self.waypoints is None else self.waypoints[::-1].copy()
+        return replace(
+            self, t=(T - self.t)[::-1].copy(), q=self.q[::-1].copy(), qd=-self.qd[::-1].copy(),
+            qdd=self.qdd[::-1].copy(), waypoints=wp,
+        )  # fmt: skip
 
     @property
     def duration(self) -> float:
@@ -109,6 +141,16 @@ class Trajectory:
         q = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * v1
         dq = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * v1) / h
         return q, dq
+
+
+def certified(margin: float, step: float) -> float:
+    """Clearance (m) a path checked at ``margin`` every ``step`` (m of sweep) keeps everywhere.
+
+    Between two checked configurations no point moves more than ``step / 2``
+    from the nearer one, so the guarantee is ``margin - step / 2`` (at least 0).
+    It is what a skill writes into :attr:`Trajectory.margin`.
+    """
+    return max(0.0, float(margin) - float(step) / 2.0)
 
 
 # --------------------------------------------------------------------------- primitives

@@ -7,19 +7,26 @@ action space, so evaluation treats it like an SB3 policy
 the phase follows from the observation, so it also serves as the base
 controller of the env's residual mode and handles batches of observations.
 
-Phases: carry the held block to a point ``approach_height`` above its target
-while turning it into the target orientation; descend once it is aligned,
-touching down at ``landing_speed``; open the gripper once the block sits at
-its target (within ``release_tol`` horizontally, ``seat_tol`` vertically and
+Phases: carry the held block to a point ``approach_height`` back along its
+approach direction from its target (above it, for the default straight-down
+approach) while turning it into the target orientation; move in along the
+approach once it is aligned (across the approach within ``align_tol``, in
+orientation within ``align_rot_tol``), at most ``near_speed`` over the last
+``near_height`` and touching down at ``landing_speed``; open the gripper to
+``release_opening`` once the block sits at its target (within
+``release_tol`` horizontally, ``seat_tol`` vertically and
 ``release_rot_tol``), or 3 steps before the time limit at the latest; move
 straight up once the fingers are open (the episode then ends as the TCP gets
-0.1 m away).  The block is steered as a rigid body (position and rotation
+0.1 m away).  The defaults are the placing environment's task: a 2 cm
+approach from above, the fingers opened fully; the build pipeline sets them
+from the structure around the target (:meth:`skills.place.PlaceSkill.run`).  The block is steered as a rigid body (position and rotation
 errors in the world frame, speed profile ``min(v_max, sqrt(2 a d), k d)``);
 the TCP twist follows from the grasp offset seen in the observation and, for
 the joint action space, becomes joint velocities through the arm's Jacobian
-at the observed joint angles.  The only other input is the nominal width of
-the block where it is grasped (:data:`skills.place_targets.GRASPS`), to tell
-a closed gripper from an opened one.
+at the observed joint angles.  The only other input is the width of the
+block where it is grasped (``width``; by default the nominal one of
+:data:`skills.place_targets.GRASPS`), to tell a closed gripper from an
+opened one.
 """
 
 from __future__ import annotations
@@ -67,7 +74,22 @@ class ScriptedPlacer:
     is aimed so that it seats, ``landing_speed`` (m/s) its greatest sinking
     speed over the last ``landing_height`` (m), ``release_tol`` (m, horizontal), ``seat_tol``
     (m, vertical) and ``release_rot_tol`` (rad) how close to its target the
-    block must be before the gripper opens.
+    block must be before the gripper opens.  ``width`` (m): the grasped width
+    (default: the block type's nominal grasp); ``release_opening`` (m): how far
+    the fingers open to let go (default: the full stroke); ``approach``: the
+    unit direction (world) of the block's last motion into its target
+    (default straight down); ``align_tol`` (m) and ``align_rot_tol`` (rad):
+    the misalignment across the approach below which the block moves in,
+    the clearance held growing to the full ``approach_height`` over a further
+    ``align_ramp`` (m) and ``align_rot_ramp`` (rad); ``near_speed`` (m/s):
+    the greatest speed along the approach over its last ``near_height`` (m),
+    braking towards it at ``decel``; ``release_at_time_limit``: let go 3 steps
+    before the episode's time limit whatever the block's pose (the env's
+    task; off, the placer keeps going, for a caller that runs it longer);
+    ``offset`` (m, world): the block moves in this far off its target (away
+    from the faces it must end up flush against) and makes up the offset
+    only over the last ``landing_height``, so that it does not scrape down
+    a neighbour.
     """
 
     def __init__(
@@ -90,14 +112,45 @@ class ScriptedPlacer:
         landing_height: float = 0.003,
         landing_speed: float = 0.008,
         retreat_speed: float = 0.4,
+        width: float | None = None,
+        release_opening: float | None = None,
+        approach: tuple[float, float, float] = (0.0, 0.0, -1.0),
+        align_tol: float = 0.002,
+        align_ramp: float = 0.006,
+        align_rot_tol: float = 0.02,
+        align_rot_ramp: float = 0.05,
+        near_height: float = 0.0,
+        near_speed: float = math.inf,
+        release_at_time_limit: bool = True,
+        offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         block_type(block)
         if action_space not in ("joint", "cartesian"):
             raise ValueError(f"action_space must be 'joint' or 'cartesian', got {action_space!r}")
         self.block = block
         self.action_space = action_space
-        self.width = GRASPS[block].width
+        self.width = GRASPS[block].width if width is None else float(width)
         self.stroke = RH_P12_RN.stroke
+        self.release_opening = self.stroke if release_opening is None else min(float(release_opening), self.stroke)
+        if not self.release_opening > self.width:
+            raise ValueError(f"release_opening {self.release_opening} m must exceed the grasped width {self.width} m")
+        span = self.release_opening - self.width
+        # Fingers this much wider than the block: the release has begun / the fingers are open.
+        self._releasing = min(0.003, 0.5 * span)
+        self._released = min(0.02, 0.75 * span)
+        self._release_closure = 1.0 - self.release_opening / self.stroke
+        a = np.asarray(approach, dtype=float)
+        if a.shape != (3,) or not float(np.linalg.norm(a)) > 0:
+            raise ValueError(f"approach must be a non-zero 3-vector, got {approach!r}")
+        self.approach = a / float(np.linalg.norm(a))
+        self.align_tol = align_tol
+        self.align_ramp = align_ramp
+        self.align_rot_tol = align_rot_tol
+        self.align_rot_ramp = align_rot_ramp
+        self.near_height = near_height
+        self.near_speed = near_speed
+        self.release_at_time_limit = release_at_time_limit
+        self.offset = np.asarray(offset, dtype=float).reshape(3)
         self.tcp_offset = RH_P12_RN.tcp_offset
         self.max_joint_velocity = max_joint_velocity
         self.max_tcp_speed = max_tcp_speed
@@ -158,26 +211,49 @@ class ScriptedPlacer:
         e_r = _rotvec(T_goal[:3, :3] @ T_held[:3, :3].T)
         v = np.zeros(3)
         w = np.zeros(3)
-        if opening > self.width + 0.02:
+        a = self.approach
+        if opening > self.width + self._released:
             # Fingers open: leave straight up; the episode ends 0.1 m away.
-            closure = 0.0
+            closure = self._release_closure
             v[2] = self.retreat_speed
-        elif opening > self.width + 0.003 or self._placed(e_p, e_r) or o.time >= 1.0 - 3.0 / MAX_STEPS:
+        elif (
+            opening > self.width + self._releasing
+            or self._placed(e_p, e_r)
+            or (self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS)
+        ):
             # Release (and keep releasing once the fingers have begun to open).
-            closure = 0.0
+            closure = self._release_closure
         else:
             closure = 1.0
-            e_xy = float(np.linalg.norm(e_p[:2]))
-            misalign = max(0.0, (e_xy - 0.002) / 0.006) + max(0.0, (float(np.linalg.norm(e_r)) - 0.02) / 0.05)
-            # Aim ``press`` below the target once aligned so the block seats.
+            s = float(e_p @ a)  # still to go along the approach
+            if s >= self.landing_height:
+                e_p = e_p + self.offset
+                e_across = float(np.linalg.norm(e_p - float(e_p @ a) * a))
+            else:
+                # Making up the offset: anywhere within it is aligned.
+                e_across = max(0.0, float(np.linalg.norm(e_p - s * a)) - float(np.linalg.norm(self.offset)))
+            misalign = max(0.0, (e_across - self.align_tol) / self.align_ramp) + max(
+                0.0, (float(np.linalg.norm(e_r)) - self.align_rot_tol) / self.align_rot_ramp
+            )
+            # Hold back along the approach while misaligned; aim ``press`` past the
+            # target once aligned so the block seats.
             lift = self.approach_height * min(1.0, misalign)
-            goal = e_p + np.array([0.0, 0.0, lift - self.press * (lift == 0.0)])
+            goal = e_p - a * lift + a * (self.press * (lift == 0.0))
             d = float(np.linalg.norm(goal))
             if d > 1e-9:
                 v = goal / d * _speed(d, self.speed, self.decel, self.gain)
-            if lift == 0.0 and e_p[2] > -self.landing_height:
-                # Touch down gently: an impact knocks the block in the grip.
-                v[2] = max(v[2], -self.landing_speed)
+            # Slow in the last stretch (braking at ``decel`` towards it); touch down
+            # gently: an impact knocks the block in the grip.
+            limit = math.inf
+            if lift == 0.0 and s < self.landing_height:
+                limit = self.landing_speed
+            elif s < self.near_height:
+                limit = self.near_speed
+            elif math.isfinite(self.near_speed):
+                limit = math.sqrt(self.near_speed**2 + 2.0 * self.decel * (s - self.near_height))
+            v_in = float(v @ a)
+            if v_in > limit:
+                v -= (v_in - limit) * a
             w = self.rot_gain * e_r
             n = float(np.linalg.norm(w))
             if n > self.max_tcp_rate:

@@ -14,6 +14,12 @@ Two motions (paper, section IV-B):
    (default 0.3 m above the target, TCP pointing down), with margin
    ``d_min`` for the arm and the held block.
 
+Both trajectories say how they were checked (:class:`skills.motion.Trajectory`
+``margin``, the clearance certified everywhere: 1 mm for the lift, 3 mm for
+the transport; ``held``, the :class:`tamp.world.Attachment` with the grasp
+width; ``ignore_fixture`` for the lift), so a backend that validates them
+again (the UR10's) checks them the way they were planned.
+
 Frames: world = robot base frame; the grasp gives the block in the TCP
 frame.  Units: metres, radians, seconds.
 """
@@ -33,6 +39,7 @@ from skills.grasp import Grasp, tcp_line_deviation
 from skills.motion import (
     DEFAULT_SETTINGS,
     PlannerSettings,
+    certified,
     distance_fn,
     first_collision,
     plan_motion,
@@ -212,8 +219,16 @@ class TransportSkill(Skill):
             if m.success:
                 vel, acc = np.asarray(model.vel_max), np.asarray(model.acc_max)
                 try:
+                    # Each carries the clearance it is certified to keep everywhere (the check's
+                    # margin less half its resolution) and the held block, for a backend that
+                    # validates again; the lift without the held block's fixture checks.
                     tr_lift = time_parameterize([q0, q_up], vel * self.lift_speed, acc * self.lift_speed)
-                    tr = time_parameterize(m.path, vel, acc)
+                    tr_lift = tr_lift.checked_with(
+                        margin=certified(self.d_min_lift, self.lift_step), held=att, ignore_fixture=True
+                    )
+                    tr = time_parameterize(m.path, vel, acc).checked_with(
+                        margin=certified(self.d_min, s.fine_step), held=att
+                    )
                 except ValueError as exc:
                     return SkillResult.fail(self.name, Failure.TIMING, str(exc))
                 stats = {

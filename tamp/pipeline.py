@@ -72,7 +72,8 @@ def build(structure, backend, *, order=None, options: BuildOptions | None = None
     t_wall = time.perf_counter()
     steps = order if order is not None else construction_order(structure)
     ids = [s.block_id for s in steps]
-    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids)
+    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids,
+                         errors_measured=opt.observe_blocks)  # fmt: skip
     place = PlaceSkill(policy=opt.place_policy)
     renderer = _Renderer(backend, opt) if opt.render_dir else None
     state = BuildState(q=tuple(backend.joint_positions()))
@@ -118,20 +119,23 @@ def _add_block(structure, backend, world, state, bid, out, place, opt, bar, Gras
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
         bar.set(bid, "grasp")
-        g = GraspSkill(seed=seed).plan(world, state, bid)
+        g = _plan_grasp(structure, world, state, bid, seed, GraspSkill)
         out.skills.append(_skill_outcome("grasp", g))
         if not g:
             out.reason = f"grasp: {g.reason}"
+            if g.data.get("at_target"):
+                break  # no grasp fits among the placed blocks: another seed will not change that
             continue
         GraspSkill(seed=seed).execute(g, backend)
         out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
         held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
+        world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
         bar.set(bid, "transport")
         tr = TransportSkill(seed=seed).plan(world, held_state, bid, g)
         out.skills.append(_skill_outcome("transport", tr))
         if not tr:
             out.reason = f"transport: {tr.reason}"
-            _put_back(backend, g)
+            _put_back(backend, g, world, state)
             continue
         TransportSkill(seed=seed).execute(tr, backend)
         out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
@@ -141,10 +145,16 @@ def _add_block(structure, backend, world, state, bid, out, place, opt, bar, Gras
         pr = place.run(backend, structure, bid, placed=placed, grasp=g.data["grasp"])
         out.skills.append(_skill_outcome("place", pr, time.perf_counter() - t0))
         T_obs = _observed_pose(backend, structure, bid, opt)
-        out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
-        out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
-        out.success = bool(pr) and out.pos_err_mm <= SUCCESS_POS_MM and out.rot_err_deg <= SUCCESS_ROT_DEG
-        out.reason = "" if out.success else (f"place: {pr.reason}" if not pr else "placed outside 5 mm / 3 deg")
+        if opt.observe_blocks:
+            out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
+            out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
+            out.success = bool(pr) and out.pos_err_mm <= SUCCESS_POS_MM and out.rot_err_deg <= SUCCESS_ROT_DEG
+            out.reason = "" if out.success else (f"place: {pr.reason}" if not pr else "placed outside 5 mm / 3 deg")
+        else:
+            # Nothing can be measured (the real arm cannot see blocks): the errors stay None
+            # and the block counts as placed when every skill ran without an error.
+            out.success = bool(pr)
+            out.reason = "" if pr else f"place: {pr.reason}"
         new = state.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
         if opt.observe_blocks:
             try:
@@ -152,9 +162,36 @@ def _add_block(structure, backend, world, state, bid, out, place, opt, bar, Gras
                 new = _with_observed(new, poses)
             except TampError:
                 pass
+        world.sync(new)  # placed where observed (at its target where nothing is observed), nothing held
         return new
     out.success = False
     return state
+
+
+def _plan_grasp(structure, world, state, bid, seed, GraspSkill):  # noqa: ANN001,ANN202,N803
+    """Plan the grasp of ``bid`` with the grasps whose gripper clears the placed blocks at its target.
+
+    The candidates (:func:`skills.place.place_grasp_candidates`) are kept only
+    where the gripper, opened to release, clears every placed block on the way
+    in and out (:func:`skills.place.grasps_for_target`), so the fingers never
+    land on a neighbour.  When every such grasp is too close to its own block
+    in the pocket for the approach margin (a brick held across its length
+    leaves 3 mm a side in the stroke), the approach is planned again with a
+    2 mm margin (1 mm plus half the 2 mm check step).
+    """
+    from skills.base import Failure, SkillResult
+    from skills.place import grasps_for_target, place_grasp_candidates
+
+    cands, why = grasps_for_target(structure, bid, dict(state.placed), place_grasp_candidates(world.block_type(bid)))
+    if not cands:
+        return SkillResult.fail("grasp", Failure.NO_GRASP, why, at_target=True)
+    g = GraspSkill(seed=seed, candidates=lambda _bt: cands).plan(world, state, bid)
+    if not g and g.failure == Failure.GOAL_IN_COLLISION:
+        tight = GraspSkill(seed=seed, candidates=lambda _bt: cands, d_min_approach=0.001, approach_step=0.002)
+        g2 = tight.plan(world, state, bid)
+        if g2:
+            return g2
+    return g
 
 
 def _with_observed(state, poses):  # noqa: ANN001,ANN202
@@ -173,14 +210,25 @@ def _observed_pose(backend, structure, bid, opt) -> np.ndarray:  # noqa: ANN001
     return np.asarray(structure.world_pose(bid))
 
 
-def _put_back(backend, grasp_result) -> None:  # noqa: ANN001
-    """Release a block that cannot be transported back into its pocket and back off."""
+def _put_back(backend, grasp_result, world, state) -> None:  # noqa: ANN001
+    """Release a block that cannot be transported back into its pocket and back off to the pre-grasp.
+
+    The planning world goes back to ``state`` (the block in its pocket, nothing
+    held) first, so the reversed motions are validated the way they were
+    planned; a retreat from the previous placement is not undone.
+    """
     backend.set_gripper(float(grasp_result.data["opening"]))
+    world.sync(state.with_q(tuple(backend.joint_positions())))
+    retreat = grasp_result.data.get("retreat")
     for traj in reversed(grasp_result.trajectories):
-        backend.execute_trajectory(_reversed(traj))
+        if traj is not retreat:
+            backend.execute_trajectory(_reversed(traj))
 
 
 def _reversed(traj):  # noqa: ANN001,ANN202
+    """The trajectory backwards in time, keeping how it was checked (``Trajectory.backwards``)."""
+    if hasattr(traj, "backwards"):
+        return traj.backwards()
     from skills.motion import Trajectory
 
     T = traj.t[-1]

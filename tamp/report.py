@@ -44,6 +44,9 @@ class BuildReport:
     max_pos_err_mm: float | None = None
     max_rot_err_deg: float | None = None
     max_disturbance_mm: float | None = None
+    errors_measured: bool = True
+    """False where the backend cannot observe blocks (the real UR10): every ``pos_err_mm`` /
+    ``rot_err_deg`` is then None and a block counts as placed when its skills ran without error."""
     plan_time_s: float = 0.0
     exec_time_s: float = 0.0
     wall_s: float = 0.0
@@ -83,6 +86,11 @@ class BuildReport:
             f"plan {self.plan_time_s:.1f} s, execution {self.exec_time_s:.1f} s (simulated/robot time), "
             f"wall {self.wall_s:.1f} s"
         )
+        if not self.errors_measured:
+            rows.append(
+                f"placing errors not measured: the {self.backend} backend cannot observe blocks "
+                "(a block counts as placed when its grasp, transport and place ran without error)"
+            )
         if self.message:
             rows.append(self.message)
         return "\n".join(rows)

@@ -67,7 +67,11 @@ def build_sim_scene(client: int, structure) -> dict[str, int]:  # noqa: ANN001 -
             _static_box(client, centre, half, rgba=(0.45, 0.38, 0.33, 1))
         colour = (0.85, 0.55 + 0.3 * (i % 2), 0.3, 1.0)
         body = b.type.create_body(client, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3]), rgba=colour)
-        p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, physicsClientId=client)
+        # Friction anchors hold resting contacts where they are: without them a
+        # block standing still on another creeps and turns (measured: a brick
+        # alone on the table 0.1 mm and 0.2 deg in 10 s, an exactly placed
+        # pyramid of 10 bricks 2 mm and 4 deg), far beyond placing accuracy.
+        p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, frictionAnchor=1, physicsClientId=client)
         blocks[b.id] = body
     return blocks
 

@@ -590,7 +590,7 @@ class ControllerCore:
             "safety_mode": int(self.safety_mode),
             "safety_status": int(self.safety_mode),
             "actual_tool_accelerometer": [0.0, 0.0, 9.81],
-            "speed_scaling": self.speed_fraction,
+            "speed_scaling": 1.0,  # the trajectory limiter; the slider is target_speed_fraction
             "target_speed_fraction": self.speed_fraction,
             "actual_momentum": 0.0,
             "actual_main_voltage": 48.0,

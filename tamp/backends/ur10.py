@@ -8,8 +8,10 @@ How a trajectory reaches the arm
    joint and velocity limits, continuity with the measured state, and no
    collision in the planning world at the trajectory's margin (its
    ``margin``/``held``/``ignore_fixture`` attributes where it has them, as
-   the skills planned it; else no contact at all, ``config.margin`` = 0,
-   with the world's held block).  A refused
+   the skills planned it -- see :class:`skills.motion.Trajectory`; a
+   trajectory with a ``margin`` also says what it carries, ``held`` None
+   meaning nothing; else no contact at all, ``config.margin`` = 0, with the
+   world's held block).  A refused
    trajectory raises ``TrajectoryRejected``; nothing is sent.
 3. With ``preview`` it is shown in a PyBullet window and, unless ``yes``,
    the operator confirms it on the terminal.
@@ -62,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from robots.kinematics import fk
-from robots.models import GRIPPERS, UR10
+from robots.models import GRIPPERS, RH_P12_RN, UR10, GripperModel
 from tamp.backends.base import Backend, TimedTrajectory
 from tamp.backends.grippers import (
     DynamixelSdkTransport,
@@ -102,6 +104,7 @@ __all__ = [
     "ENV_HOST",
     "ENV_SPEED",
     "GRIPPER_DRIVERS",
+    "FakeGripper",
     "GripperConfig",
     "RtdeInterfaces",
     "SimPreview",
@@ -264,17 +267,50 @@ def connect_rtde(config: UR10Config) -> RtdeInterfaces:
 # the backend
 # =============================================================================
 
+_NOTHING: Any = object()  # "nothing held" for UR10Backend.validate (None there means the world's attachment)
 Validator = Callable[[TimedTrajectory, np.ndarray], None]
 Preview = Callable[[TimedTrajectory], None]
 Confirm = Callable[[str], bool]
 _DEFAULT: Any = object()
 
 
+class FakeGripper(GripperDriver):
+    """``driver: fake``: no gripper hardware -- commands are accepted and recorded, nothing moves.
+
+    For runs without a gripper (the controller emulator, a dry run of the arm
+    motions): arm motions only, the gripper is **not actuated**.  ``width()``
+    reports the last commanded opening (closing gives 0: there is no finger
+    to stop on a block).  The model is the RH-P12-RN, the gripper the
+    planner plans with by default, so the TCP offset matches the plan.
+    ``commands`` lists ``(width m, force N or None)`` in order.
+    """
+
+    name = "fake gripper (not actuated)"
+
+    def __init__(self, model: GripperModel = RH_P12_RN):
+        super().__init__(model, timeout=0.0)
+        self._width = model.stroke
+        self.commands: list[tuple[float, float | None]] = []
+
+    def move(self, width: float, force: float | None = None, *, wait: bool = True) -> None:
+        w, _ = self._clamp(width, force)
+        self.commands.append((w, force))
+        self._width = w
+
+    def width(self) -> float:
+        return self._width
+
+
 def make_gripper_driver(config: UR10Config) -> GripperDriver | None:
-    """The configured gripper driver on its real transport (None for ``driver: none``)."""
+    """The configured gripper driver on its real transport (None for ``driver: none``).
+
+    ``driver: fake`` gives a :class:`FakeGripper` (nothing is actuated).
+    """
     g = config.gripper
     if g.driver == "none":
         return None
+    if g.driver == "fake":
+        return FakeGripper()
     if g.driver == "schunk_egh":
         transport = PymodbusTransport(g.host or config.host, g.port, unit=g.unit, timeout=min(g.timeout, 2.0))
         return SchunkEGHDriver(transport, model=GRIPPERS["schunk_egh"], registers=g.registers, timeout=g.timeout)
@@ -375,6 +411,7 @@ class UR10Backend(Backend):
     """
 
     name = "ur10"
+    NOTHING_HELD = _NOTHING  # for validate(held=...): check with nothing in the gripper
 
     def __init__(
         self,
@@ -411,7 +448,7 @@ class UR10Backend(Backend):
         except BaseException:
             self._rtde.disconnect()
             raise
-        gm = GRIPPERS.get(config.gripper.driver)
+        gm = self.gripper.model if isinstance(self.gripper, FakeGripper) else GRIPPERS.get(config.gripper.driver)
         self._T_flange_tcp = gm.T_flange_tcp if gm is not None else np.eye(4)
 
     # -- low level -------------------------------------------------------------
@@ -487,10 +524,17 @@ class UR10Backend(Backend):
             raise err
 
     def _halt(self) -> None:
-        """Stop a motion we are commanding (best effort; the arm may already be stopped)."""
+        """Stop a motion we are commanding (best effort; the arm may already be stopped).
+
+        Nothing is sent over a lost connection: ur_rtde would try to reconnect
+        inside the call and block for good when the controller is gone (the
+        watchdog stops the arm then).
+        """
         a = self.config.stop_deceleration
         with contextlib.suppress(Exception):
-            if self._mode == "servo":
+            if not self._c.isConnected():
+                pass
+            elif self._mode == "servo":
                 self._c.servoStop(a)
             elif self._mode == "speed":
                 self._c.speedStop(a)
@@ -593,7 +637,11 @@ class UR10Backend(Backend):
         ignore_fixture: bool = False,
         check_collisions: bool = True,
     ) -> None:
-        """Raise ``TrajectoryRejected`` unless ``traj`` may be sent from ``q_actual`` (rad)."""
+        """Raise ``TrajectoryRejected`` unless ``traj`` may be sent from ``q_actual`` (rad).
+
+        ``held`` None means the planning world's attachment; pass
+        ``UR10Backend.NOTHING_HELD`` to check with nothing held.
+        """
         if self._validator is not None:
             self._validator(traj, q_actual)
             return
@@ -603,6 +651,8 @@ class UR10Backend(Backend):
         if w is not None and check_collisions:
             if held is None:
                 held = getattr(w, "attachment", None)
+            elif held is _NOTHING:
+                held = None
 
             def in_collision(q, *, margin):
                 return w.in_collision(q, margin=margin, held=held, ignore_fixture=ignore_fixture)
@@ -637,11 +687,15 @@ class UR10Backend(Backend):
         ``held``/``margin``/``ignore_fixture``/``check_collisions`` select the
         collision check; each defaults to the trajectory's attribute of that
         name where it has one, else to the planning world's attachment,
-        ``config.margin``, False and True.
+        ``config.margin``, False and True.  A trajectory that states its
+        ``margin`` (:meth:`skills.motion.Trajectory.checked_with`) states what
+        it carries too: its ``held`` None then means nothing held, not the
+        world's attachment.
         Raises ``TrajectoryRejected`` (nothing sent), ``RobotStopped`` or
         ``ConnectionFailed`` (the stream stopped at once, the arm stopped).
         """
         self._ensure_open()
+        annotated = getattr(traj, "margin", None) is not None
         if margin is None:
             margin = getattr(traj, "margin", None)
         if held is None:
@@ -651,8 +705,9 @@ class UR10Backend(Backend):
         self.check("the check before a trajectory")
         q_actual = self.sync_planning_world()
         self.validate(
-            traj, q_actual, held=held, margin=margin, ignore_fixture=ignore_fixture, check_collisions=check_collisions
-        )
+            traj, q_actual, held=held if held is not None or not annotated else _NOTHING, margin=margin,
+            ignore_fixture=ignore_fixture, check_collisions=check_collisions,
+        )  # fmt: skip
         if self.config.preview:
             (self._preview or self._default_preview())(traj)
             if not self.config.yes:
@@ -671,7 +726,8 @@ class UR10Backend(Backend):
         if w is not None and hasattr(w, "preview"):
             return w.preview
         if not isinstance(self._preview, SimPreview):
-            self._preview = SimPreview(self.config.gripper.driver)
+            g = self.gripper
+            self._preview = SimPreview(g.model.name if isinstance(g, FakeGripper) else self.config.gripper.driver)
         return self._preview
 
     def _stream(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:

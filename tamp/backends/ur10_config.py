@@ -10,7 +10,7 @@ then by command-line flags (:func:`add_ur10_arguments`)::
     speed_scaling: 0.25         # speed slider fraction set at connection, (0, 1]
     frequency: 125.0            # servoJ rate, Hz (CB3: 125, e-Series: 500)
     gripper:
-      driver: schunk_egh        # schunk_egh | rh_p12_rn | none
+      driver: schunk_egh        # schunk_egh | rh_p12_rn | none | fake
       host: null                # Schunk server (default: the robot host)
       port: 502                 # Modbus TCP port of the Schunk server
       serial_port: /dev/ttyUSB0 # RH-P12-RN (Dynamixel) serial device
@@ -40,7 +40,7 @@ ENV_CONFIG = "TAMP_UR_CONFIG"
 ENV_HOST = "TAMP_UR_HOST"
 ENV_SPEED = "TAMP_UR_SPEED_SCALING"
 ENV_GRIPPER = "TAMP_GRIPPER"
-GRIPPER_DRIVERS = ("schunk_egh", "rh_p12_rn", "none")
+GRIPPER_DRIVERS = ("schunk_egh", "rh_p12_rn", "none", "fake")
 
 
 def default_config_path(env: Mapping[str, str] = os.environ) -> Path:
@@ -61,7 +61,11 @@ class GripperConfig:
     ``driver``: ``schunk_egh`` (Modbus TCP to the Schunk server on the control
     box at ``host:port``, unit ``unit``; ``host`` None means the robot's
     host), ``rh_p12_rn`` (Dynamixel 2.0 on ``serial_port`` at ``baudrate``,
-    id ``dxl_id``) or ``none``.  ``timeout`` (s) bounds one finger motion;
+    id ``dxl_id``), ``none`` (no gripper: a gripper command is an error) or
+    ``fake`` (no gripper hardware, for the controller emulator or a dry run:
+    gripper commands are accepted and only recorded, so a whole build runs
+    -- arm motions only, the gripper is not actuated; see
+    :class:`tamp.backends.ur10.FakeGripper`).  ``timeout`` (s) bounds one finger motion;
     ``registers`` overrides the assumed Schunk register map.
     """
 
@@ -334,7 +338,8 @@ def add_ur10_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPars
         "--gripper-driver",
         choices=GRIPPER_DRIVERS,
         default=None,
-        help=f"gripper driver (overrides the config file and ${ENV_GRIPPER})",
+        help=f"gripper driver (overrides the config file and ${ENV_GRIPPER}); 'fake' for the emulator or a dry "
+        "run: arm motions only, the gripper is not actuated",
     )
     g.add_argument("--preview", action="store_true", help="show every trajectory in the simulator before it runs")
     g.add_argument("--yes", action="store_true", help="with --preview: run without asking for confirmation")
