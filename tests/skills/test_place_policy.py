@@ -22,9 +22,9 @@ def test_shipped_policy_is_there_with_its_record(block):
     env = json.loads(zip_path.with_name(f"place_{block}.env.json").read_text())
     assert env["block"] == block
     meta = json.loads(zip_path.with_name(f"place_{block}.train.json").read_text())
-    for key in ("command", "seed", "steps", "wall_s", "eval"):
+    for key in ("command", "seed", "steps", "steps_trained", "wall_s", "eval"):
         assert key in meta
-    assert meta["steps"] > 0 and meta["wall_s"] > 0
+    assert meta["steps_trained"] > 0 and meta["wall_s"] > 0 and meta["eval"]["episodes"] >= 1000
 
 
 @pytest.mark.parametrize("block", BLOCKS)
