@@ -163,7 +163,7 @@ class PlaceSkill(Skill):
         except PolicyMissing as exc:
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc))
         base_id, T_base = support_block(structure, block_id, placed)
-        from skills.place_env import PlaceBlockEnv, PlaceEnvConfig
+        from skills.place_env import SUBSTEPS, PlaceBlockEnv, PlaceEnvConfig
 
         options = placing_options(structure, block_id, placed, grasp, getattr(backend.robot, "gripper", None))
         # The scripted controller may take up to SCRIPTED_EPISODES episodes (the env's 3 s each),
@@ -174,15 +174,23 @@ class PlaceSkill(Skill):
             from skills.scripted import ScriptedPlacer
 
             cfg = PlaceEnvConfig.from_dict(env_kwargs)
-            predictors = [ScriptedPlacer.for_config(cfg, release_at_time_limit=False, **options)]
-            predictors *= SCRIPTED_EPISODES - 1
-            predictors.append(ScriptedPlacer.for_config(cfg, **options))
+            # Each further episode doubles the alignment tolerances: a block that will not
+            # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
+            predictors = [
+                ScriptedPlacer.for_config(cfg, release_at_time_limit=k == SCRIPTED_EPISODES - 1,
+                                          **_relaxed(options, 2.0**k))  # fmt: skip
+                for k in range(SCRIPTED_EPISODES)
+            ]
         # Whatever the controller, the fingers open only to the careful release opening.
         stroke = float(backend.robot.gripper.stroke)
         min_closure = 1.0 - options["release_opening"] / stroke if "release_opening" in options else 0.0
+        from tamp.sim_scene import set_anchored
+
         env = PlaceBlockEnv(**env_kwargs)
         info: dict[str, Any] = {}
         steps = 0
+        held_body = backend.blocks[block_id]
+        set_anchored(backend.client, held_body, False)  # as in the env: no anchored finger contacts
         for controller in predictors:
             try:
                 obs = env.attach(
@@ -202,11 +210,16 @@ class PlaceSkill(Skill):
                     obs, _, terminated, truncated, info = env.step(action)
                     steps += 1
                     done = terminated or truncated
+                    if hasattr(backend, "stepped_elsewhere"):
+                        backend.stepped_elsewhere(SUBSTEPS)  # its clock and, when recording, the GIF
             finally:
                 env.detach()
             if info.get("released") or info.get("too_far"):
                 break
-        backend.sim_time += steps / 20.0
+        if not hasattr(backend, "stepped_elsewhere"):
+            backend.sim_time += steps / 20.0
+        if info.get("released"):
+            set_anchored(backend.client, held_body, True)  # it rests now: no creeping
         # Up first, the fingers as the release left them, then open them fully.
         self._retreat(backend)
         backend.open_gripper()
@@ -359,6 +372,10 @@ LATERAL_APPROACH = 0.03
 """How far (m) back along a sideways approach direction the held block is aligned."""
 NEAR_SPEED = 0.05
 """Greatest speed (m/s) of the held block while it moves in past its neighbours."""
+RETREAT_CLEARANCE = 0.003
+"""Height (m) of the fingertips above the released block's top where the retreat speeds up."""
+FLUSH_GAP = 0.0002
+"""Gap (m) left at those faces: pressed against a neighbour by the arm, a block springs off it when let go."""
 FLUSH_OFFSET = 0.001
 """How far (m) the held block stays off the side faces it must end up flush against until it is
 almost down (see :class:`skills.scripted.ScriptedPlacer`'s ``offset``)."""
@@ -366,6 +383,15 @@ RISE = PREPLACE_HEIGHT
 """Height (m) above the approach's start that the gripper's clearance is checked up to (the whole descent)."""
 SCRIPTED_EPISODES = 3
 """Most placing-environment episodes (3 s each) the scripted controller may take for one block."""
+
+
+def _relaxed(options: dict[str, Any], factor: float) -> dict[str, Any]:
+    """``options`` with the alignment and release tolerances times ``factor``."""
+    out = dict(options)
+    for key in ("align_tol", "align_rot_tol", "align_tilt_tol", "release_tol"):
+        if key in out:
+            out[key] = out[key] * factor
+    return out
 
 
 def release_opening(width: float, gripper: Any = None, gap: float = RELEASE_GAP) -> float:
@@ -496,24 +522,30 @@ def placing_options(
 ) -> dict[str, Any]:
     """:class:`skills.scripted.ScriptedPlacer` options for placing ``block_id`` among the ``placed`` blocks.
 
-    The grasped width and a careful release opening (:func:`release_opening`);
+    The grasped width, a careful release opening (:func:`release_opening`) and
+    a slow start of the retreat until the fingertips clear the block's top;
     the spec's approach direction; when placed blocks stand beside the
     target (within :data:`NEIGHBOUR_GAP` of its footprint, rising above its
-    bottom), the block is aligned tightly (0.5 mm, 0.2 deg) :data:`HOVER_MARGIN`
+    bottom), the block is aligned tightly (0.5 mm, turned 0.2 deg, tilted 0.6 deg) :data:`HOVER_MARGIN`
     above the tallest of them and moves in at most :data:`NEAR_SPEED`; where it
     must end up flush against side faces of placed blocks (all on one side),
-    it comes down :data:`FLUSH_OFFSET` away from them and is let go only
-    within 0.5 mm of its target.
+    it comes down :data:`FLUSH_OFFSET` away from them, closes in to
+    :data:`FLUSH_GAP` over the last 3 mm and is let go only within 0.5 mm of
+    its target.
     """
+    from skills.place_targets import fingertip_depth
+
     opts: dict[str, Any] = {}
-    if grasp is not None:
-        opts["width"] = float(grasp.width)
-        opts["release_opening"] = release_opening(float(grasp.width), gripper)
     a = approach_direction(structure, block_id)
     bt = structure.block(block_id).type
     T_t = np.asarray(structure.world_pose(block_id), dtype=float)
     corners = bt.bbox_vertices() @ T_t[:3, :3].T + T_t[:3, 3]
     lo, hi = corners.min(axis=0), corners.max(axis=0)
+    if grasp is not None:
+        opts["width"] = float(grasp.width)
+        opts["release_opening"] = release_opening(float(grasp.width), gripper)
+        # The opened fingers rise slowly until their tips clear the block's top.
+        opts["retreat_clear"] = float(hi[2] - T_t[2, 3]) + fingertip_depth() + RETREAT_CLEARANCE
     from tamp.geometry import face_contact
 
     held = [part.transformed(T_t) for part in bt.parts]
@@ -533,8 +565,8 @@ def placing_options(
         opts["approach"] = tuple(float(x) for x in a)
         opts["approach_height"] = LATERAL_APPROACH
     if np.isfinite(top):
-        opts.update(align_tol=0.0005, align_ramp=0.001, align_rot_tol=0.003, align_rot_ramp=0.005,
-                    near_speed=NEAR_SPEED)  # fmt: skip
+        opts.update(align_tol=0.0005, align_ramp=0.001, align_rot_tol=0.003, align_tilt_tol=0.01,
+                    align_rot_ramp=0.005, near_speed=NEAR_SPEED)  # fmt: skip
         if "approach" not in opts:
             opts["approach_height"] = max(0.02, top - lo[2] + HOVER_MARGIN)
         opts["near_height"] = opts["approach_height"]
@@ -544,6 +576,7 @@ def placing_options(
         norm = float(np.linalg.norm(away))
         if norm > 1e-9 and all(float(away @ n) / norm < -0.2 for n, _ in flush):
             opts["offset"] = tuple(float(x) for x in away / norm * FLUSH_OFFSET)
+            opts["offset_kept"] = FLUSH_GAP
             opts["release_tol"] = 0.0005
     return opts
 

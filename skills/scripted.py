@@ -81,7 +81,11 @@ class ScriptedPlacer:
     (default straight down); ``align_tol`` (m) and ``align_rot_tol`` (rad):
     the misalignment across the approach below which the block moves in,
     the clearance held growing to the full ``approach_height`` over a further
-    ``align_ramp`` (m) and ``align_rot_ramp`` (rad); ``near_speed`` (m/s):
+    ``align_ramp`` (m) and ``align_rot_ramp`` (rad); ``align_rot_tol`` bounds
+    the turn about the approach direction, ``align_tilt_tol`` (rad; default
+    None: ``align_rot_tol`` bounds the whole rotation) the tilt away from it (a block hanging a little tilted
+    in the fingers, which the arm cannot always take out, lands flat all the
+    same); ``near_speed`` (m/s):
     the greatest speed along the approach over its last ``near_height`` (m),
     braking towards it at ``decel``; ``release_at_time_limit``: let go 3 steps
     before the episode's time limit whatever the block's pose (the env's
@@ -89,7 +93,12 @@ class ScriptedPlacer:
     ``offset`` (m, world): the block moves in this far off its target (away
     from the faces it must end up flush against) and makes up the offset
     only over the last ``landing_height``, so that it does not scrape down
-    a neighbour.
+    a neighbour, all but ``offset_kept`` (m) of it: pressed against a
+    neighbour by the arm, a block springs off it when let go;
+    ``retreat_clear`` (m): the TCP rises at only ``slow_retreat_speed`` (m/s)
+    until it is this far above the released block's frame (where the
+    fingertips clear the block: a fast start would swing the opened fingers
+    into it sideways).
     """
 
     def __init__(
@@ -119,10 +128,14 @@ class ScriptedPlacer:
         align_ramp: float = 0.006,
         align_rot_tol: float = 0.02,
         align_rot_ramp: float = 0.05,
+        align_tilt_tol: float | None = None,
         near_height: float = 0.0,
         near_speed: float = math.inf,
         release_at_time_limit: bool = True,
         offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        offset_kept: float = 0.0,
+        retreat_clear: float = 0.0,
+        slow_retreat_speed: float = 0.1,
     ) -> None:
         block_type(block)
         if action_space not in ("joint", "cartesian"):
@@ -147,10 +160,15 @@ class ScriptedPlacer:
         self.align_ramp = align_ramp
         self.align_rot_tol = align_rot_tol
         self.align_rot_ramp = align_rot_ramp
+        self.align_tilt_tol = align_tilt_tol
         self.near_height = near_height
         self.near_speed = near_speed
         self.release_at_time_limit = release_at_time_limit
         self.offset = np.asarray(offset, dtype=float).reshape(3)
+        n_off = float(np.linalg.norm(self.offset))
+        self.retreat_clear = retreat_clear
+        self.slow_retreat_speed = slow_retreat_speed
+        self.final_offset = self.offset / n_off * min(offset_kept, n_off) if n_off > 0 else np.zeros(3)
         self.tcp_offset = RH_P12_RN.tcp_offset
         self.max_joint_velocity = max_joint_velocity
         self.max_tcp_speed = max_tcp_speed
@@ -215,7 +233,8 @@ class ScriptedPlacer:
         if opening > self.width + self._released:
             # Fingers open: leave straight up; the episode ends 0.1 m away.
             closure = self._release_closure
-            v[2] = self.retreat_speed
+            slow = float(o.tcp_pos[2] - T_held[2, 3]) < self.retreat_clear
+            v[2] = self.slow_retreat_speed if slow else self.retreat_speed
         elif (
             opening > self.width + self._releasing
             or self._placed(e_p, e_r)
@@ -232,9 +251,15 @@ class ScriptedPlacer:
             else:
                 # Making up the offset: anywhere within it is aligned.
                 e_across = max(0.0, float(np.linalg.norm(e_p - s * a)) - float(np.linalg.norm(self.offset)))
-            misalign = max(0.0, (e_across - self.align_tol) / self.align_ramp) + max(
-                0.0, (float(np.linalg.norm(e_r)) - self.align_rot_tol) / self.align_rot_ramp
-            )
+                e_p = e_p + self.final_offset
+            misalign = max(0.0, (e_across - self.align_tol) / self.align_ramp)
+            if self.align_tilt_tol is None:
+                misalign += max(0.0, (float(np.linalg.norm(e_r)) - self.align_rot_tol) / self.align_rot_ramp)
+            else:
+                turn = float(e_r @ a)
+                tilt = float(np.linalg.norm(e_r - turn * a))
+                misalign += max(0.0, (abs(turn) - self.align_rot_tol) / self.align_rot_ramp)
+                misalign += max(0.0, (tilt - self.align_tilt_tol) / self.align_rot_ramp)
             # Hold back along the approach while misaligned; aim ``press`` past the
             # target once aligned so the block seats.
             lift = self.approach_height * min(1.0, misalign)

@@ -67,13 +67,35 @@ def build_sim_scene(client: int, structure) -> dict[str, int]:  # noqa: ANN001 -
             _static_box(client, centre, half, rgba=(0.45, 0.38, 0.33, 1))
         colour = (0.85, 0.55 + 0.3 * (i % 2), 0.3, 1.0)
         body = b.type.create_body(client, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3]), rgba=colour)
-        # Friction anchors hold resting contacts where they are: without them a
-        # block standing still on another creeps and turns (measured: a brick
-        # alone on the table 0.1 mm and 0.2 deg in 10 s, an exactly placed
-        # pyramid of 10 bricks 2 mm and 4 deg), far beyond placing accuracy.
         p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, frictionAnchor=1, physicsClientId=client)
-        blocks[b.id] = body
+        blocks[b.id] = body  # anchored: see set_anchored
     return blocks
+
+
+def set_anchored(client: int, body: int, on: bool) -> None:
+    """Give a block friction anchors (``on``) or take them away.
+
+    Anchored contacts stay where they formed: without them a block standing
+    still creeps and turns (measured: a brick alone on the table 0.1 mm and
+    0.2 deg in 10 s, an exactly placed pyramid of 10 bricks 2 mm and 4 deg),
+    far beyond placing accuracy, and a block waiting in its pocket turns
+    against the rim.  A block being placed must not have them (nor has it in
+    the placing environment): its finger contacts, anchored, drag it along
+    by millimetres as the fingers let go.  :func:`build_sim_scene` anchors
+    every block; :class:`skills.place.PlaceSkill` takes the anchors of the
+    held block away while it places it and gives them back once it is let go.
+
+    Taking them away acts at once.  Given back, they only reach contacts made
+    afterwards, so the block's contacts are dropped (it is moved far away for
+    one collision pass and back, nothing simulated in between) and made
+    again, anchored, at the next step.
+    """
+    p.changeDynamics(body, -1, frictionAnchor=int(on), physicsClientId=client)
+    if on:
+        pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=client)
+        p.resetBasePositionAndOrientation(body, (pos[0], pos[1], pos[2] + 10.0), quat, physicsClientId=client)
+        p.performCollisionDetection(physicsClientId=client)
+        p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=client)
 
 
 def block_pose(client: int, body: int) -> np.ndarray:

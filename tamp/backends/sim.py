@@ -96,6 +96,16 @@ class SimBackend(Backend):
             if self.record_every and self._step_count % self.record_every == 0:
                 self.frames.append(self.render())
 
+    def stepped_elsewhere(self, n: int) -> None:
+        """Account for ``n`` physics steps someone else ran on this client (the placing
+        environment, :meth:`skills.place_env.PlaceBlockEnv.attach`): the simulated time and,
+        while recording, the frames of the GIF."""
+        for _ in range(n):
+            self.sim_time += self.dt
+            self._step_count += 1
+            if self.record_every and self._step_count % self.record_every == 0:
+                self.frames.append(self.render())
+
     def _hold(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
         r = self.robot
         n = len(r.arm_joints)

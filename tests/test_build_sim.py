@@ -1,0 +1,56 @@
+"""End to end: `python -m tamp.build SPEC --backend sim --place-policy scripted` builds shipped specs.
+
+Each build plans the structure, then grasps, transports and places every
+block in the PyBullet simulation with the scripted placing controller; the
+report must say every block sits within 5 mm and 3 deg of its target.
+rect_stack_2 is the paper's two-block task; rect_cantilever (4 blocks, a
+brick held across its length because its neighbour leaves no room for a
+finger) is the next smallest.  A few seconds each.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tamp.build import main
+
+POS_MM, ROT_DEG = 5.0, 3.0
+
+
+def _build(tmp_path: Path, spec: str, *extra: str) -> dict:
+    report = tmp_path / f"{spec}.json"
+    rc = main([spec, "--backend", "sim", "--place-policy", "scripted", "--no-progress", "-q",
+               "--out", str(tmp_path / "plan"), "--report", str(report), *extra])  # fmt: skip
+    assert rc == 0
+    return json.loads(report.read_text())
+
+
+@pytest.mark.parametrize("spec", ["rect_stack_2", "rect_cantilever"])
+def test_builds_within_tolerance(tmp_path: Path, spec: str) -> None:
+    rep = _build(tmp_path, spec)
+    assert rep["success"], rep["message"]
+    assert rep["message"] == ""
+    assert [b["id"] for b in rep["blocks"]] == rep["order"]
+    for b in rep["blocks"]:
+        assert b["success"], (b["id"], b["reason"])
+        assert b["pos_err_mm"] is not None and b["pos_err_mm"] <= POS_MM, b
+        assert b["rot_err_deg"] is not None and b["rot_err_deg"] <= ROT_DEG, b
+        assert [s["name"] for s in b["skills"]][-3:] == ["grasp", "transport", "place"]
+    assert rep["max_disturbance_mm"] is not None and rep["max_disturbance_mm"] <= 2.0
+
+
+def test_render_writes_step_pngs_and_gif(tmp_path: Path) -> None:
+    from PIL import Image
+
+    render = tmp_path / "render"
+    rep = _build(tmp_path, "rect_stack_2", "--render", str(render))
+    assert rep["success"]
+    pngs = sorted(p.name for p in render.glob("step_*.png"))
+    assert pngs == ["step_01_base.png", "step_02_top.png"]
+    with Image.open(render / pngs[-1]) as im:
+        assert im.size == (640, 480)
+    with Image.open(render / "build.gif") as gif:
+        assert gif.n_frames > 10  # the whole build, placing included, every 0.25 s of simulated time
