@@ -78,7 +78,8 @@ def _table(rows: list[dict[str, Any]]) -> str:
             f"{'plan s':>8}{'exec s':>8}{'wall s':>8}")  # fmt: skip
     out = [head, "-" * len(head)]
     for r in rows:
-        def num(k: str) -> str:
+
+        def num(k: str, r: dict[str, Any] = r) -> str:
             return "-" if r[k] is None else f"{r[k]:.2f}"
 
         out.append(

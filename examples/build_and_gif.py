@@ -23,7 +23,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("spec", nargs="?", default="rect_stack_2")
     ap.add_argument("--out", type=Path, default=Path("out/gif"))
-    ap.add_argument("--place-policy", default="td3")
+    ap.add_argument("--place-policy", default="scripted")
     a = ap.parse_args()
     structure = load_spec(resolve_spec(a.spec))
     order = construction_order(structure)

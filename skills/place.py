@@ -2,10 +2,27 @@
 
 The skill starts where :class:`skills.transport.TransportSkill` ends (the
 held block 0.3 m above its target, the TCP pointing down), runs the policy at
-20 Hz for at most 3 s through the placing environment's observation and
-actuation code (:meth:`skills.place_env.PlaceBlockEnv.attach`, so a policy
-sees on a backend exactly what it saw in training), makes sure the gripper
-is open, and retreats straight up.
+20 Hz through the placing environment's observation and actuation code
+(:meth:`skills.place_env.PlaceBlockEnv.attach`, so a policy sees on a backend
+exactly what it saw in training) for one episode of 3 s (a learned policy)
+or up to :data:`SCRIPTED_EPISODES` (the scripted controller), retreats
+straight up and then opens the gripper fully.
+
+Placing among placed blocks (what the placing environment never shows):
+
+- the fingers open only to :func:`release_opening` (the grasped width plus
+  :data:`RELEASE_GAP` a side), whatever the controller asks, so they do not
+  sweep the neighbours (the RH-P12-RN would open to 106 mm);
+- the scripted controller is set up by :func:`placing_options`: the grasped
+  width, the spec's approach direction, a tight alignment above the tallest
+  neighbour, a slow last stretch, an offset off faces it must end up flush
+  against, a slow start of the retreat;
+- the grasp itself is chosen so that the gripper clears every placed block
+  on the way in and out (:func:`grasps_for_target`, used by
+  :func:`tamp.pipeline.build` over :func:`place_grasp_candidates`);
+- in simulation the held block has no friction anchors while it is placed
+  (as in the env) and gets them back once let go
+  (:func:`tamp.sim_scene.set_anchored`).
 
 The observation holds two blocks: the held one and the block it is placed
 on.  In a structure that is the already-placed block nearest below the
@@ -176,9 +193,9 @@ class PlaceSkill(Skill):
             cfg = PlaceEnvConfig.from_dict(env_kwargs)
             # Each further episode doubles the alignment tolerances: a block that will not
             # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
+            last = SCRIPTED_EPISODES - 1
             predictors = [
-                ScriptedPlacer.for_config(cfg, release_at_time_limit=k == SCRIPTED_EPISODES - 1,
-                                          **_relaxed(options, 2.0**k))  # fmt: skip
+                ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **_relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)
             ]
         # Whatever the controller, the fingers open only to the careful release opening.
@@ -430,8 +447,15 @@ def _placed_parts(structure: Any, placed: dict[str, np.ndarray]) -> list[tuple[s
 
 
 def gripper_clearance(
-    structure: Any, block_id: str, grasp: Any, placed: dict[str, np.ndarray], *, opening: float | None = None,
-    gripper: Any = None, rise: float = RISE, cap: float = 0.05,
+    structure: Any,
+    block_id: str,
+    grasp: Any,
+    placed: dict[str, np.ndarray],
+    *,
+    opening: float | None = None,
+    gripper: Any = None,
+    rise: float = RISE,
+    cap: float = 0.05,
 ) -> tuple[float, str | None]:
     """Least gap (m, at most ``cap``; negative: overlap) between the gripper holding ``block_id`` with
     ``grasp`` and the ``placed`` blocks (id -> world pose), over the block's way in and the retreat.
@@ -469,8 +493,13 @@ def gripper_clearance(
 
 
 def grasps_for_target(
-    structure: Any, block_id: str, placed: dict[str, np.ndarray], candidates: list, *,
-    clearance: float = GRIPPER_CLEARANCE, gripper: Any = None,
+    structure: Any,
+    block_id: str,
+    placed: dict[str, np.ndarray],
+    candidates: list,
+    *,
+    clearance: float = GRIPPER_CLEARANCE,
+    gripper: Any = None,
 ) -> tuple[list, str]:
     """The ``candidates`` (grasps, best first) whose gripper clears the ``placed`` blocks by
     ``clearance`` at the target of ``block_id`` (see :func:`gripper_clearance`), in their order
@@ -555,7 +584,8 @@ def placing_options(
         if bid == block_id:
             continue
         plo, phi = part.aabb()
-        if np.all(plo[:2] < hi[:2] + NEIGHBOUR_GAP) and np.all(phi[:2] > lo[:2] - NEIGHBOUR_GAP) and phi[2] > lo[2] + 1e-3:
+        beside = np.all(plo[:2] < hi[:2] + NEIGHBOUR_GAP) and np.all(phi[:2] > lo[:2] - NEIGHBOUR_GAP)
+        if beside and phi[2] > lo[2] + 1e-3:
             top = max(top, float(phi[2]))
             for h in held:
                 c = face_contact(h, part, tol=0.001)

@@ -85,9 +85,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--place-policy",
-        default="td3",
+        default="scripted",
         metavar="POLICY",
-        help="placing controller: 'td3' (the shipped policy), 'scripted', or a path to an SB3 zip (default: td3)",
+        help="placing controller: 'scripted' (structure-aware scripted controller, the default: the shipped TD3 "
+        "policies only know straight-down placing with the training grasps, see README), 'td3' (the shipped "
+        "policy), or a path to an SB3 zip (default: scripted)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")

@@ -39,7 +39,7 @@ class BuildOptions:
     """Knobs of :func:`build` (all have working defaults)."""
 
     max_attempts: int = 3
-    place_policy: str = "td3"  # "td3" (shipped policy), "scripted", or a path to an SB3 zip
+    place_policy: str = "scripted"  # "scripted", "td3" (shipped policy), or a path to an SB3 zip
     seed: int = 0
     progress: bool = True
     render_dir: Path | None = None

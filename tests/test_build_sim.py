@@ -54,3 +54,27 @@ def test_render_writes_step_pngs_and_gif(tmp_path: Path) -> None:
         assert im.size == (640, 480)
     with Image.open(render / "build.gif") as gif:
         assert gif.n_frames > 10  # the whole build, placing included, every 0.25 s of simulated time
+
+
+def test_grasps_for_target_keep_the_fingers_off_placed_neighbours() -> None:
+    """The cantilever's tip has the weight 5 mm beside it: no finger fits there, so only grasps
+    across the brick's length are left; an SL block interlocking with the one below is held by
+    its upper layer only (fingertips above the block below)."""
+    from skills.place import grasps_for_target, gripper_clearance, place_grasp_candidates
+    from tamp.build import resolve_spec
+    from tamp.plan import plan_structure
+
+    s = plan_structure(resolve_spec("rect_cantilever")).structure
+    placed = {b: s.world_pose(b) for b in ("pier", "arm", "weight")}
+    keep, why = grasps_for_target(s, "tip", placed, place_grasp_candidates(s.block("tip").type))
+    assert keep and not why
+    assert {round(g.width, 3) for g in keep} == {0.1}
+    assert all(gripper_clearance(s, "tip", g, placed)[0] >= 0.002 for g in keep)
+
+    tower = plan_structure(resolve_spec("sl_tower")).structure
+    placed = {"s0": tower.world_pose("s0")}
+    keep, _ = grasps_for_target(tower, "s1", placed, place_grasp_candidates(tower.block("s1").type))
+    assert keep
+    down = [g for g in keep if g.approach == "-z"]  # from above: what the pocket allows
+    assert down
+    assert all(g.T_block_tcp[2, 3] >= 0.025 for g in down)  # TCP 25+ mm above the centre: tips above s0
