@@ -28,7 +28,7 @@ from functools import cache
 import numpy as np
 
 from robots.models import RH_P12_RN, GripperModel
-from tamp.blocks import BUILTIN_TYPES, BlockType
+from tamp.blocks import BUILTIN_TYPES, BlockType, merge_voxels
 from tamp.geometry import Convex, face_contact, parts_overlap
 
 # Finger geometry of the generated gripper URDF (robots/urdfgen.py,
@@ -144,32 +144,6 @@ def block_type(name: str) -> BlockType:
     return BUILTIN_TYPES[name]
 
 
-def _merge_columns(voxels: set[tuple[int, int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Cover voxels with disjoint boxes, growing each along z first, then x, then y.
-
-    Returns (lower corner, upper corner) in voxel units, upper exclusive.
-    """
-    left = set(voxels)
-    out = []
-    while left:
-        x0, y0, z0 = min(left, key=lambda v: (v[1], v[0], v[2]))
-        z1 = z0 + 1
-        while (x0, y0, z1) in left:
-            z1 += 1
-        x1 = x0 + 1
-        while all((x1, y0, z) in left for z in range(z0, z1)):
-            x1 += 1
-        y1 = y0 + 1
-        while all((x, y1, z) in left for x in range(x0, x1) for z in range(z0, z1)):
-            y1 += 1
-        for x in range(x0, x1):
-            for y in range(y0, y1):
-                for z in range(z0, z1):
-                    left.discard((x, y, z))
-        out.append((np.array([x0, y0, z0], float), np.array([x1, y1, z1], float)))
-    return out
-
-
 def collision_boxes(block: str) -> tuple[tuple[tuple[float, ...], tuple[float, ...]], ...]:
     """(centre, half extents) of the boxes the simulation builds ``block`` from (block frame, m).
 
@@ -192,7 +166,7 @@ def collision_boxes(block: str) -> tuple[tuple[tuple[float, ...], tuple[float, .
             tuple(float(v) for v in (lo + hi) / 2.0 * SL_UNIT - centre),
             tuple(float(v) for v in (hi - lo) / 2.0 * SL_UNIT),
         )
-        for lo, hi in _merge_columns(cells)  # type: ignore[arg-type]
+        for lo, hi in merge_voxels(cells, order=(2, 0, 1))  # columns first: fewer, taller boxes
     )
 
 

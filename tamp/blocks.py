@@ -13,6 +13,7 @@ file and the field and raises it as a ``SpecError``.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -256,30 +257,34 @@ def box_type(
     return BlockType(name, boxes, m, volume, com, inertia, source=source)
 
 
-def merge_voxels(voxels: Sequence[Sequence[int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+def merge_voxels(
+    voxels: Sequence[Sequence[int]], order: tuple[int, int, int] = (0, 1, 2)
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Cover a voxel set exactly with few disjoint boxes.
 
-    Greedy: grow a run along x, then rows along y, then layers along z.
+    Greedy: from the lowest remaining voxel (compared along ``order``
+    reversed), grow a run along axis ``order[0]``, then rows along
+    ``order[1]``, then layers along ``order[2]`` (default x, y, z).
     Returns (lower corner, upper corner) in voxel units, upper exclusive.
     """
     left = {tuple(int(c) for c in v) for v in voxels}
     out = []
     while left:
-        x0, y0, z0 = min(left, key=lambda v: (v[2], v[1], v[0]))
-        x1 = x0 + 1
-        while (x1, y0, z0) in left:
-            x1 += 1
-        y1 = y0 + 1
-        while all((x, y1, z0) in left for x in range(x0, x1)):
-            y1 += 1
-        z1 = z0 + 1
-        while all((x, y, z1) in left for x in range(x0, x1) for y in range(y0, y1)):
-            z1 += 1
-        for x in range(x0, x1):
-            for y in range(y0, y1):
-                for z in range(z0, z1):
-                    left.discard((x, y, z))
-        out.append((np.array([x0, y0, z0], float), np.array([x1, y1, z1], float)))
+        lo = np.array(min(left, key=lambda v: tuple(v[a] for a in reversed(order))), dtype=int)
+        hi = lo + 1
+        for k, axis in enumerate(order):
+            grown = order[:k]  # axes already at full extent; the others stay one voxel thick
+
+            def layer_full(i: int, axis: int = axis, grown: tuple[int, ...] = grown) -> bool:
+                ranges = [range(lo[a], hi[a]) if a in grown else range(lo[a], lo[a] + 1) for a in range(3)]
+                ranges[axis] = range(i, i + 1)
+                return all(c in left for c in itertools.product(*ranges))
+
+            while layer_full(hi[axis]):
+                hi[axis] += 1
+        for c in itertools.product(*(range(lo[a], hi[a]) for a in range(3))):
+            left.discard(c)
+        out.append((lo.astype(float), hi.astype(float)))
     return out
 
 
