@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections
 import logging
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -643,3 +644,14 @@ class ControllerCore:
         if name.startswith("input_bit_register_"):
             return bool((self.in_bits >> int(name.rsplit("_", 1)[1])) & 1)
         raise KeyError(name)
+
+
+def poll_until(predicate: Callable[[], bool], timeout: float, poll: float) -> bool:
+    """Call ``predicate()`` every ``poll`` s until it is true or ``timeout`` s pass; returns its last value."""
+    end = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(poll)

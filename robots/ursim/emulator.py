@@ -37,6 +37,7 @@ from robots.ursim.controller import (
     RuntimeState,
     SafetyMode,
     Trigger,
+    poll_until,
 )
 from robots.ursim.script import split_programs
 
@@ -384,13 +385,7 @@ class URControllerEmulator:
     def wait_until(self, predicate: Callable[[URControllerEmulator], bool], timeout: float = 5.0,
                    poll: float = 0.005) -> bool:
         """Poll ``predicate(self)`` until true or ``timeout`` seconds pass; returns its last value."""
-        end = time.monotonic() + timeout
-        while True:
-            if predicate(self):
-                return True
-            if time.monotonic() >= end:
-                return False
-            time.sleep(poll)
+        return poll_until(lambda: predicate(self), timeout, poll)
 
     # ---------------------------------------------------------------- faults
 

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robots.ursim.controller import CommandRecord, RobotMode, RuntimeState, SafetyMode
+from robots.ursim.controller import CommandRecord, RobotMode, RuntimeState, SafetyMode, poll_until
 
 if TYPE_CHECKING:  # pragma: no cover
     from robots.ursim.emulator import URControllerEmulator
@@ -364,13 +364,7 @@ class EmulatorProcess:
     def wait_until(self, predicate: Callable[[EmulatorProcess], bool], timeout: float = 5.0,
                    poll: float = 0.01) -> bool:
         """Poll ``predicate(self)`` until true or ``timeout`` s pass; returns its last value."""
-        end = time.monotonic() + timeout
-        while True:
-            if predicate(self):
-                return True
-            if time.monotonic() >= end:
-                return False
-            time.sleep(poll)
+        return poll_until(lambda: predicate(self), timeout, poll)
 
     # faults (same signatures as URControllerEmulator)
     def inject_protective_stop(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
