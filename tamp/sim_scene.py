@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
+from robots.assembly import pose_to_matrix
 from tamp.blocks import get_block_pose
 from tamp.geometry import quat_xyzw_from_matrix
 
@@ -100,8 +101,4 @@ def set_anchored(client: int, body: int, on: bool) -> None:
 
 def block_pose(client: int, body: int) -> np.ndarray:
     """World pose (4x4) of a block's frame (not its centre of mass)."""
-    pos, quat = get_block_pose(client, body)
-    T = np.eye(4)
-    T[:3, :3] = np.array(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
-    T[:3, 3] = pos
-    return T
+    return pose_to_matrix(*get_block_pose(client, body))
