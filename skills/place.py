@@ -4,9 +4,10 @@ The skill starts where :class:`skills.transport.TransportSkill` ends (the
 held block 0.3 m above its target, the TCP pointing down), runs the policy at
 20 Hz through the placing environment's observation and actuation code
 (:meth:`skills.place_env.PlaceBlockEnv.attach`, so a policy sees on a backend
-exactly what it saw in training) for one episode of 3 s (a learned policy)
-or up to :data:`SCRIPTED_EPISODES` (the scripted controller), retreats
-straight up and then opens the gripper fully.
+exactly what it saw in training) for up to :data:`SCRIPTED_EPISODES`
+episodes of 3 s (the scripted controller, or a residual policy on top of it)
+or one episode (a learned policy that acts alone), retreats straight up and
+then opens the gripper fully.
 
 Placing among placed blocks (what the placing environment never shows):
 
@@ -16,7 +17,8 @@ Placing among placed blocks (what the placing environment never shows):
 - the scripted controller is set up by :func:`placing_options`: the grasped
   width, the spec's approach direction, a tight alignment above the tallest
   neighbour, a slow last stretch, an offset off faces it must end up flush
-  against, a slow start of the retreat;
+  against, a slow start of the retreat; a residual policy (the shipped ones)
+  adds its action to that same controller (the env's ``residual_base``);
 - the grasp itself is chosen so that the gripper clears every placed block
   on the way in and out (:func:`grasps_for_target`, used by
   :func:`tamp.pipeline.build` over :func:`place_grasp_candidates`);
@@ -185,19 +187,25 @@ class PlaceSkill(Skill):
         options = placing_options(structure, block_id, placed, grasp, getattr(backend.robot, "gripper", None))
         # The scripted controller may take up to SCRIPTED_EPISODES episodes (the env's 3 s each),
         # letting go at the time limit only in the last: a careful descent among placed blocks
-        # can take longer than the env's task.  A learned policy gets the one episode it knows.
-        predictors = [predictor]
-        if name == "scripted":
-            from skills.scripted import ScriptedPlacer
+        # can take longer than the env's task.  A residual policy adds to that same controller
+        # (the env's residual base), episode by episode; any other learned policy gets the one
+        # episode it knows.
+        from skills.scripted import ScriptedPlacer
 
-            cfg = PlaceEnvConfig.from_dict(env_kwargs)
-            # Each further episode doubles the alignment tolerances: a block that will not
-            # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
-            last = SCRIPTED_EPISODES - 1
-            predictors = [
-                ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **_relaxed(options, 2.0**k))
-                for k in range(SCRIPTED_EPISODES)
-            ]
+        cfg = PlaceEnvConfig.from_dict(env_kwargs)
+        # Each further episode doubles the alignment tolerances: a block that will not
+        # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
+        last = SCRIPTED_EPISODES - 1
+        scripts = [
+            ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **_relaxed(options, 2.0**k))
+            for k in range(SCRIPTED_EPISODES)
+        ]
+        if name == "scripted":
+            episodes = [(script, None) for script in scripts]
+        elif cfg.residual:
+            episodes = [(predictor, script) for script in scripts]
+        else:
+            episodes = [(predictor, None)]
         # Whatever the controller, the fingers open only to the careful release opening.
         stroke = float(backend.robot.gripper.stroke)
         min_closure = 1.0 - options["release_opening"] / stroke if "release_opening" in options else 0.0
@@ -208,7 +216,9 @@ class PlaceSkill(Skill):
         steps = 0
         held_body = backend.blocks[block_id]
         set_anchored(backend.client, held_body, False)  # as in the env: no anchored finger contacts
-        for controller in predictors:
+        for controller, base in episodes:
+            if base is not None:
+                env.residual_base = base
             try:
                 obs = env.attach(
                     client=backend.client,
@@ -223,7 +233,8 @@ class PlaceSkill(Skill):
                 while not done:
                     action, _ = controller.predict(obs, deterministic=True)
                     action = np.array(action, dtype=np.float32)
-                    action[6] = max(float(action[6]), min_closure)
+                    if not cfg.residual:  # (a residual policy's base controller opens only that far)
+                        action[6] = max(float(action[6]), min_closure)
                     obs, _, terminated, truncated, info = env.step(action)
                     steps += 1
                     done = terminated or truncated

@@ -34,8 +34,18 @@ speed: a finger pressing on the block pushes with ``grip_force``.
 ``action_space="cartesian"`` reads the first 6 as the TCP's linear (fractions
 of ``max_tcp_speed``, m/s) and angular (fractions of ``max_tcp_rate``, rad/s)
 velocity in the world frame, turned into joint velocities through the
-Jacobian.  ``residual=True`` adds the action, times ``residual_scale``, to
-:class:`skills.scripted.ScriptedPlacer`'s.
+Jacobian.  ``residual=True`` adds the action's first 6 entries, times
+``residual_scale``, to :class:`skills.scripted.ScriptedPlacer`'s (or to those
+of the controller set as :attr:`PlaceBlockEnv.residual_base`); the gripper
+command is the base controller's (the 7th entry is ignored).  ``residual_gate=(inner, outer)``
+(m) fades the residual out near the target: it is multiplied by
+``clip((d - inner) / (outer - inner), 0, 1)``, ``d`` the observed distance
+of the held block's centre from its target, so that within ``inner`` the
+scripted controller alone lands and releases the block.  A feedback
+controller with gain ``k`` and a constant added velocity ``b`` settles
+``b / k`` off its goal (8 mm for the full residual range at the script's
+gain): without the gate a learned residual's small bias became millimetres
+of placing error.
 
 Observation: a flat float32 vector laid out by :data:`OBS_LAYOUT` (decode it
 with ``OBS_LAYOUT.decode(obs)``); orientations are the first two columns of
@@ -386,6 +396,7 @@ class PlaceEnvConfig:
     action_space: str = "joint"
     residual: bool = False
     residual_scale: float = 1.0
+    residual_gate: tuple[float, float] | None = None
     obs_noise: float = 0.0
     max_joint_velocity: float = 1.0
     max_joint_acceleration: float = 10.0
@@ -410,6 +421,10 @@ class PlaceEnvConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.obs_noise < 0:
             raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if self.residual_gate is not None:
+            g = tuple(self.residual_gate)
+            if len(g) != 2 or not 0.0 <= g[0] < g[1]:
+                raise ValueError(f"residual_gate must be (inner, outer) with 0 <= inner < outer (m), got {g}")
         if not 1 <= self.train_structures <= TEST_SEED_START:
             raise ValueError(f"train_structures must be in [1, {TEST_SEED_START}], got {self.train_structures}")
         if self.configurations is not None:
@@ -424,6 +439,7 @@ class PlaceEnvConfig:
         """The options as a JSON-able dict (the env kwargs)."""
         d = dataclasses.asdict(self)
         d["configurations"] = list(self.configurations) if self.configurations is not None else None
+        d["residual_gate"] = list(self.residual_gate) if self.residual_gate is not None else None
         return d
 
     @staticmethod
@@ -438,6 +454,8 @@ class PlaceEnvConfig:
             kw["cost"] = CostParams(**kw["cost"])
         if kw.get("configurations") is not None:
             kw["configurations"] = tuple(kw["configurations"])
+        if kw.get("residual_gate") is not None:
+            kw["residual_gate"] = tuple(float(x) for x in kw["residual_gate"])
         return PlaceEnvConfig(**kw)
 
 
@@ -486,8 +504,9 @@ class PlaceBlockEnv(gymnasium.Env):
 
     Keyword options (all JSON-able, see :class:`PlaceEnvConfig`; every default
     is the paper's choice or off): ``block`` ("rect" | "sl"),
-    ``action_space`` ("joint" | "cartesian"), ``residual`` (bool) and
-    ``residual_scale``, ``obs_noise`` (std of Gaussian noise on the sensed
+    ``action_space`` ("joint" | "cartesian"), ``residual`` (bool),
+    ``residual_scale`` and ``residual_gate`` ((inner, outer) m or None),
+    ``obs_noise`` (std of Gaussian noise on the sensed
     entries, in their units), ``max_joint_velocity`` (rad/s),
     ``max_joint_acceleration`` (rad/s^2), ``max_tcp_speed`` (m/s),
     ``max_tcp_rate`` (rad/s), ``grip_force`` (N), ``configurations`` (names of
@@ -519,6 +538,7 @@ class PlaceBlockEnv(gymnasium.Env):
         action_space: str = "joint",
         residual: bool = False,
         residual_scale: float = 1.0,
+        residual_gate: Sequence[float] | None = None,
         obs_noise: float = 0.0,
         max_joint_velocity: float = 1.0,
         max_joint_acceleration: float = 10.0,
@@ -540,6 +560,7 @@ class PlaceBlockEnv(gymnasium.Env):
             action_space=action_space,
             residual=bool(residual),
             residual_scale=float(residual_scale),
+            residual_gate=None if residual_gate is None else tuple(float(x) for x in residual_gate),
             obs_noise=float(obs_noise),
             max_joint_velocity=float(max_joint_velocity),
             max_joint_acceleration=float(max_joint_acceleration),
@@ -765,7 +786,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._reset_sim(ep)
         self._t = 0
         self._done = False
-        if self._scripted is not None:
+        if self._scripted is not None and hasattr(self._scripted, "reset"):
             self._scripted.reset()
         obs = self._observe()
         info = self._info(self._phi_pose(self.config.cost), 0.0, 0.0, 0.0, 0.0)
@@ -818,13 +839,46 @@ class PlaceBlockEnv(gymnasium.Env):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         a = np.asarray(action, dtype=float).reshape(7)
         if self._scripted is not None:
-            a = self._scripted(self._last_obs) + self.config.residual_scale * a
+            base = np.asarray(self._scripted(self._last_obs), dtype=float).reshape(7)
+            # The residual steers the arm; when to let go stays the base controller's call.
+            a = np.append(base[:6] + self.residual_weight(self._last_obs) * a[:6], base[6])
         a = np.clip(np.nan_to_num(a), self.action_space.low, self.action_space.high)
         qd = np.clip(self._joint_velocity(a), -self._vel_cap, self._vel_cap)
         self._apply(qd, float(a[6]))
         self._t += 1
         self._read_state()
         return self._evaluate()
+
+    @property
+    def residual_base(self) -> Any:
+        """The controller a residual action adds to (``None`` unless ``residual=True``).
+
+        A :class:`skills.scripted.ScriptedPlacer` for the env's options by
+        default; :class:`skills.place.PlaceSkill` sets the one it configured
+        for the structure around the target (grasp width, approach, release
+        opening).  Anything called as ``controller(obs) -> action`` will do.
+        """
+        return self._scripted
+
+    @residual_base.setter
+    def residual_base(self, controller: Any) -> None:
+        if not self.config.residual:
+            raise ValueError("residual_base is only used with residual=True")
+        self._scripted = controller
+
+    def residual_weight(self, obs: np.ndarray) -> float:
+        """What the residual action is multiplied by for observation ``obs``.
+
+        ``residual_scale``, faded to 0 within ``residual_gate[0]`` (m) of the
+        held block's target (see the module docstring).
+        """
+        cfg = self.config
+        if cfg.residual_gate is None:
+            return cfg.residual_scale
+        o = np.asarray(obs, dtype=float)
+        d = float(np.linalg.norm(o[OBS_LAYOUT["held_pos"]] - o[OBS_LAYOUT["held_target_pos"]]))
+        inner, outer = cfg.residual_gate
+        return cfg.residual_scale * min(1.0, max(0.0, (d - inner) / (outer - inner)))
 
     def _apply(self, qd: np.ndarray, closure: float) -> None:
         c, body = self._client, self.robot.body

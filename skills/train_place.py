@@ -55,7 +55,12 @@ class TrainConfig:
     eval_episodes: int = 50
     checkpoint_every: int = 25_000
     env_kwargs: dict = field(
-        default_factory=lambda: {"action_space": "cartesian", "residual": True, "residual_scale": 0.1}
+        default_factory=lambda: {
+            "action_space": "cartesian",
+            "residual": True,
+            "residual_scale": 0.1,
+            "residual_gate": [0.02, 0.06],
+        }
     )
 
 
@@ -188,8 +193,9 @@ class _Periodic:
 
             def _evaluate(self, n: int) -> None:
                 row = evaluate_into_csv(self.model, self.cfg, self.out, n, self.wall())
-                # Keep the best policy on the held-out seeds (success first, then mean error).
-                score = (-row["success_rate"], row["pos_err_mm_mean"])
+                # Keep the best policy on the held-out seeds: success first, then
+                # the paper's cost (what TD3 minimises; it includes the pose error).
+                score = (-row["success_rate"], row["cost_mean"])
                 best = self.out / "best.json"
                 if not best.exists() or score < tuple(json.loads(best.read_text())["score"]):
                     self.model.save(self.out / "best.zip")
@@ -318,11 +324,15 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--train-freq", type=int, default=d.train_freq, help="environment steps between train calls")
     ap.add_argument("--learning-starts", type=int, default=d.learning_starts, help="random-policy steps first")
     ap.add_argument("--action-noise", type=float, default=d.action_noise, help="exploration noise std (action units)")
+    ap.add_argument("--policy-delay", type=int, default=d.policy_delay, help="critic updates per actor update")
     ap.add_argument("--gamma", type=float, default=d.gamma, help="discount factor")
     ap.add_argument("--eval-every", type=int, default=d.eval_every, help="steps between held-out evaluations")
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="steps between checkpoints")
     ap.add_argument("--residual-scale", type=float, help="scale of the learned residual (default 0.1)")
+    ap.add_argument("--residual-gate", type=float, nargs=2, metavar=("INNER", "OUTER"),
+                    help="fade the residual out between OUTER and INNER m from the target (default 0.02 0.06)")
+    ap.add_argument("--no-residual-gate", action="store_true", help="the residual acts everywhere, up to the target")
     ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -340,12 +350,16 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs.pop("residual_scale", None)
     if a.residual_scale is not None:
         env_kwargs["residual_scale"] = a.residual_scale
+    if a.residual_gate is not None:
+        env_kwargs["residual_gate"] = list(a.residual_gate)
+    if a.no_residual_gate or not env_kwargs.get("residual"):
+        env_kwargs.pop("residual_gate", None)
     if a.net_arch:
         net = tuple(a.net_arch)
     return TrainConfig(
         block=a.block, steps=a.steps, seed=a.seed, learning_rate=a.learning_rate, lr_schedule=a.lr_schedule,
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
-        gradient_steps=a.gradient_steps, action_noise=a.action_noise, net_arch=net, eval_every=a.eval_every,
+        gradient_steps=a.gradient_steps, action_noise=a.action_noise, policy_delay=a.policy_delay, net_arch=net, eval_every=a.eval_every,
         eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every, env_kwargs=env_kwargs,
         actor_warmup=0 if a.paper else a.actor_warmup,
     )

@@ -316,6 +316,65 @@ def test_residual_zero_action_is_the_scripted_controller():
     assert np.array_equal(a, b)
 
 
+def _biased_rollout(env, bias, seed):
+    obs, info = env.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(bias)
+        done = term or trunc
+    return info
+
+
+def test_residual_gate_keeps_the_scripts_accuracy_under_a_constant_bias():
+    # A constant residual shifts a feedback controller's equilibrium (b / k): ungated,
+    # the full residual range costs millimetres; gated, the script lands alone.
+    bias = np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0], dtype=np.float32)
+    kw = dict(block="rect", action_space="cartesian", residual=True, residual_scale=0.1)
+    free = PlaceBlockEnv(**kw)
+    gated = PlaceBlockEnv(**kw, residual_gate=(0.02, 0.06))
+    for seed in (1_000_000, 1_000_001):
+        assert _biased_rollout(free, bias, seed)["pos_err"] > 0.003
+        info = _biased_rollout(gated, bias, seed)
+        assert info["pos_err"] < 0.001 and info["is_success"]
+    free.close()
+    gated.close()
+
+
+def test_residual_weight_fades_with_the_distance_to_the_target():
+    env = PlaceBlockEnv(block="rect", action_space="cartesian", residual=True, residual_scale=0.1,
+                        residual_gate=(0.02, 0.06))  # fmt: skip
+    obs, _ = env.reset(seed=1_000_000)
+    o = np.array(obs, dtype=float)
+    sl_p, sl_t = OBS_LAYOUT["held_pos"], OBS_LAYOUT["held_target_pos"]
+    for d, w in ((0.0, 0.0), (0.019, 0.0), (0.04, 0.05), (0.06, 0.1), (0.3, 0.1)):
+        o[sl_p] = o[sl_t] + np.array([0.0, 0.0, d])
+        assert env.residual_weight(o) == pytest.approx(w)
+    env.close()
+    with pytest.raises(ValueError, match="residual_gate"):
+        PlaceEnvConfig(residual=True, residual_gate=(0.05, 0.01))
+    cfg = PlaceEnvConfig(residual=True, residual_gate=(0.02, 0.06))
+    assert PlaceEnvConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+def test_residual_base_replaces_the_controller_the_residual_adds_to():
+    env = PlaceBlockEnv(block="rect", action_space="cartesian", residual=True)
+    calls = []
+
+    def base(obs):
+        calls.append(obs)
+        return np.zeros(7, dtype=np.float32)  # stand still, gripper open
+
+    env.residual_base = base
+    env.reset(seed=1_000_000)
+    env.step(np.zeros(7, dtype=np.float32))
+    assert len(calls) == 1
+    env.close()
+    plain = PlaceBlockEnv(block="rect")
+    with pytest.raises(ValueError, match="residual=True"):
+        plain.residual_base = base
+    plain.close()
+
+
 # -- targets and grasps ------------------------------------------------------------------------
 
 
