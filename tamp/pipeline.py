@@ -144,6 +144,7 @@ def _add_block(structure, backend, world, state, bid, out, place, opt, bar, Gras
         placed = {k: v for k, v in state.placed.items()}
         pr = place.run(backend, structure, bid, placed=placed, grasp=g.data["grasp"])
         out.skills.append(_skill_outcome("place", pr, time.perf_counter() - t0))
+        out.skills[-1].controller = pr.data.get("controller") if pr is not None else None
         T_obs = _observed_pose(backend, structure, bid, opt)
         if opt.observe_blocks:
             out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)

@@ -9,13 +9,19 @@ from pathlib import Path
 
 @dataclass
 class SkillOutcome:
-    """One skill run: ``name`` in {grasp, transport, place}."""
+    """One skill run: ``name`` in {grasp, transport, place}.
+
+    ``controller``: for ``place``, what placed the block ("scripted", the
+    policy file's name such as "place_rect.zip", or "open-loop" on the UR10
+    backend); None otherwise.
+    """
 
     name: str
     success: bool
     reason: str = ""
     plan_s: float = 0.0
     exec_s: float = 0.0
+    controller: str | None = None
 
 
 @dataclass

@@ -20,9 +20,9 @@ from tamp.build import main
 POS_MM, ROT_DEG = 5.0, 3.0
 
 
-def _build(tmp_path: Path, spec: str, *extra: str) -> dict:
+def _build(tmp_path: Path, spec: str, *extra: str, policy: str = "scripted") -> dict:
     report = tmp_path / f"{spec}.json"
-    rc = main([spec, "--backend", "sim", "--place-policy", "scripted", "--no-progress", "-q",
+    rc = main([spec, "--backend", "sim", "--place-policy", policy, "--no-progress", "-q",
                "--out", str(tmp_path / "plan"), "--report", str(report), *extra])  # fmt: skip
     assert rc == 0
     return json.loads(report.read_text())
@@ -40,6 +40,17 @@ def test_builds_within_tolerance(tmp_path: Path, spec: str) -> None:
         assert b["rot_err_deg"] is not None and b["rot_err_deg"] <= ROT_DEG, b
         assert [s["name"] for s in b["skills"]][-3:] == ["grasp", "transport", "place"]
     assert rep["max_disturbance_mm"] is not None and rep["max_disturbance_mm"] <= 2.0
+
+
+def test_shipped_td3_policy_builds_a_structure_unlike_its_training_task(tmp_path: Path) -> None:
+    # rect_cantilever needs a brick held across its length and placed beside a neighbour:
+    # the residual policy runs on the structure-aware script there, as PlaceSkill sets it up.
+    rep = _build(tmp_path, "rect_cantilever", policy="td3")
+    assert rep["success"], rep["message"]
+    for b in rep["blocks"]:
+        assert b["success"] and b["pos_err_mm"] <= POS_MM and b["rot_err_deg"] <= ROT_DEG, b
+        place = [s for s in b["skills"] if s["name"] == "place"][-1]
+        assert place["controller"] == "place_rect.zip", place  # the shipped policy file
 
 
 def test_render_writes_step_pngs_and_gif(tmp_path: Path) -> None:
