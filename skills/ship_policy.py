@@ -5,8 +5,10 @@
 Copies ``RUN/{best,place_<block>}.zip`` to ``skills/policies/place_<block>.zip``
 with its ``.env.json``, evaluates it on ``--episodes`` held-out episodes and
 writes ``place_<block>.train.json``: the training command, seed, steps, wall
-time, the configuration, and that evaluation (the numbers the README quotes
-and the tests check against).
+time, the configuration, that evaluation (the numbers the README quotes
+and the tests check against), and the policy's actions on the first
+observations of a few held-out episodes (:func:`reference_actions`; a test
+checks the shipped file still gives them).
 """
 
 from __future__ import annotations
@@ -18,6 +20,27 @@ import sys
 from pathlib import Path
 
 from skills.place import POLICY_DIR
+
+
+REFERENCE_EPISODES = 5
+
+
+def reference_actions(predictor, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
+    """The policy's deterministic actions on the first observation of the first held-out episodes."""
+    import numpy as np
+
+    from skills.place_env import PlaceBlockEnv, held_out_seeds
+
+    env = PlaceBlockEnv(**{**env_kwargs, "exact_reset": True})
+    out = []
+    try:
+        for seed in held_out_seeds(episodes):
+            obs, _ = env.reset(seed=seed)
+            action, _ = predictor.predict(obs, deterministic=True)
+            out.append([round(float(x), 6) for x in np.asarray(action).ravel()])
+    finally:
+        env.close()
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         "config": cfg,
         "eval": {k: res[k] for k in ("episodes", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
                                      "mean_rot_err_deg", "mean_base_disp_mm", "success_rate", "mean_return")},
+        "reference_actions": reference_actions(predictor, kw),
     }  # fmt: skip
     (POLICY_DIR / f"place_{block}.train.json").write_text(json.dumps(record, indent=2))
     print(json.dumps(record["eval"], indent=2))

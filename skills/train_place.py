@@ -51,6 +51,7 @@ class TrainConfig:
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
     actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
+    residual_penalty: float = 0.0  # training-only cost per step: this * mean(residual^2) / T
     eval_every: int = 25_000
     eval_episodes: int = 50
     checkpoint_every: int = 25_000
@@ -114,6 +115,29 @@ def _make_model(cfg: TrainConfig, env):
                 last.weight.zero_()
                 last.bias.zero_()
     return model
+
+
+def residual_penalty_wrapper(env, weight: float):
+    """Training-only reward shaping: ``-weight * mean(a[:6]^2) / T`` per step.
+
+    In the residual mode the paper's cost is nearly flat in the residual (the
+    script corrects what it adds), so the critics' action gradients are
+    mostly noise and the actor drifts to saturated residuals that cost a
+    little.  A small quadratic cost on the residual makes "add nothing" the
+    default that only a real gain in the paper's cost overrides.  Evaluation
+    (held-out episodes, the README's tables) uses the paper's cost alone.
+    """
+    import gymnasium as gym
+
+    from skills.place_env import MAX_STEPS
+
+    class ResidualPenalty(gym.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            a = np.asarray(action, dtype=float).ravel()[:6]
+            return obs, reward - weight * float(np.mean(a * a)) / MAX_STEPS, terminated, truncated, info
+
+    return ResidualPenalty(env)
 
 
 def _write_env_json(path: Path, cfg: TrainConfig) -> None:
@@ -268,7 +292,10 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
-    env = Monitor(gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs), str(out / "monitor"))
+    env = gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs)
+    if cfg.residual_penalty > 0:
+        env = residual_penalty_wrapper(env, cfg.residual_penalty)
+    env = Monitor(env, str(out / "monitor"))
     env.reset(seed=cfg.seed)
     ckpt = out / "checkpoint.zip"
     wall_before = 0.0
@@ -333,6 +360,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--residual-gate", type=float, nargs=2, metavar=("INNER", "OUTER"),
                     help="fade the residual out between OUTER and INNER m from the target (default 0.02 0.06)")
     ap.add_argument("--no-residual-gate", action="store_true", help="the residual acts everywhere, up to the target")
+    ap.add_argument("--residual-penalty", type=float, default=d.residual_penalty,
+                    help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0)")
     ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -361,7 +390,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
         gradient_steps=a.gradient_steps, action_noise=a.action_noise, policy_delay=a.policy_delay, net_arch=net, eval_every=a.eval_every,
         eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every, env_kwargs=env_kwargs,
-        actor_warmup=0 if a.paper else a.actor_warmup,
+        actor_warmup=0 if a.paper else a.actor_warmup, residual_penalty=a.residual_penalty,
     )
 
 

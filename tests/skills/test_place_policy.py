@@ -1,6 +1,7 @@
-"""The shipped placing policies load, and on 20 held-out episodes reach the
-accuracy recorded next to them (the README's figures, from 1,000 episodes),
-within a tolerance that a broken or missing policy cannot meet."""
+"""The shipped placing policies load, give the actions recorded when they were
+shipped, and on 20 held-out episodes reach the accuracy recorded next to them
+(the README's figures, from 1,000 episodes) within a tolerance that a policy
+without the residual gate, or a missing one, cannot meet."""
 
 from __future__ import annotations
 
@@ -36,6 +37,21 @@ def test_shipped_policy_reaches_its_recorded_accuracy(block):
     res = evaluate(predictor, block=block, episodes=20, env_kwargs=env_kwargs, progress=False)
     assert res["mean_pos_err_mm"] <= max(2.0 * stated["mean_pos_err_mm"], stated["mean_pos_err_mm"] + 1.0)
     assert res["success_rate"] >= stated["success_rate"] - 0.15
+
+
+@pytest.mark.parametrize("block", BLOCKS)
+def test_shipped_policy_gives_its_recorded_actions(block):
+    # With the residual gate even a wrong policy places at the script's accuracy, so
+    # the accuracy check alone cannot tell the shipped weights from others: the
+    # actions recorded when it was shipped can.
+    from skills.ship_policy import reference_actions
+
+    predictor, env_kwargs, _ = load_policy("td3", block)
+    meta = json.loads(shipped_policy(block).with_name(f"place_{block}.train.json").read_text())
+    recorded = np.array(meta["reference_actions"])
+    assert recorded.shape == (5, 7)
+    assert np.abs(recorded[:, :6]).max() > 1e-3  # a learned residual, not the zero-initialised start
+    assert np.allclose(reference_actions(predictor, env_kwargs), recorded, atol=1e-4)
 
 
 def test_missing_policy_is_a_clear_error(tmp_path):

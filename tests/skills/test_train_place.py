@@ -97,3 +97,24 @@ def test_save_load_gives_same_actions(tmp_path):
 def test_cli_rejects_bad_steps(capsys, tmp_path):
     assert main(["--steps", "0", "--out", str(tmp_path)]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_residual_penalty_charges_the_residual_in_training_only():
+    import gymnasium as gym
+
+    import skills
+    from skills.place_env import MAX_STEPS
+    from skills.train_place import residual_penalty_wrapper
+
+    kw = dict(block="rect", action_space="cartesian", residual=True, residual_scale=0.1)
+    plain = gym.make(skills.PLACE_ENV_ID, **kw)
+    shaped = residual_penalty_wrapper(gym.make(skills.PLACE_ENV_ID, **kw), 0.005)
+    a = np.array([0.5, -0.5, 0.0, 0.0, 0.0, 1.0, 0.9], dtype=np.float32)
+    plain.reset(seed=1_000_000)
+    shaped.reset(seed=1_000_000)
+    _, r0, *_ = plain.step(a)
+    _, r1, *_ = shaped.step(a)
+    # the gripper entry (not part of the residual) is not charged
+    assert r1 == pytest.approx(r0 - 0.005 * (0.25 + 0.25 + 1.0) / 6 / MAX_STEPS, rel=1e-9, abs=1e-12)
+    plain.close()
+    shaped.close()
