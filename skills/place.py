@@ -200,6 +200,9 @@ class PlaceSkill(Skill):
             ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **_relaxed(options, 2.0**k))
             for k in range(SCRIPTED_EPISODES)
         ]
+        if cfg.residual and cfg.residual_gate is not None:
+            gate = residual_gate_for(cfg.residual_gate, options)
+            env_kwargs = {**env_kwargs, "residual_gate": list(gate)}
         if name == "scripted":
             episodes = [(script, None) for script in scripts]
         elif cfg.residual:
@@ -557,6 +560,31 @@ def place_grasp_candidates(block_type: Any, gripper: Any = None) -> list:
                             raises=tuple(0.0025 * k for k in range(13)))  # fmt: skip
 
 
+TASK_APPROACH_HEIGHT = 0.02
+"""The scripted controller's hover height in the placing environment's task (m)."""
+STRUCTURE_GATE_MARGIN = 0.03
+"""Extra distance (m) by which a residual policy's gate is moved out among placed blocks."""
+
+
+def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> tuple[float, float]:
+    """A residual policy's gate (inner, outer, m) for a placement with scripted ``options``.
+
+    In training the residual has faded out by the time the block reaches the
+    script's hover point (2 cm above the target); here the gate moves out by
+    however much farther this placement's hover point is (a taller
+    neighbour, a sideways approach, an offset off flush faces), and by
+    :data:`STRUCTURE_GATE_MARGIN` more when the block goes in among placed
+    blocks or sideways, so that the learned residual never acts near a
+    neighbour: there only the structure-aware script moves the block.
+    """
+    inner, outer = (float(x) for x in trained)
+    hover = float(options.get("approach_height", TASK_APPROACH_HEIGHT))
+    shift = max(0.0, hover - TASK_APPROACH_HEIGHT) + float(np.linalg.norm(options.get("offset", (0.0, 0.0, 0.0))))
+    if "near_speed" in options or "approach" in options:
+        shift += STRUCTURE_GATE_MARGIN
+    return inner + shift, outer + shift
+
+
 def placing_options(
     structure: Any, block_id: str, placed: dict[str, np.ndarray], grasp: Any = None, gripper: Any = None
 ) -> dict[str, Any]:
@@ -624,6 +652,7 @@ def placing_options(
 
 __all__ = [
     "PlaceSkill", "PolicyMissing", "approach_direction", "grasps_for_target", "gripper_clearance",
-    "load_policy", "place_grasp_candidates", "placing_options", "release_opening", "shipped_policy",
+    "load_policy", "place_grasp_candidates", "placing_options", "release_opening", "residual_gate_for",
+    "shipped_policy",
     "support_block",
 ]  # fmt: skip

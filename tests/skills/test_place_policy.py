@@ -74,3 +74,16 @@ def test_support_block_takes_the_block_below_or_a_virtual_one():
     base, T = support_block(s, "top", placed)
     assert base == "base"
     assert np.allclose(T, s.world_pose("base"))
+
+
+def test_residual_gate_moves_out_with_the_hover_point_among_placed_blocks():
+    from skills.place import STRUCTURE_GATE_MARGIN, residual_gate_for
+
+    # the placing env's own task: the trained gate unchanged
+    assert residual_gate_for((0.02, 0.06), {"width": 0.05}) == pytest.approx((0.02, 0.06))
+    # a neighbour 5 cm tall beside the target: hover 5.5 cm up, then the margin
+    g = residual_gate_for((0.02, 0.06), {"approach_height": 0.055, "near_speed": 0.05})
+    assert g == pytest.approx((0.055 + STRUCTURE_GATE_MARGIN, 0.095 + STRUCTURE_GATE_MARGIN))
+    # sideways approach with an offset off a flush face
+    g = residual_gate_for((0.02, 0.06), {"approach_height": 0.03, "approach": (1.0, 0.0, 0.0), "offset": (0.001, 0, 0)})
+    assert g[0] == pytest.approx(0.02 + 0.01 + 0.001 + STRUCTURE_GATE_MARGIN) and g[1] - g[0] == pytest.approx(0.04)
