@@ -125,6 +125,9 @@ __all__ = [
 RTDE_PORT = 30004
 DASHBOARD_PORT = 29999
 
+SCRIPT_STOP_GRACE = 0.1
+"""How long (s) a stopped control script is watched for a safety stop that explains it."""
+
 SAFETY_MODES = {
     1: "normal",
     2: "reduced",
@@ -487,20 +490,9 @@ class UR10Backend(Backend):
         try:
             if not (r.isConnected() and c.isConnected()):
                 return self._lost(during)
-            if r.isEmergencyStopped():
-                return RobotStopped(
-                    f"UR10 at {self.host}: emergency stop during {during}; the arm is stopped — release the "
-                    "emergency stop button and re-enable the arm on the pendant, then run the build again"
-                )
-            if r.isProtectiveStopped():
-                return RobotStopped(
-                    f"UR10 at {self.host}: protective stop during {during}; the arm is stopped — find the cause "
-                    "(a collision? a limit?), unlock the protective stop on the pendant, then run the build again"
-                )
-            mode = int(r.getSafetyMode())
-            if mode not in (1, 2):
-                name = SAFETY_MODES.get(mode, f"safety mode {mode}")
-                return RobotStopped(f"UR10 at {self.host}: {name} during {during}; the arm is stopped — clear it on the pendant")
+            err = self._safety_fault(during)
+            if err is not None:
+                return err
             rmode = int(r.getRobotMode())
             if rmode != ROBOT_MODE_RUNNING:
                 name = ROBOT_MODES.get(rmode, f"robot mode {rmode}")
@@ -509,12 +501,40 @@ class UR10Backend(Backend):
                     "release the brakes on the pendant"
                 )
             if not c.isProgramRunning():
+                # A safety stop also ends the script, and the control interface may see that
+                # before the receive interface's next package carries the safety status: wait
+                # a few packages so the cause, not the consequence, is reported.
+                deadline = time.monotonic() + SCRIPT_STOP_GRACE
+                while time.monotonic() < deadline:
+                    time.sleep(0.01)
+                    err = self._safety_fault(during)
+                    if err is not None:
+                        return err
                 return RobotStopped(
                     f"UR10 at {self.host}: the ur_rtde control script stopped running during {during} "
                     "(program stopped on the pendant or by another client?); the arm is stopped — run the build again"
                 )
         except RuntimeError as exc:
             return self._lost(during, str(exc).strip())
+        return None
+
+    def _safety_fault(self, during: str) -> BackendError | None:
+        """An emergency stop, a protective stop or another non-normal safety mode, as the error; or None."""
+        r = self._r
+        if r.isEmergencyStopped():
+            return RobotStopped(
+                f"UR10 at {self.host}: emergency stop during {during}; the arm is stopped — release the "
+                "emergency stop button and re-enable the arm on the pendant, then run the build again"
+            )
+        if r.isProtectiveStopped():
+            return RobotStopped(
+                f"UR10 at {self.host}: protective stop during {during}; the arm is stopped — find the cause "
+                "(a collision? a limit?), unlock the protective stop on the pendant, then run the build again"
+            )
+        mode = int(r.getSafetyMode())
+        if mode not in (1, 2):
+            name = SAFETY_MODES.get(mode, f"safety mode {mode}")
+            return RobotStopped(f"UR10 at {self.host}: {name} during {during}; the arm is stopped — clear it on the pendant")
         return None
 
     def check(self, during: str = "a command") -> None:
