@@ -505,6 +505,13 @@ class URControllerEmulator:
                 timeout = max(0.0, next_tick - time.monotonic())
                 events = self._sel.select(timeout)
                 with core.lock:
+                    if self._drop_requested:
+                        # A dropped connection delivers nothing more: drop before reading
+                        # what arrived since (under load that can be a whole command later).
+                        self._drop_requested = False
+                        self._do_drop(self._pending_drop)
+                        events = [(k, m) for k, m in events
+                                  if k.data[0] == "wake" or (k.data[0] != "listen" and not k.data[1].closed)]
                     for key, mask in events:
                         kind, service = key.data
                         if kind == "wake":
