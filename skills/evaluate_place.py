@@ -245,6 +245,8 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--action-space", choices=("joint", "cartesian"), default=None)
     ap.add_argument("--residual", action="store_true", help="the policy's action adds to the scripted controller's")
     ap.add_argument("--obs-noise", type=float, default=None, help="std of observation noise (obs units)")
+    ap.add_argument("--no-residual-gate", action="store_true",
+                    help="diagnostic: run a gated residual policy with its residual acting up to the target")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -277,6 +279,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     file=sys.stderr,
                 )
             kw = _env_kwargs(args, saved, f"{zip_path.stem}.env.json")
+            if args.no_residual_gate:
+                kw.pop("residual_gate", None)
             if args.block is None and args.policy == "td3":
                 kw["block"] = block_hint
             policy = _load_sb3(zip_path)

@@ -8,9 +8,11 @@ step count) are written to ``DIR/checkpoint*``; a restarted run with the same
 ``--out`` resumes from the last one.
 
 Defaults are chosen for sample efficiency on two CPU cores (see README,
-"Placing"): the residual mode over the scripted controller, Cartesian
-end-effector-velocity actions, 2x128 networks and the paper's learning-rate
-step-down.  ``--paper`` switches to the paper's formulation (joint-velocity
+"Placing with TD3"): the residual mode over the scripted controller with the
+residual gated out within 2-6 cm of the target, Cartesian
+end-effector-velocity actions, 2x128 networks, the paper's learning-rate
+step-down, wide exploration noise (0.5) and a small training-only cost on
+the residual (0.005).  ``--paper`` switches to the paper's formulation (joint-velocity
 actions, no residual, 256x256 networks) for comparison.
 """
 
@@ -47,11 +49,11 @@ class TrainConfig:
     train_freq: int = 2
     gradient_steps: int = 1
     policy_delay: int = 2
-    action_noise: float = 0.1
+    action_noise: float = 0.5  # wide exploration: the critics see what large residuals cost
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
     actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
-    residual_penalty: float = 0.0  # training-only cost per step: this * mean(residual^2) / T
+    residual_penalty: float = 0.005  # training-only cost per step: this * mean(residual^2) / T
     eval_every: int = 25_000
     eval_episodes: int = 50
     checkpoint_every: int = 25_000
@@ -293,7 +295,7 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
     env = gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs)
-    if cfg.residual_penalty > 0:
+    if cfg.residual_penalty > 0 and cfg.env_kwargs.get("residual"):
         env = residual_penalty_wrapper(env, cfg.residual_penalty)
     env = Monitor(env, str(out / "monitor"))
     env.reset(seed=cfg.seed)
@@ -350,7 +352,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--gradient-steps", type=int, default=d.gradient_steps, help="gradient steps per train call")
     ap.add_argument("--train-freq", type=int, default=d.train_freq, help="environment steps between train calls")
     ap.add_argument("--learning-starts", type=int, default=d.learning_starts, help="random-policy steps first")
-    ap.add_argument("--action-noise", type=float, default=d.action_noise, help="exploration noise std (action units)")
+    ap.add_argument("--action-noise", type=float,
+                    help=f"exploration noise std (action units; default {d.action_noise}, 0.1 with --paper)")
     ap.add_argument("--policy-delay", type=int, default=d.policy_delay, help="critic updates per actor update")
     ap.add_argument("--gamma", type=float, default=d.gamma, help="discount factor")
     ap.add_argument("--eval-every", type=int, default=d.eval_every, help="steps between held-out evaluations")
@@ -361,7 +364,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="fade the residual out between OUTER and INNER m from the target (default 0.02 0.06)")
     ap.add_argument("--no-residual-gate", action="store_true", help="the residual acts everywhere, up to the target")
     ap.add_argument("--residual-penalty", type=float, default=d.residual_penalty,
-                    help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0)")
+                    help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0.005)")
     ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -388,9 +391,10 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         block=a.block, steps=a.steps, seed=a.seed, learning_rate=a.learning_rate, lr_schedule=a.lr_schedule,
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
-        gradient_steps=a.gradient_steps, action_noise=a.action_noise, policy_delay=a.policy_delay, net_arch=net, eval_every=a.eval_every,
+        gradient_steps=a.gradient_steps,
+        action_noise=a.action_noise if a.action_noise is not None else (0.1 if a.paper else TrainConfig().action_noise), policy_delay=a.policy_delay, net_arch=net, eval_every=a.eval_every,
         eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every, env_kwargs=env_kwargs,
-        actor_warmup=0 if a.paper else a.actor_warmup, residual_penalty=a.residual_penalty,
+        actor_warmup=0 if a.paper else a.actor_warmup, residual_penalty=a.residual_penalty if env_kwargs.get("residual") else 0.0,
     )
 
 

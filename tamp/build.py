@@ -87,9 +87,9 @@ def make_parser() -> argparse.ArgumentParser:
         "--place-policy",
         default="scripted",
         metavar="POLICY",
-        help="placing controller: 'scripted' (structure-aware scripted controller, the default: the shipped TD3 "
-        "policies only know straight-down placing with the training grasps, see README), 'td3' (the shipped "
-        "policy), or a path to an SB3 zip (default: scripted)",
+        help="placing controller: 'scripted' (the structure-aware scripted controller, the default: the shipped "
+        "TD3 policies do not improve on it, see README), 'td3' (the shipped residual TD3 policy on top of that "
+        "controller), or a path to an SB3 zip (default: scripted)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
