@@ -193,22 +193,20 @@ class PlaceSkill(Skill):
         from skills.scripted import ScriptedPlacer
 
         cfg = PlaceEnvConfig.from_dict(env_kwargs)
-        # Each further episode doubles the alignment tolerances: a block that will not
-        # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
-        last = SCRIPTED_EPISODES - 1
-        scripts = [
-            ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **_relaxed(options, 2.0**k))
-            for k in range(SCRIPTED_EPISODES)
-        ]
+        if name == "scripted" or cfg.residual:
+            # Each further episode doubles the alignment tolerances: a block that will not
+            # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
+            last = SCRIPTED_EPISODES - 1
+            scripts = [
+                ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **_relaxed(options, 2.0**k))
+                for k in range(SCRIPTED_EPISODES)
+            ]
+            episodes = [(script, None) if name == "scripted" else (predictor, script) for script in scripts]
+        else:
+            episodes = [(predictor, None)]
         if cfg.residual and cfg.residual_gate is not None:
             gate = residual_gate_for(cfg.residual_gate, options)
             env_kwargs = {**env_kwargs, "residual_gate": list(gate)}
-        if name == "scripted":
-            episodes = [(script, None) for script in scripts]
-        elif cfg.residual:
-            episodes = [(predictor, script) for script in scripts]
-        else:
-            episodes = [(predictor, None)]
         # Whatever the controller, the fingers open only to the careful release opening.
         stroke = float(backend.robot.gripper.stroke)
         min_closure = 1.0 - options["release_opening"] / stroke if "release_opening" in options else 0.0
@@ -560,8 +558,6 @@ def place_grasp_candidates(block_type: Any, gripper: Any = None) -> list:
                             raises=tuple(0.0025 * k for k in range(13)))  # fmt: skip
 
 
-TASK_APPROACH_HEIGHT = 0.02
-"""The scripted controller's hover height in the placing environment's task (m)."""
 STRUCTURE_GATE_MARGIN = 0.03
 """Extra distance (m) by which a residual policy's gate is moved out among placed blocks."""
 
@@ -577,9 +573,11 @@ def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> 
     blocks or sideways, so that the learned residual never acts near a
     neighbour: there only the structure-aware script moves the block.
     """
+    from skills.scripted import APPROACH_HEIGHT
+
     inner, outer = (float(x) for x in trained)
-    hover = float(options.get("approach_height", TASK_APPROACH_HEIGHT))
-    shift = max(0.0, hover - TASK_APPROACH_HEIGHT) + float(np.linalg.norm(options.get("offset", (0.0, 0.0, 0.0))))
+    hover = float(options.get("approach_height", APPROACH_HEIGHT))
+    shift = max(0.0, hover - APPROACH_HEIGHT) + float(np.linalg.norm(options.get("offset", (0.0, 0.0, 0.0))))
     if "near_speed" in options or "approach" in options:
         shift += STRUCTURE_GATE_MARGIN
     return inner + shift, outer + shift

@@ -59,6 +59,10 @@ def _rotvec(R: np.ndarray) -> np.ndarray:
     return w / s * angle
 
 
+APPROACH_HEIGHT = 0.02
+"""Default hover height (m): how far back along the approach the block is aligned (the env's task)."""
+
+
 def _speed(d: float, v_max: float, a_max: float, gain: float) -> float:
     return min(v_max, math.sqrt(2.0 * a_max * d), gain * d)
 
@@ -113,7 +117,7 @@ class ScriptedPlacer:
         decel: float = 2.0,
         gain: float = 8.0,
         rot_gain: float = 6.0,
-        approach_height: float = 0.02,
+        approach_height: float = APPROACH_HEIGHT,
         release_tol: float = 0.0015,
         release_rot_tol: float = math.radians(1.0),
         seat_tol: float = 0.0005,

@@ -21,8 +21,8 @@ from pathlib import Path
 
 from skills.place import POLICY_DIR
 
-
 REFERENCE_EPISODES = 5
+"""Held-out episodes whose first actions a shipped record keeps."""
 
 
 def reference_actions(predictor, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:

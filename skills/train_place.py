@@ -12,8 +12,8 @@ Defaults are chosen for sample efficiency on two CPU cores (see README,
 residual gated out within 2-6 cm of the target, Cartesian
 end-effector-velocity actions, 2x128 networks, the paper's learning-rate
 step-down, wide exploration noise (0.5) and a small training-only cost on
-the residual (0.005).  ``--paper`` switches to the paper's formulation (joint-velocity
-actions, no residual, 256x256 networks) for comparison.
+the residual (0.005).  ``--paper`` switches to the paper's formulation
+(joint-velocity actions, no residual, 256x256 networks) for comparison.
 """
 
 from __future__ import annotations
@@ -388,14 +388,16 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs.pop("residual_gate", None)
     if a.net_arch:
         net = tuple(a.net_arch)
+    noise = a.action_noise if a.action_noise is not None else (0.1 if a.paper else TrainConfig().action_noise)
+    residual = bool(env_kwargs.get("residual"))
     return TrainConfig(
         block=a.block, steps=a.steps, seed=a.seed, learning_rate=a.learning_rate, lr_schedule=a.lr_schedule,
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
-        gradient_steps=a.gradient_steps,
-        action_noise=a.action_noise if a.action_noise is not None else (0.1 if a.paper else TrainConfig().action_noise), policy_delay=a.policy_delay, net_arch=net, eval_every=a.eval_every,
-        eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every, env_kwargs=env_kwargs,
-        actor_warmup=0 if a.paper else a.actor_warmup, residual_penalty=a.residual_penalty if env_kwargs.get("residual") else 0.0,
-    )
+        gradient_steps=a.gradient_steps, action_noise=noise, policy_delay=a.policy_delay, net_arch=net,
+        eval_every=a.eval_every, eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every,
+        env_kwargs=env_kwargs, actor_warmup=0 if a.paper else a.actor_warmup,
+        residual_penalty=a.residual_penalty if residual else 0.0,
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -317,10 +317,10 @@ def test_residual_zero_action_is_the_scripted_controller():
 
 
 def _biased_rollout(env, bias, seed):
-    obs, info = env.reset(seed=seed)
+    _, info = env.reset(seed=seed)
     done = False
     while not done:
-        obs, _, term, trunc, info = env.step(bias)
+        _, _, term, trunc, info = env.step(bias)
         done = term or trunc
     return info
 
@@ -329,7 +329,7 @@ def test_residual_gate_keeps_the_scripts_accuracy_under_a_constant_bias():
     # A constant residual shifts a feedback controller's equilibrium (b / k): ungated,
     # the full residual range costs millimetres; gated, the script lands alone.
     bias = np.array([1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0], dtype=np.float32)
-    kw = dict(block="rect", action_space="cartesian", residual=True, residual_scale=0.1)
+    kw = {"block": "rect", "action_space": "cartesian", "residual": True, "residual_scale": 0.1}
     free = PlaceBlockEnv(**kw)
     gated = PlaceBlockEnv(**kw, residual_gate=(0.02, 0.06))
     for seed in (1_000_000, 1_000_001):

@@ -106,7 +106,7 @@ def test_residual_penalty_charges_the_residual_in_training_only():
     from skills.place_env import MAX_STEPS
     from skills.train_place import residual_penalty_wrapper
 
-    kw = dict(block="rect", action_space="cartesian", residual=True, residual_scale=0.1)
+    kw = {"block": "rect", "action_space": "cartesian", "residual": True, "residual_scale": 0.1}
     plain = gym.make(skills.PLACE_ENV_ID, **kw)
     shaped = residual_penalty_wrapper(gym.make(skills.PLACE_ENV_ID, **kw), 0.005)
     a = np.array([0.5, -0.5, 0.0, 0.0, 0.0, 1.0, 0.9], dtype=np.float32)
