@@ -2,7 +2,7 @@
 
     python benchmarks/place_curves.py runs/gate_rect runs/paper_rect --png benchmarks/results/place_curves.png
 
-Each argument is a training output folder of ``python -m skills.train_place``
+Each argument is a training output folder of ``python -m skills.placing.train``
 (its ``eval.csv`` and ``config.json``).
 """
 

@@ -31,8 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from skills.place_env import TEST_SEED_START, PlaceBlockEnv
-from skills.scripted import ScriptedPlacer
+from skills.placing import TEST_SEED_START, PlaceBlockEnv
+from skills.placing.scripted import ScriptedPlacer
 
 
 def _pin() -> int | None:

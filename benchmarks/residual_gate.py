@@ -21,7 +21,7 @@ import numpy as np
 
 
 def run(block: str, gate, mode: str, episodes: int, seed: int) -> dict:
-    from skills.place_env import PlaceBlockEnv, held_out_seeds
+    from skills.placing import PlaceBlockEnv, held_out_seeds
 
     env = PlaceBlockEnv(block=block, action_space="cartesian", residual=True, residual_scale=0.1, residual_gate=gate)
     rng = np.random.default_rng(seed)

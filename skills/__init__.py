@@ -16,7 +16,7 @@ import gymnasium
 PLACE_ENV_ID = "tamp/PlaceBlock-v0"
 
 if PLACE_ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=PLACE_ENV_ID, entry_point="skills.place_env:PlaceBlockEnv", max_episode_steps=None)
+    gymnasium.register(id=PLACE_ENV_ID, entry_point="skills.placing.env:PlaceBlockEnv", max_episode_steps=None)
 
 _LAZY = {
     "Skill": "skills.base",
@@ -24,8 +24,8 @@ _LAZY = {
     "GraspSkill": "skills.grasp",
     "TransportSkill": "skills.transport",
     "PlaceSkill": "skills.place",
-    "PlaceBlockEnv": "skills.place_env",
-    "ScriptedPlacer": "skills.scripted",
+    "PlaceBlockEnv": "skills.placing",
+    "ScriptedPlacer": "skills.placing.scripted",
 }
 
 __all__ = ["PLACE_ENV_ID", *_LAZY]

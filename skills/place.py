@@ -3,7 +3,7 @@
 The skill starts where :class:`skills.transport.TransportSkill` ends (the
 held block 0.3 m above its target, the TCP pointing down), runs the policy at
 20 Hz through the placing environment's observation and actuation code
-(:meth:`skills.place_env.PlaceBlockEnv.attach`, so a policy sees on a backend
+(:meth:`skills.placing.PlaceBlockEnv.attach`, so a policy sees on a backend
 exactly what it saw in training) for up to :data:`SCRIPTED_EPISODES`
 episodes of 3 s (the scripted controller, or a residual policy on top of it)
 or one episode (a learned policy that acts alone), retreats straight up and
@@ -36,7 +36,7 @@ the virtual block has no body and cannot be disturbed.
 
 Policies: ``"td3"`` loads the shipped ``skills/policies/place_<block>.zip``
 (with the environment options it was trained with, from the ``.env.json``
-next to it); ``"scripted"`` uses :class:`skills.scripted.ScriptedPlacer`;
+next to it); ``"scripted"`` uses :class:`skills.placing.scripted.ScriptedPlacer`;
 any other string is a path to an SB3 zip.  With ``fallback="scripted"`` a
 missing policy falls back to the scripted controller; by default it is an
 error, so nobody mistakes the script for the learned policy.
@@ -113,8 +113,8 @@ def _load_sb3(path: str):  # noqa: ANN202
 
 def load_policy(policy: str, block: str, *, fallback: str | None = None) -> tuple[Any, dict[str, Any], str]:
     """(predictor with ``predict(obs, deterministic=True)``, env kwargs, name) for a policy choice."""
-    from skills.place_env import PlaceEnvConfig, load_env_kwargs
-    from skills.scripted import ScriptedPlacer
+    from skills.placing import PlaceEnvConfig, load_env_kwargs
+    from skills.placing.scripted import ScriptedPlacer
 
     if policy == "scripted":
         kw = {"block": block}
@@ -182,7 +182,7 @@ class PlaceSkill(Skill):
         except PolicyMissing as exc:
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc))
         base_id, T_base = support_block(structure, block_id, placed)
-        from skills.place_env import SUBSTEPS, PlaceBlockEnv, PlaceEnvConfig
+        from skills.placing import SUBSTEPS, PlaceBlockEnv, PlaceEnvConfig
 
         options = placing_options(structure, block_id, placed, grasp, getattr(backend.robot, "gripper", None))
         # The scripted controller may take up to SCRIPTED_EPISODES episodes (the env's 3 s each),
@@ -190,7 +190,7 @@ class PlaceSkill(Skill):
         # can take longer than the env's task.  A residual policy adds to that same controller
         # (the env's residual base), episode by episode; any other learned policy gets the one
         # episode it knows.
-        from skills.scripted import ScriptedPlacer
+        from skills.placing.scripted import ScriptedPlacer
 
         cfg = PlaceEnvConfig.from_dict(env_kwargs)
         if name == "scripted" or cfg.residual:
@@ -407,7 +407,7 @@ FLUSH_GAP = 0.0002
 """Gap (m) left at those faces: pressed against a neighbour by the arm, a block springs off it when let go."""
 FLUSH_OFFSET = 0.001
 """How far (m) the held block stays off the side faces it must end up flush against until it is
-almost down (see :class:`skills.scripted.ScriptedPlacer`'s ``offset``)."""
+almost down (see :class:`skills.placing.scripted.ScriptedPlacer`'s ``offset``)."""
 RISE = PREPLACE_HEIGHT
 """Height (m) above the approach's start that the gripper's clearance is checked up to (the whole descent)."""
 SCRIPTED_EPISODES = 3
@@ -435,7 +435,7 @@ def gripper_parts_tcp(opening: float, gripper: Any = None) -> list:
     """The gripper's collision boxes in the TCP frame (:class:`tamp.geometry.Convex`): both fingers at
     ``opening`` and the housing (the generated URDF's, robots/urdfgen.py)."""
     from robots.models import RH_P12_RN
-    from skills.place_targets import PALM_GAP, finger_boxes_tcp
+    from skills.placing.targets import PALM_GAP, finger_boxes_tcp
     from tamp.geometry import Convex
 
     g = gripper or RH_P12_RN
@@ -573,7 +573,7 @@ def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> 
     blocks or sideways, so that the learned residual never acts near a
     neighbour: there only the structure-aware script moves the block.
     """
-    from skills.scripted import APPROACH_HEIGHT
+    from skills.placing.scripted import APPROACH_HEIGHT
 
     inner, outer = (float(x) for x in trained)
     hover = float(options.get("approach_height", APPROACH_HEIGHT))
@@ -586,7 +586,7 @@ def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> 
 def placing_options(
     structure: Any, block_id: str, placed: dict[str, np.ndarray], grasp: Any = None, gripper: Any = None
 ) -> dict[str, Any]:
-    """:class:`skills.scripted.ScriptedPlacer` options for placing ``block_id`` among the ``placed`` blocks.
+    """:class:`skills.placing.scripted.ScriptedPlacer` options for placing ``block_id`` among the ``placed`` blocks.
 
     The grasped width, a careful release opening (:func:`release_opening`) and
     a slow start of the retreat until the fingertips clear the block's top;
@@ -599,7 +599,7 @@ def placing_options(
     :data:`FLUSH_GAP` over the last 3 mm and is let go only within 0.5 mm of
     its target.
     """
-    from skills.place_targets import fingertip_depth
+    from skills.placing.targets import fingertip_depth
 
     opts: dict[str, Any] = {}
     a = approach_direction(structure, block_id)

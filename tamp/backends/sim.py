@@ -98,7 +98,7 @@ class SimBackend(Backend):
 
     def stepped_elsewhere(self, n: int) -> None:
         """Account for ``n`` physics steps someone else ran on this client (the placing
-        environment, :meth:`skills.place_env.PlaceBlockEnv.attach`): the simulated time and,
+        environment, :meth:`skills.placing.PlaceBlockEnv.attach`): the simulated time and,
         while recording, the frames of the GIF."""
         for _ in range(n):
             self.sim_time += self.dt

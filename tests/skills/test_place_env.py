@@ -13,9 +13,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import skills
-from skills import evaluate_place
-from skills.evaluate_place import evaluate
-from skills.place_env import (
+from skills.placing import evaluate as evaluate_place
+from skills.placing.evaluate import evaluate
+from skills.placing import (
     MAX_STEPS,
     OBS_LAYOUT,
     TEST_SEED_START,
@@ -34,8 +34,8 @@ from skills.place_env import (
     save_env_kwargs,
     tcp_jacobian,
 )
-from skills.place_targets import GRASPS, check_target, finger_boxes_tcp, target_configs
-from skills.scripted import ScriptedPlacer
+from skills.placing.targets import GRASPS, check_target, finger_boxes_tcp, target_configs
+from skills.placing.scripted import ScriptedPlacer
 from tamp.blocks import BUILTIN_TYPES
 
 

@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from skills.evaluate_place import evaluate
+from skills.placing.evaluate import evaluate
 from skills.place import PolicyMissing, load_policy, shipped_policy, support_block
 
 BLOCKS = ["rect", "sl"]
@@ -44,7 +44,7 @@ def test_shipped_policy_gives_its_recorded_actions(block):
     # With the residual gate even a wrong policy places at the script's accuracy, so
     # the accuracy check alone cannot tell the shipped weights from others: the
     # actions recorded when it was shipped can.
-    from skills.ship_policy import reference_actions
+    from skills.placing.ship import reference_actions
 
     predictor, env_kwargs, _ = load_policy("td3", block)
     meta = json.loads(shipped_policy(block).with_name(f"place_{block}.train.json").read_text())

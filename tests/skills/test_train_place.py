@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from skills.train_place import TrainConfig, main, paper_lr_schedule, train
+from skills.placing.train import TrainConfig, main, paper_lr_schedule, train
 
 
 def test_paper_schedule_steps_down_by_sqrt10():
@@ -51,7 +51,7 @@ def test_zero_initialised_residual_starts_at_the_script(tmp_path):
     import gymnasium as gym
 
     import skills
-    from skills.train_place import _make_model
+    from skills.placing.train import _make_model
 
     cfg = _small()
     env = gym.make(skills.PLACE_ENV_ID, block="rect", **cfg.env_kwargs)
@@ -103,8 +103,8 @@ def test_residual_penalty_charges_the_residual_in_training_only():
     import gymnasium as gym
 
     import skills
-    from skills.place_env import MAX_STEPS
-    from skills.train_place import residual_penalty_wrapper
+    from skills.placing import MAX_STEPS
+    from skills.placing.train import residual_penalty_wrapper
 
     kw = {"block": "rect", "action_space": "cartesian", "residual": True, "residual_scale": 0.1}
     plain = gym.make(skills.PLACE_ENV_ID, **kw)

@@ -1,7 +1,7 @@
 """A hand-written placing controller: the baseline a learned policy must beat.
 
 :class:`ScriptedPlacer` reads only the observation (decoded with
-:data:`skills.place_env.OBS_LAYOUT`) and returns an action in the env's
+:data:`skills.placing.OBS_LAYOUT`) and returns an action in the env's
 action space, so evaluation treats it like an SB3 policy
 (``predict(obs, deterministic=True) -> (action, None)``).  It is stateless:
 the phase follows from the observation, so it also serves as the base
@@ -25,7 +25,7 @@ the TCP twist follows from the grasp offset seen in the observation and, for
 the joint action space, becomes joint velocities through the arm's Jacobian
 at the observed joint angles.  The only other input is the width of the
 block where it is grasped (``width``; by default the nominal one of
-:data:`skills.place_targets.GRASPS`), to tell a closed gripper from an
+:data:`skills.placing.targets.GRASPS`), to tell a closed gripper from an
 opened one.
 """
 
@@ -37,15 +37,11 @@ from typing import Any
 import numpy as np
 
 from robots.models import RH_P12_RN, UR10
-from skills.place_env import (
-    MAX_STEPS,
-    OBS_LAYOUT,
-    PlaceEnvConfig,
-    PlaceObs,
-    tcp_jacobian,
-    twist_to_joint_velocity,
-)
-from skills.place_targets import GRASPS, block_type
+from skills.placing.config import PlaceEnvConfig
+from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
+from skills.placing.spaces import OBS_LAYOUT, PlaceObs
+from skills.placing.targets import GRASPS, block_type
+from skills.placing.task import MAX_STEPS
 
 
 def _rotvec(R: np.ndarray) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 A UR10 with an RH-P12-RN gripper holds a block 0.3 m above the place table and
 must set it on a block already lying there, in a target configuration drawn
-from :func:`skills.place_targets.target_configs`, without moving that block.
+from :func:`skills.placing.targets.target_configs`, without moving that block.
 Registered as ``tamp/PlaceBlock-v0`` (``import skills`` registers it)::
 
     env = gymnasium.make("tamp/PlaceBlock-v0", block="rect")
@@ -11,7 +11,7 @@ Task (III-A): the base block lies at a uniform position in a 0.6 m square
 centred 0.7 m in front of the robot, with a uniform yaw; the held block spawns
 uniformly in a 2 cm cube 0.3 m above the square's centre, its orientation the
 target's perturbed by Euler angles uniform in +-5 deg; the grasp is sampled
-along the block's ridge and up axis (:data:`skills.place_targets.GRASPS`).
+along the block's ridge and up axis (:data:`skills.placing.targets.GRASPS`).
 The arm starts at the inverse-kinematics solution nearest :data:`Q_REF` that
 puts the TCP at that grasp (of the two equivalent gripper turns), the fingers
 closed on the block; 12 physics steps with the grip force ramped up let the
@@ -35,7 +35,7 @@ speed: a finger pressing on the block pushes with ``grip_force``.
 of ``max_tcp_speed``, m/s) and angular (fractions of ``max_tcp_rate``, rad/s)
 velocity in the world frame, turned into joint velocities through the
 Jacobian.  ``residual=True`` adds the action's first 6 entries, times
-``residual_scale``, to :class:`skills.scripted.ScriptedPlacer`'s (or to those
+``residual_scale``, to :class:`skills.placing.scripted.ScriptedPlacer`'s (or to those
 of the controller set as :attr:`PlaceBlockEnv.residual_base`); the gripper
 command is the base controller's (the 7th entry is ignored).  ``residual_gate=(inner, outer)``
 (m) fades the residual out near the target: it is multiplied by
@@ -79,12 +79,9 @@ metres, radians, seconds.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium
@@ -93,399 +90,19 @@ import pybullet as p
 from gymnasium import spaces
 
 from robots.assembly import RobotHandle, load_robot
-from robots.kinematics import fk_all, ik_tcp
-from robots.models import UR10
-from skills.place_targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
+from robots.kinematics import ik_tcp
+from skills.placing.config import PlaceEnvConfig
+from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
+from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
+from skills.placing.scripted import ScriptedPlacer
+from skills.placing.spaces import OBS_LAYOUT, rot6
+from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
+from skills.placing.task import (AREA_CENTER, AREA_SIZE, ARM_POSITION_GAIN, BLOCK_FRICTION, CONTROL_HZ, DT, FINGER_CONTACT, FINGER_MASS, FLOOR_CENTER, FLOOR_HALF, MAX_GRIPPER_DISTANCE, MAX_STEPS, MAX_TRACKING_LAG, PARK_SWEEPS, PHYSICS_HZ, Q_REF, RELEASE_DISTANCE, SETTLE_SUBSTEPS, SOLVER_ITERATIONS, SPAWN_CUBE, SPAWN_HEIGHT, SPAWN_TILT, SUBSTEPS, SUCCESS_BASE_TOL, SUCCESS_POS_TOL, SUCCESS_ROT_TOL, TABLE_CENTER, TABLE_HALF, TEST_SEED_START)
 from tamp.blocks import BlockType
 from tamp.errors import PlanningError, did_you_mean
 from tamp.geometry import quat_xyzw_from_matrix
 
-CONTROL_HZ = 20
-PHYSICS_HZ = 240
-SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
-DT = 1.0 / CONTROL_HZ
-MAX_STEPS = 60
-"""Episode length T (steps): 3 s at 20 Hz."""
 
-TEST_SEED_START = 1_000_000
-"""First seed of the held-out test episodes; training draws seeds below it."""
-
-AREA_CENTER = (0.7, 0.0)
-"""Centre (m, world x y) of the square the base block is placed in."""
-AREA_SIZE = 0.6
-"""Side (m) of that square."""
-SPAWN_HEIGHT = 0.3
-"""Height (m) of the held block's spawn cube centre above the square's centre."""
-SPAWN_CUBE = 0.02
-"""Side (m) of the cube the held block's centre spawns in."""
-SPAWN_TILT = math.radians(5.0)
-"""Bound (rad) of the Euler angles that perturb the held block's start orientation."""
-
-Q_REF = (math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
-"""Reference arm configuration (rad): elbow up, TCP pointing down over the table (+x)."""
-
-RELEASE_DISTANCE = 0.01
-"""A block is released when a finger is farther than this (m) from it."""
-MAX_GRIPPER_DISTANCE = 0.1
-"""The episode ends when the TCP is farther than this (m) from the held block's centre."""
-
-SUCCESS_POS_TOL = 0.005
-SUCCESS_ROT_TOL = math.radians(3.0)
-SUCCESS_BASE_TOL = 0.002
-"""Success: released, centre within 5 mm and 3 deg of the target, base block moved < 2 mm."""
-
-TABLE_CENTER = (0.7, 0.0, -0.025)
-TABLE_HALF = (0.6, 0.6, 0.025)
-"""The place table: a 1.2 m square slab, its top at z = 0, centred 0.7 m in front of the robot."""
-FLOOR_CENTER = (0.0, 0.0, -0.75)
-FLOOR_HALF = (5.0, 5.0, 0.05)
-"""A floor 0.7 m below the table top, to catch what falls off it."""
-
-BLOCK_FRICTION = 0.6
-"""Lateral friction coefficient of the blocks and the table (PyBullet multiplies pairs)."""
-
-SOLVER_ITERATIONS = {"rect": 10, "sl": 20}
-"""PyBullet solver iterations per block type by default: with fewer, a finger
-pressing on the SL block sinks into it by millimetres (measured: 3-6 mm at 10,
-< 0.5 mm at 20); the rect block holds at 10 (< 1 mm)."""
-
-ARM_POSITION_GAIN = 0.1
-"""Gain of the arm's joint servo on the integrated velocity command (PyBullet units)."""
-MAX_TRACKING_LAG = 0.05
-"""Bound (rad) of the integrated command's lead over the measured joint angle (anti wind-up)."""
-
-PARK_SWEEPS = 10
-"""Collision-detection passes at reset with the arm clear of everything: Bullet's
-broadphase drops stale pairs a fraction at a time."""
-
-FINGER_MASS = 0.5
-"""Mass (kg) given to each finger link (the URDF's 50 g): it stands for the gripper
-drive's inertia and keeps a finger that loses the block from shooting off."""
-
-FINGER_CONTACT = 0.001
-"""A finger closer than this (m) to the held block pushes with the grip force."""
-
-SETTLE_SUBSTEPS = 12
-"""Physics steps run at reset, arm held, so the grip and the base block settle."""
-
-
-# --------------------------------------------------------------------------- cost
-
-
-@dataclass(frozen=True)
-class CostParams:
-    """Weights and scales of the paper's cost (section III-B, III-E).
-
-    ``alpha_*`` weight the terms; ``phi_*_max`` clip/scale them; ``log_eps``
-    and ``log_weight`` are the epsilon and the 0.01 of delta_log.
-    """
-
-    alpha_pose: float = 0.6
-    alpha_rel: float = 0.39
-    alpha_acc: float = 0.005
-    alpha_time: float = 0.005
-    phi_pose_max: float = 0.2
-    phi_vel_max: float = 0.1 + math.pi / 4
-    phi_acc_max: float = 100.0
-    log_eps: float = 1e-5
-    log_weight: float = 0.01
-
-
-def delta_log(d2: float, params: CostParams = CostParams()) -> float:
-    """delta_log(d^2) = d^2 + 0.01 (ln(d^2 + eps) - ln eps), d^2 in m^2."""
-    return d2 + params.log_weight * (math.log(d2 + params.log_eps) - math.log(params.log_eps))
-
-
-def bbox_sq_error(vertices: np.ndarray, T_actual: np.ndarray, T_target: np.ndarray) -> float:
-    """d_k^2 (m^2): mean squared distance of the 8 bounding-box vertices (block frame, 8x3)."""
-    R = T_actual[:3, :3] - T_target[:3, :3]
-    diff = vertices @ R.T + (T_actual[:3, 3] - T_target[:3, 3])
-    return float(np.mean(np.sum(diff * diff, axis=1)))
-
-
-def phi_pose(d2s: Sequence[float], params: CostParams = CostParams()) -> float:
-    """phi_pose = min(mean_k delta_log(d_k^2) / phi_pose_max, 1)."""
-    return min(sum(delta_log(d, params) for d in d2s) / len(d2s) / params.phi_pose_max, 1.0)
-
-
-def phi_vel(v_lin: np.ndarray, v_ang: np.ndarray, params: CostParams = CostParams()) -> float:
-    """phi_vel = min((|v|^2 + |w|^2) / phi_vel_max, 1), v in m/s and w in rad/s."""
-    return min((float(v_lin @ v_lin) + float(v_ang @ v_ang)) / params.phi_vel_max, 1.0)
-
-
-def phi_acc(dv_lin: np.ndarray, dv_ang: np.ndarray, params: CostParams = CostParams()) -> float:
-    """phi_acc = (|dv|^2 + |dw|^2) / phi_acc_max: change of the TCP velocity over one step."""
-    return (float(dv_lin @ dv_lin) + float(dv_ang @ dv_ang)) / params.phi_acc_max
-
-
-# --------------------------------------------------------------------------- observations
-
-
-def rot6(R: np.ndarray) -> np.ndarray:
-    """The first two columns of a rotation matrix, stacked (6,)."""
-    return R.T[:2].ravel()
-
-
-def rot_from6(v: np.ndarray) -> np.ndarray:
-    """Rotation matrix from two (possibly noisy) columns, by Gram-Schmidt (Zhou et al.)."""
-    a, b = np.asarray(v[:3], dtype=float), np.asarray(v[3:6], dtype=float)
-    x = a / max(np.linalg.norm(a), 1e-12)
-    b = b - (x @ b) * x
-    y = b / max(np.linalg.norm(b), 1e-12)
-    return np.column_stack([x, y, np.cross(x, y)])
-
-
-@dataclass(frozen=True)
-class PlaceObs:
-    """A decoded observation; world frame, metres, radians, seconds.
-
-    ``gripper_closure`` is 1 - opening / stroke (1 closed), ``gripper_rate``
-    its rate (1/s).  ``*_rot`` are 3x3 rotation matrices; ``time`` is t / T.
-    """
-
-    q: np.ndarray
-    qd: np.ndarray
-    gripper_closure: float
-    gripper_rate: float
-    tcp_pos: np.ndarray
-    tcp_rot: np.ndarray
-    tcp_vel: np.ndarray
-    tcp_angvel: np.ndarray
-    held_pos: np.ndarray
-    held_rot: np.ndarray
-    held_vel: np.ndarray
-    held_angvel: np.ndarray
-    base_pos: np.ndarray
-    base_rot: np.ndarray
-    base_vel: np.ndarray
-    base_angvel: np.ndarray
-    held_target_pos: np.ndarray
-    held_target_rot: np.ndarray
-    base_target_pos: np.ndarray
-    base_target_rot: np.ndarray
-    time: float
-
-    def pose(self, name: str) -> np.ndarray:
-        """4x4 pose of ``tcp``, ``held``, ``base``, ``held_target`` or ``base_target``."""
-        T = np.eye(4)
-        T[:3, :3] = getattr(self, f"{name}_rot")
-        T[:3, 3] = getattr(self, f"{name}_pos")
-        return T
-
-
-class ObsLayout:
-    """Where each quantity sits in the observation vector.
-
-    Fields in order (name: size): joint_sin 6, joint_cos 6, joint_vel 6
-    (rad/s), gripper 2 (closure, closure rate), tcp_pos 3, tcp_rot 6,
-    tcp_vel 3, tcp_angvel 3, then for ``held`` and ``base`` blocks: pos 3,
-    rot 6, vel 3, angvel 3; held_target_pos 3, held_target_rot 6,
-    base_target_pos 3, base_target_rot 6; time 1 (t / T).  Block positions are
-    the centres of their bounding boxes; velocities are of those points.
-    """
-
-    FIELDS: tuple[tuple[str, int], ...] = (
-        ("joint_sin", 6),
-        ("joint_cos", 6),
-        ("joint_vel", 6),
-        ("gripper", 2),
-        ("tcp_pos", 3),
-        ("tcp_rot", 6),
-        ("tcp_vel", 3),
-        ("tcp_angvel", 3),
-        ("held_pos", 3),
-        ("held_rot", 6),
-        ("held_vel", 3),
-        ("held_angvel", 3),
-        ("base_pos", 3),
-        ("base_rot", 6),
-        ("base_vel", 3),
-        ("base_angvel", 3),
-        ("held_target_pos", 3),
-        ("held_target_rot", 6),
-        ("base_target_pos", 3),
-        ("base_target_rot", 6),
-        ("time", 1),
-    )
-
-    def __init__(self) -> None:
-        self.slices: dict[str, slice] = {}
-        i = 0
-        for name, n in self.FIELDS:
-            self.slices[name] = slice(i, i + n)
-            i += n
-        self.size = i
-
-    def __getitem__(self, name: str) -> slice:
-        return self.slices[name]
-
-    def decode(self, obs: np.ndarray) -> PlaceObs:
-        """Split one observation (``size``,) into named quantities."""
-        o = np.asarray(obs, dtype=float)
-        if o.shape != (self.size,):
-            raise ValueError(f"observation must have shape ({self.size},), got {o.shape}")
-        s = self.slices
-        g = o[s["gripper"]]
-        kw: dict[str, Any] = {
-            "q": np.arctan2(o[s["joint_sin"]], o[s["joint_cos"]]),
-            "qd": o[s["joint_vel"]],
-            "gripper_closure": float(g[0]),
-            "gripper_rate": float(g[1]),
-            "time": float(o[s["time"]][0]),
-        }
-        for name in ("tcp", "held", "base", "held_target", "base_target"):
-            kw[f"{name}_pos"] = o[s[f"{name}_pos"]]
-            kw[f"{name}_rot"] = rot_from6(o[s[f"{name}_rot"]])
-        for name in ("tcp", "held", "base"):
-            kw[f"{name}_vel"] = o[s[f"{name}_vel"]]
-            kw[f"{name}_angvel"] = o[s[f"{name}_angvel"]]
-        return PlaceObs(**kw)
-
-
-OBS_LAYOUT = ObsLayout()
-"""The layout of :class:`PlaceBlockEnv`'s observations."""
-
-
-# --------------------------------------------------------------------------- kinematics
-
-
-def tcp_jacobian(q: np.ndarray, tcp_offset: float) -> np.ndarray:
-    """Geometric Jacobian (6x6) of the TCP: rows (v, w) in the base frame, per rad/s.
-
-    ``tcp_offset`` (m) is the TCP's distance from the flange along its z axis.
-    """
-    frames = fk_all(q, UR10)
-    p_tcp = frames[-1][:3, 3] + tcp_offset * frames[-1][:3, 2]
-    J = np.zeros((6, 6))
-    z, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
-    for i in range(6):
-        J[:3, i] = np.cross(z, p_tcp - o)
-        J[3:, i] = z
-        z, o = frames[i][:3, 2], frames[i][:3, 3]
-    return J
-
-
-def twist_to_joint_velocity(J: np.ndarray, twist: np.ndarray, limits: np.ndarray, damping: float = 0.02) -> np.ndarray:
-    """Joint velocities (rad/s) that realize a TCP ``twist`` (v m/s, w rad/s).
-
-    Damped least squares (``damping`` in the twist's units), then scaled down
-    uniformly so that no joint exceeds ``limits`` (rad/s).
-    """
-    JJt = J @ J.T + damping**2 * np.eye(6)
-    qd = J.T @ np.linalg.solve(JJt, twist)
-    over = float(np.max(np.abs(qd) / limits))
-    return qd / over if over > 1.0 else qd
-
-
-# --------------------------------------------------------------------------- config
-
-
-ACTION_SPACES = ("joint", "cartesian")
-
-
-@dataclass(frozen=True)
-class PlaceEnvConfig:
-    """Options of :class:`PlaceBlockEnv` (see its docstring); plain values, JSON-able.
-
-    This is the schema of a policy's ``.env.json`` (:func:`save_env_kwargs`);
-    :meth:`from_dict` parses one, missing keys taking their defaults.
-    Raises ValueError naming a bad option (KeyError for the block type).
-    """
-
-    block: str = "rect"
-    action_space: str = "joint"
-    residual: bool = False
-    residual_scale: float = 1.0
-    residual_gate: tuple[float, float] | None = None
-    obs_noise: float = 0.0
-    max_joint_velocity: float = 1.0
-    max_joint_acceleration: float = 10.0
-    max_tcp_speed: float = 0.5
-    max_tcp_rate: float = 1.0
-    grip_force: float = 60.0
-    configurations: tuple[str, ...] | None = None
-    train_structures: int = TEST_SEED_START
-    solver_iterations: int | None = None
-    exact_reset: bool = False
-    cost: CostParams = field(default_factory=CostParams)
-
-    def __post_init__(self) -> None:
-        block_type(self.block)  # KeyError naming the known types
-        if self.action_space not in ACTION_SPACES:
-            raise ValueError(
-                f"unknown action_space '{self.action_space}'{did_you_mean(self.action_space, ACTION_SPACES)};"
-                f" known: {', '.join(ACTION_SPACES)}"
-            )
-        for name in ("max_joint_velocity", "max_joint_acceleration", "max_tcp_speed", "max_tcp_rate", "grip_force"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.obs_noise < 0:
-            raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
-        if self.residual_gate is not None:
-            g = tuple(self.residual_gate)
-            if len(g) != 2 or not 0.0 <= g[0] < g[1]:
-                raise ValueError(f"residual_gate must be (inner, outer) with 0 <= inner < outer (m), got {g}")
-        if not 1 <= self.train_structures <= TEST_SEED_START:
-            raise ValueError(f"train_structures must be in [1, {TEST_SEED_START}], got {self.train_structures}")
-        if self.configurations is not None:
-            known = [c.name for c in target_configs(self.block)]
-            for name in self.configurations:
-                if name not in known:
-                    raise ValueError(
-                        f"unknown target configuration '{name}' for {self.block} blocks{did_you_mean(name, known)}"
-                    )
-
-    def to_dict(self) -> dict[str, Any]:
-        """The options as a JSON-able dict (the env kwargs)."""
-        d = dataclasses.asdict(self)
-        d["configurations"] = list(self.configurations) if self.configurations is not None else None
-        d["residual_gate"] = list(self.residual_gate) if self.residual_gate is not None else None
-        return d
-
-    @staticmethod
-    def from_dict(d: Mapping[str, Any]) -> PlaceEnvConfig:
-        """Parse env kwargs (e.g. a ``.env.json``); unknown keys raise ValueError."""
-        names = {f.name for f in dataclasses.fields(PlaceEnvConfig)}
-        bad = [k for k in d if k not in names]
-        if bad:
-            raise ValueError(f"unknown env option '{bad[0]}'{did_you_mean(bad[0], names)}")
-        kw = dict(d)
-        if isinstance(kw.get("cost"), Mapping):
-            kw["cost"] = CostParams(**kw["cost"])
-        if kw.get("configurations") is not None:
-            kw["configurations"] = tuple(kw["configurations"])
-        if kw.get("residual_gate") is not None:
-            kw["residual_gate"] = tuple(float(x) for x in kw["residual_gate"])
-        return PlaceEnvConfig(**kw)
-
-
-def env_kwargs_path(policy_zip: str | Path) -> Path:
-    """Where a trained policy's env kwargs live: ``<zip stem>.env.json`` next to the zip."""
-    z = Path(policy_zip)
-    return z.with_name(z.stem + ".env.json") if z.suffix == ".zip" else z.with_name(z.name + ".env.json")
-
-
-def save_env_kwargs(policy_zip: str | Path, config: PlaceEnvConfig) -> Path:
-    """Write ``config`` next to a policy zip (see :func:`env_kwargs_path`); returns the path."""
-    path = env_kwargs_path(policy_zip)
-    path.write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True) + "\n")
-    return path
-
-
-def load_env_kwargs(policy_zip: str | Path) -> dict[str, Any] | None:
-    """The env kwargs saved next to a policy zip, or ``None`` when there are none."""
-    path = env_kwargs_path(policy_zip)
-    if not path.is_file():
-        return None
-    return json.loads(path.read_text())
-
-
-def held_out_seeds(n: int, start: int = TEST_SEED_START) -> range:
-    """Seeds of the first ``n`` held-out test episodes."""
-    return range(start, start + n)
-
-
-# --------------------------------------------------------------------------- environment
 
 
 @dataclass
@@ -590,8 +207,6 @@ class PlaceBlockEnv(gymnasium.Env):
         self._build_world()
         self._scripted = None
         if cfg.residual:
-            from skills.scripted import ScriptedPlacer
-
             self._scripted = ScriptedPlacer.for_config(cfg)
         self._ep: _Episode | None = None
         self._attached: tuple[Any, ...] | None = None
@@ -853,7 +468,7 @@ class PlaceBlockEnv(gymnasium.Env):
     def residual_base(self) -> Any:
         """The controller a residual action adds to (``None`` unless ``residual=True``).
 
-        A :class:`skills.scripted.ScriptedPlacer` for the env's options by
+        A :class:`skills.placing.scripted.ScriptedPlacer` for the env's options by
         default; :class:`skills.place.PlaceSkill` sets the one it configured
         for the structure around the target (grasp width, approach, release
         opening).  Anything called as ``controller(obs) -> action`` will do.

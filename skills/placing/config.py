@@ -1,0 +1,115 @@
+"""Options of the placing environment (:class:`PlaceEnvConfig`), JSON-able, and their files next to a policy."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from skills.placing.cost import CostParams
+from skills.placing.targets import block_type, target_configs
+from skills.placing.task import TEST_SEED_START
+from tamp.errors import did_you_mean
+
+
+ACTION_SPACES = ("joint", "cartesian")
+
+
+@dataclass(frozen=True)
+class PlaceEnvConfig:
+    """Options of :class:`PlaceBlockEnv` (see its docstring); plain values, JSON-able.
+
+    This is the schema of a policy's ``.env.json`` (:func:`save_env_kwargs`);
+    :meth:`from_dict` parses one, missing keys taking their defaults.
+    Raises ValueError naming a bad option (KeyError for the block type).
+    """
+
+    block: str = "rect"
+    action_space: str = "joint"
+    residual: bool = False
+    residual_scale: float = 1.0
+    residual_gate: tuple[float, float] | None = None
+    obs_noise: float = 0.0
+    max_joint_velocity: float = 1.0
+    max_joint_acceleration: float = 10.0
+    max_tcp_speed: float = 0.5
+    max_tcp_rate: float = 1.0
+    grip_force: float = 60.0
+    configurations: tuple[str, ...] | None = None
+    train_structures: int = TEST_SEED_START
+    solver_iterations: int | None = None
+    exact_reset: bool = False
+    cost: CostParams = field(default_factory=CostParams)
+
+    def __post_init__(self) -> None:
+        block_type(self.block)  # KeyError naming the known types
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(
+                f"unknown action_space '{self.action_space}'{did_you_mean(self.action_space, ACTION_SPACES)};"
+                f" known: {', '.join(ACTION_SPACES)}"
+            )
+        for name in ("max_joint_velocity", "max_joint_acceleration", "max_tcp_speed", "max_tcp_rate", "grip_force"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.obs_noise < 0:
+            raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if self.residual_gate is not None:
+            g = tuple(self.residual_gate)
+            if len(g) != 2 or not 0.0 <= g[0] < g[1]:
+                raise ValueError(f"residual_gate must be (inner, outer) with 0 <= inner < outer (m), got {g}")
+        if not 1 <= self.train_structures <= TEST_SEED_START:
+            raise ValueError(f"train_structures must be in [1, {TEST_SEED_START}], got {self.train_structures}")
+        if self.configurations is not None:
+            known = [c.name for c in target_configs(self.block)]
+            for name in self.configurations:
+                if name not in known:
+                    raise ValueError(
+                        f"unknown target configuration '{name}' for {self.block} blocks{did_you_mean(name, known)}"
+                    )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options as a JSON-able dict (the env kwargs)."""
+        d = dataclasses.asdict(self)
+        d["configurations"] = list(self.configurations) if self.configurations is not None else None
+        d["residual_gate"] = list(self.residual_gate) if self.residual_gate is not None else None
+        return d
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any]) -> PlaceEnvConfig:
+        """Parse env kwargs (e.g. a ``.env.json``); unknown keys raise ValueError."""
+        names = {f.name for f in dataclasses.fields(PlaceEnvConfig)}
+        bad = [k for k in d if k not in names]
+        if bad:
+            raise ValueError(f"unknown env option '{bad[0]}'{did_you_mean(bad[0], names)}")
+        kw = dict(d)
+        if isinstance(kw.get("cost"), Mapping):
+            kw["cost"] = CostParams(**kw["cost"])
+        if kw.get("configurations") is not None:
+            kw["configurations"] = tuple(kw["configurations"])
+        if kw.get("residual_gate") is not None:
+            kw["residual_gate"] = tuple(float(x) for x in kw["residual_gate"])
+        return PlaceEnvConfig(**kw)
+
+
+def env_kwargs_path(policy_zip: str | Path) -> Path:
+    """Where a trained policy's env kwargs live: ``<zip stem>.env.json`` next to the zip."""
+    z = Path(policy_zip)
+    return z.with_name(z.stem + ".env.json") if z.suffix == ".zip" else z.with_name(z.name + ".env.json")
+
+
+def save_env_kwargs(policy_zip: str | Path, config: PlaceEnvConfig) -> Path:
+    """Write ``config`` next to a policy zip (see :func:`env_kwargs_path`); returns the path."""
+    path = env_kwargs_path(policy_zip)
+    path.write_text(json.dumps(config.to_dict(), indent=2, sort_keys=True) + "\n")
+    return path
+
+
+def load_env_kwargs(policy_zip: str | Path) -> dict[str, Any] | None:
+    """The env kwargs saved next to a policy zip, or ``None`` when there are none."""
+    path = env_kwargs_path(policy_zip)
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text())

@@ -1,0 +1,321 @@
+"""Evaluate a placing policy on the held-out test episodes (paper, section III-E).
+
+    python -m skills.evaluate_place --policy scripted --block rect --episodes 1000 --json out.json
+    python -m skills.evaluate_place --policy td3 --block sl          # skills/policies/place_sl.zip
+    python -m skills.evaluate_place --policy runs/x/best.zip --residual
+
+The episodes are ``seed, seed + 1, ...`` (default from
+:data:`skills.placing.TEST_SEED_START`: configurations never drawn in
+training).  Errors are measured at the end of each episode, after the policy
+released the block: the placed block's centre position and rotation error
+against its target, and how far the base block moved.  A trained policy's zip
+comes with the env kwargs it was trained with, ``<zip stem>.env.json`` next
+to it (:func:`skills.placing.env_kwargs_path`); evaluation builds the same
+env from them.
+
+:func:`evaluate` is the loop, for training scripts' periodic evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from skills.placing import (
+    SUCCESS_BASE_TOL,
+    SUCCESS_POS_TOL,
+    SUCCESS_ROT_TOL,
+    TEST_SEED_START,
+    PlaceBlockEnv,
+    PlaceEnvConfig,
+    load_env_kwargs,
+)
+from tamp.errors import TampError
+
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+"""Where the shipped policies live: ``place_<block>.zip`` (+ ``place_<block>.env.json``)."""
+
+
+class Policy(Protocol):
+    """Anything with SB3's ``predict``: ``(action, state)`` for an observation."""
+
+    def predict(self, observation: np.ndarray, deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+def _actor(policy: Policy | Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    if hasattr(policy, "predict"):
+        return lambda obs: policy.predict(obs, deterministic=True)[0]  # type: ignore[union-attr]
+    if callable(policy):
+        return policy
+    raise TypeError("policy must have predict(obs, deterministic=True) or be callable(obs) -> action")
+
+
+def evaluate(
+    policy: Policy | Callable[[np.ndarray], np.ndarray],
+    *,
+    block: str = "rect",
+    episodes: int = 1000,
+    seed: int = TEST_SEED_START,
+    env_kwargs: Mapping[str, Any] | None = None,
+    env: PlaceBlockEnv | None = None,
+    progress: bool = True,
+    policy_name: str | None = None,
+    per_episode: bool = False,
+) -> dict[str, Any]:
+    """Run ``episodes`` test episodes (seeds ``seed`` ...) and summarize them.
+
+    ``env_kwargs`` are :class:`PlaceBlockEnv` options (their ``block``, if
+    any, must equal ``block``); alternatively pass a ready ``env`` to reuse.
+    Returns a JSON-able dict: ``episodes``, ``block``, ``mean_pos_err_mm``,
+    ``median_pos_err_mm``, ``p95_pos_err_mm``, ``mean_rot_err_deg``,
+    ``mean_base_disp_mm``, ``success_rate`` (released, within 5 mm and 3 deg,
+    base moved < 2 mm), ``release_rate``, ``mean_return``,
+    ``mean_episode_steps``, ``per_target``, per-episode lists (``returns``,
+    ``pos_errs_mm``, ``rot_errs_deg``, ``base_disps_mm``, ``successes``), the
+    ``env_kwargs`` used and ``policy`` (``policy_name``, default the policy's
+    class name).
+    Raises ValueError for inconsistent options.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    own_env = env is None
+    if env is None:
+        kw = dict(env_kwargs or {})
+        if kw.setdefault("block", block) != block:
+            raise ValueError(f"env_kwargs say block '{kw['block']}' but block is '{block}'")
+        env = PlaceBlockEnv(**kw)
+    elif env.config.block != block:
+        raise ValueError(f"env places '{env.config.block}' blocks but block is '{block}'")
+    act = _actor(policy)
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    steps = 0
+    seeds = range(seed, seed + episodes)
+    try:
+        it: Any = seeds
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(seeds, desc=f"evaluate {block}", unit="ep", file=sys.stderr)
+        for s in it:
+            obs, info = env.reset(seed=s)
+            ret = 0.0
+            while True:
+                obs, r, terminated, truncated, info = env.step(act(obs))
+                ret += r
+                steps += 1
+                if terminated or truncated:
+                    break
+            rows.append({**info, "return": ret})
+    finally:
+        if own_env:
+            env.close()
+    wall = time.perf_counter() - t0
+    summary = _summary(rows, block=block, env_config=env.config, seed=seed, wall=wall, steps=steps)
+    summary["policy"] = policy_name or type(policy).__name__
+    if per_episode:  # for training curves (percentile bands)
+        keys = ("episode_seed", "target", "pos_err", "rot_err", "base_disp", "is_success", "return")
+        summary["per_episode"] = [{k: r[k] for k in keys} for r in rows]
+    return summary
+
+
+def _summary(
+    rows: Sequence[Mapping[str, Any]], *, block: str, env_config: PlaceEnvConfig, seed: int, wall: float, steps: int
+) -> dict[str, Any]:
+    pos = np.array([r["pos_err"] for r in rows]) * 1000.0
+    rot = np.degrees([r["rot_err"] for r in rows])
+    base = np.array([r["base_disp"] for r in rows]) * 1000.0
+    per_target: dict[str, dict[str, float]] = {}
+    for name in sorted({r["target"] for r in rows}):
+        sel = [r for r in rows if r["target"] == name]
+        per_target[name] = {
+            "episodes": len(sel),
+            "success_rate": float(np.mean([r["is_success"] for r in sel])),
+            "mean_pos_err_mm": float(np.mean([r["pos_err"] for r in sel]) * 1000.0),
+        }
+    return {
+        "episodes": len(rows),
+        "block": block,
+        "policy": "",
+        "seeds": [seed, seed + len(rows) - 1],
+        "mean_pos_err_mm": float(pos.mean()),
+        "median_pos_err_mm": float(np.median(pos)),
+        "p95_pos_err_mm": float(np.percentile(pos, 95)),
+        "max_pos_err_mm": float(pos.max()),
+        "mean_rot_err_deg": float(rot.mean()),
+        "p95_rot_err_deg": float(np.percentile(rot, 95)),
+        "mean_base_disp_mm": float(base.mean()),
+        "p95_base_disp_mm": float(np.percentile(base, 95)),
+        "success_rate": float(np.mean([r["is_success"] for r in rows])),
+        "release_rate": float(np.mean([r["released"] for r in rows])),
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "mean_episode_steps": float(np.mean([r["step"] for r in rows])),
+        "success_criteria": {
+            "pos_err_mm": SUCCESS_POS_TOL * 1000.0,
+            "rot_err_deg": math.degrees(SUCCESS_ROT_TOL),
+            "base_disp_mm": SUCCESS_BASE_TOL * 1000.0,
+            "released": True,
+        },
+        "per_target": per_target,
+        "returns": [float(r["return"]) for r in rows],
+        "pos_errs_mm": [float(v) for v in pos],
+        "rot_errs_deg": [float(v) for v in rot],
+        "base_disps_mm": [float(v) for v in base],
+        "successes": [bool(r["is_success"]) for r in rows],
+        "env_kwargs": env_config.to_dict(),
+        "wall_time_s": wall,
+        "env_steps": steps,
+    }
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+class _UsageError(TampError):
+    """A command-line mistake; printed as one line, exit status 2."""
+
+
+def _policy_zip(choice: str, block: str) -> Path:
+    if choice == "td3":
+        path = POLICY_DIR / f"place_{block}.zip"
+        if not path.is_file():
+            raise _UsageError(
+                f"no shipped policy {path} yet; train one (python -m skills.train_place) or pass --policy PATH.zip"
+            )
+        return path
+    path = Path(choice)
+    if not path.is_file():
+        raise _UsageError(f"policy file {path} not found (use scripted, td3 or the path of an SB3 zip)")
+    return path
+
+
+def _env_kwargs(args: argparse.Namespace, saved: Mapping[str, Any] | None, source: str) -> dict[str, Any]:
+    cli = {
+        "block": args.block,
+        "action_space": args.action_space,
+        "residual": True if args.residual else None,
+        "obs_noise": args.obs_noise,
+    }
+    kw: dict[str, Any] = dict(saved or {})
+    for key, value in cli.items():
+        if value is None:
+            continue
+        if saved is not None and key in saved and saved[key] != value and key != "obs_noise":
+            raise _UsageError(
+                f"the policy was trained with {key}={saved[key]!r} ({source}); drop the option or pass that value"
+            )
+        kw[key] = value
+    kw.setdefault("block", "rect")
+    PlaceEnvConfig.from_dict(kw)  # validate early, with a readable message
+    return kw
+
+
+def _load_sb3(path: Path) -> Any:
+    try:
+        from stable_baselines3 import TD3
+    except ImportError:  # pragma: no cover - optional dependency
+        raise _UsageError("loading a policy needs stable-baselines3: pip install stable-baselines3") from None
+    import zipfile
+
+    try:
+        return TD3.load(str(path), device="cpu")
+    except (zipfile.BadZipFile, ValueError, KeyError, OSError, RuntimeError, AttributeError) as exc:
+        raise _UsageError(f"cannot load {path} as an SB3 TD3 policy: {exc}") from None
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m skills.evaluate_place", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", default="scripted", help="scripted, td3 (the shipped policy) or the path of an SB3 zip")
+    ap.add_argument(
+        "--block", choices=("rect", "sl"), default=None, help="block type (default: the policy's, else rect)"
+    )
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument(
+        "--seed", type=int, default=TEST_SEED_START, help="first episode seed (test seeds start at 1000000)"
+    )
+    ap.add_argument("--json", type=Path, default=None, help="write the summary here")
+    ap.add_argument("--action-space", choices=("joint", "cartesian"), default=None)
+    ap.add_argument("--residual", action="store_true", help="the policy's action adds to the scripted controller's")
+    ap.add_argument("--obs-noise", type=float, default=None, help="std of observation noise (obs units)")
+    ap.add_argument("--no-residual-gate", action="store_true",
+                    help="diagnostic: run a gated residual policy with its residual acting up to the target")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    args = _build_parser().parse_args(argv)
+    try:
+        if args.seed < TEST_SEED_START:
+            print(
+                f"warning: seed {args.seed} < {TEST_SEED_START}: these episodes may have been seen in training",
+                file=sys.stderr,
+            )
+        if args.policy == "scripted":
+            if args.residual:
+                raise _UsageError(
+                    "--residual needs a learned policy; the scripted controller alone is --policy scripted"
+                )
+            kw = _env_kwargs(args, None, "")
+            from skills.placing.scripted import ScriptedPlacer
+
+            policy: Any = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
+        else:
+            block_hint = args.block or "rect"
+            zip_path = _policy_zip(args.policy, block_hint)
+            saved = load_env_kwargs(zip_path)
+            if saved is None:
+                print(
+                    f"note: no {zip_path.stem}.env.json next to {zip_path}; using the command-line env options",
+                    file=sys.stderr,
+                )
+            kw = _env_kwargs(args, saved, f"{zip_path.stem}.env.json")
+            if args.no_residual_gate:
+                kw.pop("residual_gate", None)
+            if args.block is None and args.policy == "td3":
+                kw["block"] = block_hint
+            policy = _load_sb3(zip_path)
+            env_probe = PlaceBlockEnv(**kw)
+            try:
+                if policy.observation_space.shape != env_probe.observation_space.shape or (
+                    policy.action_space.shape != env_probe.action_space.shape
+                ):
+                    raise _UsageError(
+                        f"{zip_path} expects observations {policy.observation_space.shape} and actions "
+                        f"{policy.action_space.shape}, the env gives {env_probe.observation_space.shape} and "
+                        f"{env_probe.action_space.shape}"
+                    )
+            finally:
+                env_probe.close()
+        summary = evaluate(
+            policy,
+            block=kw["block"],
+            episodes=args.episodes,
+            seed=args.seed,
+            env_kwargs=kw,
+            progress=not args.no_progress,
+            policy_name=args.policy,
+        )
+    except (TampError, ValueError, KeyError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+    text = json.dumps(summary, indent=2)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

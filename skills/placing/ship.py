@@ -1,0 +1,94 @@
+"""Copy a trained placing policy into the package with its record (maintainers).
+
+    python -m skills.ship_policy runs/rect --which best --episodes 1000
+
+Copies ``RUN/{best,place_<block>}.zip`` to ``skills/policies/place_<block>.zip``
+with its ``.env.json``, evaluates it on ``--episodes`` held-out episodes and
+writes ``place_<block>.train.json``: the training command, seed, steps, wall
+time, the configuration, that evaluation (the numbers the README quotes
+and the tests check against), and the policy's actions on the first
+observations of a few held-out episodes (:func:`reference_actions`; a test
+checks the shipped file still gives them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from skills.place import POLICY_DIR
+
+REFERENCE_EPISODES = 5
+"""Held-out episodes whose first actions a shipped record keeps."""
+
+
+def reference_actions(predictor, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
+    """The policy's deterministic actions on the first observation of the first held-out episodes."""
+    import numpy as np
+
+    from skills.placing import PlaceBlockEnv, held_out_seeds
+
+    env = PlaceBlockEnv(**{**env_kwargs, "exact_reset": True})
+    out = []
+    try:
+        for seed in held_out_seeds(episodes):
+            obs, _ = env.reset(seed=seed)
+            action, _ = predictor.predict(obs, deterministic=True)
+            out.append([round(float(x), 6) for x in np.asarray(action).ravel()])
+    finally:
+        env.close()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m skills.ship_policy", description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path, help="training output folder")
+    ap.add_argument("--which", choices=["best", "final"], default="best", help="best held-out checkpoint or final")
+    ap.add_argument("--episodes", type=int, default=1000, help="held-out episodes for the record")
+    a = ap.parse_args(argv)
+    cfg = json.loads((a.run / "config.json").read_text())
+    block = cfg["block"]
+    src = a.run / ("best.zip" if a.which == "best" else f"place_{block}.zip")
+    if not src.is_file():
+        print(f"error: {src} not found", file=sys.stderr)
+        return 2
+    ckpt = json.loads((a.run / "checkpoint.json").read_text())
+    best = json.loads((a.run / "best.json").read_text()) if a.which == "best" else None
+    dst = POLICY_DIR / f"place_{block}.zip"
+    POLICY_DIR.mkdir(exist_ok=True)
+    shutil.copyfile(src, dst)
+    env_kwargs = {"block": block, **cfg["env_kwargs"]}
+    (POLICY_DIR / f"place_{block}.env.json").write_text(json.dumps(env_kwargs, indent=2))
+    from skills.placing.evaluate import evaluate
+    from skills.place import load_policy
+
+    predictor, kw, _ = load_policy(str(dst), block)
+    res = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw, policy_name="td3")
+    train_meta = {}
+    meta_path = a.run / f"place_{block}.train.json"
+    if meta_path.exists():
+        train_meta = json.loads(meta_path.read_text())
+    record = {
+        "command": train_meta.get("command", f"python -m skills.train_place --block {block} --out {a.run}"),
+        "block": block,
+        "seed": cfg["seed"],
+        "steps": best["steps"] if best else ckpt["steps"],
+        "steps_trained": ckpt["steps"],
+        "wall_s": ckpt["wall_s"],
+        "which": a.which,
+        "machine": "2 CPU cores, no GPU (development machine)",
+        "config": cfg,
+        "eval": {k: res[k] for k in ("episodes", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
+                                     "mean_rot_err_deg", "mean_base_disp_mm", "success_rate", "mean_return")},
+        "reference_actions": reference_actions(predictor, kw),
+    }  # fmt: skip
+    (POLICY_DIR / f"place_{block}.train.json").write_text(json.dumps(record, indent=2))
+    print(json.dumps(record["eval"], indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,134 @@
+"""Observation layout of the placing environment and the 6-D rotation encoding."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+def rot6(R: np.ndarray) -> np.ndarray:
+    """The first two columns of a rotation matrix, stacked (6,)."""
+    return R.T[:2].ravel()
+
+
+def rot_from6(v: np.ndarray) -> np.ndarray:
+    """Rotation matrix from two (possibly noisy) columns, by Gram-Schmidt (Zhou et al.)."""
+    a, b = np.asarray(v[:3], dtype=float), np.asarray(v[3:6], dtype=float)
+    x = a / max(np.linalg.norm(a), 1e-12)
+    b = b - (x @ b) * x
+    y = b / max(np.linalg.norm(b), 1e-12)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+@dataclass(frozen=True)
+class PlaceObs:
+    """A decoded observation; world frame, metres, radians, seconds.
+
+    ``gripper_closure`` is 1 - opening / stroke (1 closed), ``gripper_rate``
+    its rate (1/s).  ``*_rot`` are 3x3 rotation matrices; ``time`` is t / T.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    gripper_closure: float
+    gripper_rate: float
+    tcp_pos: np.ndarray
+    tcp_rot: np.ndarray
+    tcp_vel: np.ndarray
+    tcp_angvel: np.ndarray
+    held_pos: np.ndarray
+    held_rot: np.ndarray
+    held_vel: np.ndarray
+    held_angvel: np.ndarray
+    base_pos: np.ndarray
+    base_rot: np.ndarray
+    base_vel: np.ndarray
+    base_angvel: np.ndarray
+    held_target_pos: np.ndarray
+    held_target_rot: np.ndarray
+    base_target_pos: np.ndarray
+    base_target_rot: np.ndarray
+    time: float
+
+    def pose(self, name: str) -> np.ndarray:
+        """4x4 pose of ``tcp``, ``held``, ``base``, ``held_target`` or ``base_target``."""
+        T = np.eye(4)
+        T[:3, :3] = getattr(self, f"{name}_rot")
+        T[:3, 3] = getattr(self, f"{name}_pos")
+        return T
+
+
+class ObsLayout:
+    """Where each quantity sits in the observation vector.
+
+    Fields in order (name: size): joint_sin 6, joint_cos 6, joint_vel 6
+    (rad/s), gripper 2 (closure, closure rate), tcp_pos 3, tcp_rot 6,
+    tcp_vel 3, tcp_angvel 3, then for ``held`` and ``base`` blocks: pos 3,
+    rot 6, vel 3, angvel 3; held_target_pos 3, held_target_rot 6,
+    base_target_pos 3, base_target_rot 6; time 1 (t / T).  Block positions are
+    the centres of their bounding boxes; velocities are of those points.
+    """
+
+    FIELDS: tuple[tuple[str, int], ...] = (
+        ("joint_sin", 6),
+        ("joint_cos", 6),
+        ("joint_vel", 6),
+        ("gripper", 2),
+        ("tcp_pos", 3),
+        ("tcp_rot", 6),
+        ("tcp_vel", 3),
+        ("tcp_angvel", 3),
+        ("held_pos", 3),
+        ("held_rot", 6),
+        ("held_vel", 3),
+        ("held_angvel", 3),
+        ("base_pos", 3),
+        ("base_rot", 6),
+        ("base_vel", 3),
+        ("base_angvel", 3),
+        ("held_target_pos", 3),
+        ("held_target_rot", 6),
+        ("base_target_pos", 3),
+        ("base_target_rot", 6),
+        ("time", 1),
+    )
+
+    def __init__(self) -> None:
+        self.slices: dict[str, slice] = {}
+        i = 0
+        for name, n in self.FIELDS:
+            self.slices[name] = slice(i, i + n)
+            i += n
+        self.size = i
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+    def decode(self, obs: np.ndarray) -> PlaceObs:
+        """Split one observation (``size``,) into named quantities."""
+        o = np.asarray(obs, dtype=float)
+        if o.shape != (self.size,):
+            raise ValueError(f"observation must have shape ({self.size},), got {o.shape}")
+        s = self.slices
+        g = o[s["gripper"]]
+        kw: dict[str, Any] = {
+            "q": np.arctan2(o[s["joint_sin"]], o[s["joint_cos"]]),
+            "qd": o[s["joint_vel"]],
+            "gripper_closure": float(g[0]),
+            "gripper_rate": float(g[1]),
+            "time": float(o[s["time"]][0]),
+        }
+        for name in ("tcp", "held", "base", "held_target", "base_target"):
+            kw[f"{name}_pos"] = o[s[f"{name}_pos"]]
+            kw[f"{name}_rot"] = rot_from6(o[s[f"{name}_rot"]])
+        for name in ("tcp", "held", "base"):
+            kw[f"{name}_vel"] = o[s[f"{name}_vel"]]
+            kw[f"{name}_angvel"] = o[s[f"{name}_angvel"]]
+        return PlaceObs(**kw)
+
+
+OBS_LAYOUT = ObsLayout()
+"""The layout of :class:`PlaceBlockEnv`'s observations."""
+

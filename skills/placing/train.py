@@ -1,0 +1,418 @@
+"""Train a TD3 placing policy: ``python -m skills.train_place``.
+
+Uses stable-baselines3's TD3 as it is.  Every ``--eval-every`` environment
+steps the policy is evaluated on held-out seeds (never used in training, see
+``skills.placing``), like the paper's figure 5; the curve goes to
+``DIR/eval.csv`` and ``DIR/curve.png``.  Checkpoints (model + replay buffer +
+step count) are written to ``DIR/checkpoint*``; a restarted run with the same
+``--out`` resumes from the last one.
+
+Defaults are chosen for sample efficiency on two CPU cores (see README,
+"Placing with TD3"): the residual mode over the scripted controller with the
+residual gated out within 2-6 cm of the target, Cartesian
+end-effector-velocity actions, 2x128 networks, the paper's learning-rate
+step-down, wide exploration noise (0.5) and a small training-only cost on
+the residual (0.005).  ``--paper`` switches to the paper's formulation
+(joint-velocity actions, no residual, 256x256 networks) for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tamp.errors import TampError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters with their defaults (documented in the README)."""
+
+    block: str = "rect"
+    steps: int = 300_000
+    seed: int = 0
+    learning_rate: float = 10**-4.5
+    lr_schedule: str = "paper"  # "paper" (step-down by 1/sqrt(10)) or "constant"
+    batch_size: int = 256
+    buffer_size: int = 300_000
+    learning_starts: int = 2_000
+    gamma: float = 0.98
+    tau: float = 0.005
+    train_freq: int = 2
+    gradient_steps: int = 1
+    policy_delay: int = 2
+    action_noise: float = 0.5  # wide exploration: the critics see what large residuals cost
+    net_arch: tuple[int, ...] = (128, 128)
+    zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
+    actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
+    residual_penalty: float = 0.005  # training-only cost per step: this * mean(residual^2) / T
+    eval_every: int = 25_000
+    eval_episodes: int = 50
+    checkpoint_every: int = 25_000
+    env_kwargs: dict = field(
+        default_factory=lambda: {
+            "action_space": "cartesian",
+            "residual": True,
+            "residual_scale": 0.1,
+            "residual_gate": [0.02, 0.06],
+        }
+    )
+
+
+PAPER_ENV = {"action_space": "joint", "residual": False}
+
+
+def paper_lr_schedule(lr0: float):
+    """The paper's schedule: lr0, divided by sqrt(10) after 40, 60, 80, 90, 95 %."""
+
+    def schedule(progress_remaining: float) -> float:
+        done = 1.0 - progress_remaining
+        k = sum(done >= f for f in (0.4, 0.6, 0.8, 0.9, 0.95))
+        return lr0 / math.sqrt(10) ** k
+
+    return schedule
+
+
+def _make_model(cfg: TrainConfig, env):
+    import torch
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    torch.set_num_threads(1)
+    n = env.action_space.shape[0]
+    lr = paper_lr_schedule(cfg.learning_rate) if cfg.lr_schedule == "paper" else cfg.learning_rate
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=lr,
+        buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps,
+        policy_delay=cfg.policy_delay,
+        action_noise=NormalActionNoise(np.zeros(n), cfg.action_noise * np.ones(n)),
+        policy_kwargs={"net_arch": list(cfg.net_arch)},
+        seed=cfg.seed,
+        device="cpu",
+        verbose=0,
+    )
+    if cfg.zero_init_actor and cfg.env_kwargs.get("residual"):
+        # The actor's last layer starts at zero, so the residual is zero and
+        # the first policy is the scripted controller itself; learning starts
+        # from its accuracy instead of from a random perturbation of it.
+        with torch.no_grad():
+            for net in (model.actor.mu, model.actor_target.mu):
+                last = [m for m in net if isinstance(m, torch.nn.Linear)][-1]
+                last.weight.zero_()
+                last.bias.zero_()
+    return model
+
+
+def residual_penalty_wrapper(env, weight: float):
+    """Training-only reward shaping: ``-weight * mean(a[:6]^2) / T`` per step.
+
+    In the residual mode the paper's cost is nearly flat in the residual (the
+    script corrects what it adds), so the critics' action gradients are
+    mostly noise and the actor drifts to saturated residuals that cost a
+    little.  A small quadratic cost on the residual makes "add nothing" the
+    default that only a real gain in the paper's cost overrides.  Evaluation
+    (held-out episodes, the README's tables) uses the paper's cost alone.
+    """
+    import gymnasium as gym
+
+    from skills.placing import MAX_STEPS
+
+    class ResidualPenalty(gym.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            a = np.asarray(action, dtype=float).ravel()[:6]
+            return obs, reward - weight * float(np.mean(a * a)) / MAX_STEPS, terminated, truncated, info
+
+    return ResidualPenalty(env)
+
+
+def _write_env_json(path: Path, cfg: TrainConfig) -> None:
+    path.write_text(json.dumps({"block": cfg.block, **cfg.env_kwargs}, indent=2))
+
+
+def plot_curve(csv_path: Path, png_path: Path, *, title: str = "") -> None:
+    """Paper figure 5 style: cost and final position error vs. steps (mean, 5-95 %)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(csv_path.open()))
+    if not rows:
+        return
+    x = np.array([float(r["steps"]) for r in rows])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, key, label in ((axes[0], "cost", "cost"), (axes[1], "pos_err_mm", "final position error [mm]")):
+        mean = np.array([float(r[f"{key}_mean"]) for r in rows])
+        lo = np.array([float(r[f"{key}_p5"]) for r in rows])
+        hi = np.array([float(r[f"{key}_p95"]) for r in rows])
+        ax.plot(x, mean, color="C0")
+        ax.fill_between(x, lo, hi, color="C0", alpha=0.25)
+        ax.set_xlabel("number of steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].set_yscale("log")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+class _Periodic:
+    """SB3 callback: periodic evaluation on held-out seeds and checkpoints."""
+
+    def __new__(cls, *a, **kw):  # build the BaseCallback subclass lazily
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Periodic(BaseCallback):
+            def __init__(self, cfg: TrainConfig, out: Path, t0_wall: float, wall_before: float):
+                super().__init__()
+                self.cfg, self.out = cfg, out
+                self.t0, self.wall_before = t0_wall, wall_before
+                self.next_eval = self.next_ckpt = 0
+
+            def _on_training_start(self) -> None:
+                n = self.model.num_timesteps
+                self._freeze_actor(n < self.cfg.actor_warmup)
+                self.next_eval = (n // self.cfg.eval_every + 1) * self.cfg.eval_every
+                self.next_ckpt = (n // self.cfg.checkpoint_every + 1) * self.cfg.checkpoint_every
+                if n == 0:
+                    self._evaluate(0)
+
+            def _freeze_actor(self, frozen: bool) -> None:
+                # A frozen actor (no gradients) lets the critics learn the value of
+                # the starting policy first; updating the actor against an untrained
+                # critic degraded the residual policy (see README).  Target networks
+                # keep their Polyak updates.
+                self.frozen = frozen
+                for prm in self.model.actor.parameters():
+                    prm.requires_grad_(not frozen)
+
+            def _on_step(self) -> bool:
+                n = self.model.num_timesteps
+                if self.frozen and n >= self.cfg.actor_warmup:
+                    self._freeze_actor(False)
+                if n >= self.next_eval:
+                    self.next_eval += self.cfg.eval_every
+                    self._evaluate(n)
+                if n >= self.next_ckpt:
+                    self.next_ckpt += self.cfg.checkpoint_every
+                    save_checkpoint(self.model, self.out, self.wall())
+                return True
+
+            def _evaluate(self, n: int) -> None:
+                row = evaluate_into_csv(self.model, self.cfg, self.out, n, self.wall())
+                # Keep the best policy on the held-out seeds: success first, then
+                # the paper's cost (what TD3 minimises; it includes the pose error).
+                score = (-row["success_rate"], row["cost_mean"])
+                best = self.out / "best.json"
+                if not best.exists() or score < tuple(json.loads(best.read_text())["score"]):
+                    self.model.save(self.out / "best.zip")
+                    best.write_text(json.dumps({"score": list(score), "steps": n, "row": row}))
+
+            def wall(self) -> float:
+                return self.wall_before + time.time() - self.t0
+
+        return Periodic(*a, **kw)
+
+
+def held_out_episodes(model, cfg: TrainConfig, episodes: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Costs, final position errors (mm) and success rate on the first held-out seeds."""
+    from skills.placing.evaluate import evaluate
+
+    res = evaluate(
+        model, block=cfg.block, episodes=episodes, env_kwargs=cfg.env_kwargs, progress=False, per_episode=True
+    )
+    rows = res["per_episode"]
+    return (
+        np.array([-r["return"] for r in rows]),
+        np.array([r["pos_err"] * 1000.0 for r in rows]),
+        float(res["success_rate"]),
+    )
+
+
+def evaluate_into_csv(model, cfg: TrainConfig, out: Path, steps: int, wall_s: float) -> dict:
+    costs, errs, success = held_out_episodes(model, cfg, cfg.eval_episodes)
+    row = {
+        "steps": steps,
+        "wall_s": round(wall_s, 1),
+        "cost_mean": float(costs.mean()),
+        "cost_p5": float(np.percentile(costs, 5)),
+        "cost_p95": float(np.percentile(costs, 95)),
+        "pos_err_mm_mean": float(errs.mean()),
+        "pos_err_mm_p5": float(np.percentile(errs, 5)),
+        "pos_err_mm_p95": float(np.percentile(errs, 95)),
+        "success_rate": success,
+    }
+    path = out / "eval.csv"
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+    plot_curve(path, out / "curve.png", title=f"TD3 placing, {cfg.block}")
+    print(
+        f"[eval] steps={steps} pos_err={row['pos_err_mm_mean']:.2f} mm success={row['success_rate']:.2f}",
+        file=sys.stderr,
+    )
+    return row
+
+
+def save_checkpoint(model, out: Path, wall_s: float) -> None:
+    tmp = out / "checkpoint.tmp.zip"
+    model.save(tmp)
+    tmp.replace(out / "checkpoint.zip")
+    model.save_replay_buffer(out / "replay_buffer.pkl")
+    (out / "checkpoint.json").write_text(json.dumps({"steps": int(model.num_timesteps), "wall_s": wall_s}))
+
+
+def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
+    """Train (or resume) and return the path of the final model zip."""
+    import gymnasium as gym
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.monitor import Monitor
+
+    import skills
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    env = gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs)
+    if cfg.residual_penalty > 0 and cfg.env_kwargs.get("residual"):
+        env = residual_penalty_wrapper(env, cfg.residual_penalty)
+    env = Monitor(env, str(out / "monitor"))
+    env.reset(seed=cfg.seed)
+    ckpt = out / "checkpoint.zip"
+    wall_before = 0.0
+    if ckpt.exists():
+        model = TD3.load(ckpt, env=env, device="cpu")
+        if cfg.lr_schedule == "paper":
+            model.learning_rate = paper_lr_schedule(cfg.learning_rate)
+            model._setup_lr_schedule()
+        if (out / "replay_buffer.pkl").exists():
+            model.load_replay_buffer(out / "replay_buffer.pkl")
+        wall_before = json.loads((out / "checkpoint.json").read_text())["wall_s"]
+        print(f"resuming from {ckpt} at step {model.num_timesteps}", file=sys.stderr)
+    else:
+        model = _make_model(cfg, env)
+    remaining = max(0, cfg.steps - int(model.num_timesteps))
+    t0 = time.time()
+    cb = _Periodic(cfg, out, t0, wall_before)
+    if remaining:
+        model.learn(remaining, callback=cb, reset_num_timesteps=False, progress_bar=progress)
+    wall = wall_before + time.time() - t0
+    final = out / f"place_{cfg.block}.zip"
+    model.save(final)
+    _write_env_json(out / f"place_{cfg.block}.env.json", cfg)
+    meta = {
+        "command": " ".join(["python -m skills.train_place", *sys.argv[1:]]),
+        "block": cfg.block,
+        "seed": cfg.seed,
+        "steps": int(model.num_timesteps),
+        "wall_s": round(wall, 1),
+        "config": asdict(cfg),
+    }
+    (out / f"place_{cfg.block}.train.json").write_text(json.dumps(meta, indent=2))
+    save_checkpoint(model, out, wall)
+    env.close()
+    return final
+
+
+def _parser() -> argparse.ArgumentParser:
+    d = TrainConfig()
+    ap = argparse.ArgumentParser(prog="python -m skills.train_place", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--block", choices=["rect", "sl"], default=d.block, help="block type to place")
+    ap.add_argument("--steps", type=int, default=d.steps, help="total environment steps")
+    ap.add_argument("--seed", type=int, default=d.seed, help="training seed")
+    ap.add_argument("--out", type=Path, required=True, help="output folder (resumes if it has a checkpoint)")
+    ap.add_argument("--paper", action="store_true", help="the paper's formulation: joint velocities, no residual, 256x256")
+    ap.add_argument("--action-space", choices=["joint", "cartesian"], help="override the action space")
+    ap.add_argument("--no-residual", action="store_true", help="learn the action directly, not on top of the script")
+    ap.add_argument("--learning-rate", type=float, default=d.learning_rate, help="initial learning rate")
+    ap.add_argument("--lr-schedule", choices=["paper", "constant"], default=d.lr_schedule, help="learning-rate schedule")
+    ap.add_argument("--net-arch", type=int, nargs="+", help="hidden layer sizes of actor and critics")
+    ap.add_argument("--batch-size", type=int, default=d.batch_size, help="minibatch size")
+    ap.add_argument("--gradient-steps", type=int, default=d.gradient_steps, help="gradient steps per train call")
+    ap.add_argument("--train-freq", type=int, default=d.train_freq, help="environment steps between train calls")
+    ap.add_argument("--learning-starts", type=int, default=d.learning_starts, help="random-policy steps first")
+    ap.add_argument("--action-noise", type=float,
+                    help=f"exploration noise std (action units; default {d.action_noise}, 0.1 with --paper)")
+    ap.add_argument("--policy-delay", type=int, default=d.policy_delay, help="critic updates per actor update")
+    ap.add_argument("--gamma", type=float, default=d.gamma, help="discount factor")
+    ap.add_argument("--eval-every", type=int, default=d.eval_every, help="steps between held-out evaluations")
+    ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
+    ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="steps between checkpoints")
+    ap.add_argument("--residual-scale", type=float, help="scale of the learned residual (default 0.1)")
+    ap.add_argument("--residual-gate", type=float, nargs=2, metavar=("INNER", "OUTER"),
+                    help="fade the residual out between OUTER and INNER m from the target (default 0.02 0.06)")
+    ap.add_argument("--no-residual-gate", action="store_true", help="the residual acts everywhere, up to the target")
+    ap.add_argument("--residual-penalty", type=float, default=d.residual_penalty,
+                    help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0.005)")
+    ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def config_from_args(a: argparse.Namespace) -> TrainConfig:
+    env_kwargs = dict(TrainConfig().env_kwargs)
+    net = (256, 256) if a.paper else TrainConfig().net_arch
+    if a.paper:
+        env_kwargs = dict(PAPER_ENV)
+    if a.action_space:
+        env_kwargs["action_space"] = a.action_space
+    if a.no_residual:
+        env_kwargs["residual"] = False
+        env_kwargs.pop("residual_scale", None)
+    if a.residual_scale is not None:
+        env_kwargs["residual_scale"] = a.residual_scale
+    if a.residual_gate is not None:
+        env_kwargs["residual_gate"] = list(a.residual_gate)
+    if a.no_residual_gate or not env_kwargs.get("residual"):
+        env_kwargs.pop("residual_gate", None)
+    if a.net_arch:
+        net = tuple(a.net_arch)
+    noise = a.action_noise if a.action_noise is not None else (0.1 if a.paper else TrainConfig().action_noise)
+    residual = bool(env_kwargs.get("residual"))
+    return TrainConfig(
+        block=a.block, steps=a.steps, seed=a.seed, learning_rate=a.learning_rate, lr_schedule=a.lr_schedule,
+        batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
+        gradient_steps=a.gradient_steps, action_noise=noise, policy_delay=a.policy_delay, net_arch=net,
+        eval_every=a.eval_every, eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every,
+        env_kwargs=env_kwargs, actor_warmup=0 if a.paper else a.actor_warmup,
+        residual_penalty=a.residual_penalty if residual else 0.0,
+    )  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
+    if a.steps <= 0:
+        print("error: --steps must be positive", file=sys.stderr)
+        return 2
+    try:
+        path = train(config_from_args(a), a.out, progress=not a.no_progress)
+    except TampError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"saved {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
