@@ -269,7 +269,7 @@ def run(n: int, seed: int, *, time_limit: float = 2.0, ompl: bool = True, verbos
             check_us.append(_time_checks(world, g.data["to_pregrasp"].waypoints, margin=grasp.d_min, held=None, n=200))
             motions += [rec1, rec2]
             state2 = g.data["state_after"]
-            tr = transport.plan(world, state2, qd["block"], g)
+            tr = transport.plan(world, state2, qd["block"], grasp=g)
             if not tr.success:
                 query_ok.append(False)
                 failures.append(f"{tag} transport: {tr.failure.value if tr.failure else '?'}: {tr.reason}")

@@ -42,12 +42,13 @@ def main() -> int:
                 return 1
             grasp.execute(g, backend)
             held = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
-            t = transport.plan(world, held, block, g)
+            t = transport.plan(world, held, block, grasp=g)
             print(f"{block}: transport {'ok' if t else t.reason} ({t.stats.get('total_s', 0):.2f} s)")
             if not t:
                 return 1
             transport.execute(t, backend)
-            r = place.run(backend, structure, block, placed=dict(state.placed), grasp=g.data["grasp"])
+            at_preplace = TransportSkill.next_state(t).with_q(tuple(backend.joint_positions()))
+            r = place.run(world, at_preplace, block, backend, grasp=g.data["grasp"])
             T = backend.block_poses()[block]
             err = np.linalg.norm(T[:3, 3] - structure.world_pose(block)[:3, 3]) * 1000
             print(f"{block}: place {'ok' if r else r.reason}, position error {err:.2f} mm")

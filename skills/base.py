@@ -5,7 +5,14 @@ warning instead of failing: it returns a :class:`SkillResult` that is either
 a success carrying the trajectories to run, or a failure carrying a
 :class:`Failure` code and a reason a person can act on (which block, which
 link hit what, which limit).  :meth:`Skill.execute` runs a successful result
-on a backend (``tamp.backends.base.Backend``: simulation or the real arm).
+on a backend (:class:`tamp.backends.base.Backend`: simulation or the real arm)
+and returns what happened, again as a :class:`SkillResult`.
+
+Every skill has the same shape: ``plan(world, state, block_id, *, grasp=None)``
+with the planning world (:class:`tamp.world.PlanningWorld`), the build state
+(:class:`tamp.world.BuildState`), the block, and the grasp where the skill
+needs one (transport and place); ``execute(result, backend)``; and
+``run(world, state, block_id, backend, *, grasp=None)`` doing both.
 """
 
 from __future__ import annotations
@@ -15,11 +22,16 @@ from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from tamp.backends.base import Backend
 from tamp.errors import PlanningError
+from tamp.world import BuildState, PlanningWorld
+
+if TYPE_CHECKING:  # a type only: skills.grasp builds on this module
+    from skills.grasp import Grasp
 
 
 class Failure(str, enum.Enum):
@@ -43,20 +55,6 @@ class Failure(str, enum.Enum):
     """Time parameterization failed."""
     BAD_REQUEST = "bad_request"
     """The request itself is inconsistent (unknown block, block already placed, ...)."""
-
-
-class Backend(Protocol):
-    """What skills call on an execution backend (see ``tamp.backends.base.Backend``)."""
-
-    def execute_trajectory(self, traj: Any) -> None: ...
-
-    def set_gripper(self, width: float, *, force: float | None = None, wait: bool = True) -> None: ...
-
-    def close_gripper(self, *, force: float | None = None, wait: bool = True) -> None: ...
-
-    def open_gripper(self, *, wait: bool = True) -> None: ...
-
-    def joint_positions(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -131,19 +129,25 @@ class SkillResult:
 class Skill(ABC):
     """A step of adding a block: plan it against a world state, then execute it.
 
-    ``plan`` takes a planning world (``tamp.world.PlanningWorld``) and a
-    build state (``tamp.world.BuildState``) plus the skill's own arguments and
-    returns a :class:`SkillResult`; it never returns ``None``.  ``execute``
-    runs a successful result on a backend and raises
-    :class:`tamp.errors.PlanningError` for a failed one.
+    ``plan`` returns a :class:`SkillResult` and never ``None``; ``execute``
+    runs a successful result on a backend and returns the outcome (the same
+    result for open-loop skills), raising :class:`tamp.errors.PlanningError`
+    for a failed one; :meth:`run` plans and, when that succeeds, executes.
     """
 
     name: str = "skill"
 
     @abstractmethod
-    def plan(self, world: Any, state: Any, *args: Any, **kwargs: Any) -> SkillResult:
+    def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
         """Plan against ``world`` in ``state``; failure is a value, not an exception."""
 
     @abstractmethod
-    def execute(self, result: SkillResult, backend: Backend) -> None:
-        """Run a successful ``result`` on ``backend``."""
+    def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
+        """Run a successful ``result`` on ``backend``; returns the outcome."""
+
+    def run(
+        self, world: PlanningWorld, state: BuildState, block_id: str, backend: Backend, *, grasp: Grasp | None = None
+    ) -> SkillResult:
+        """:meth:`plan`, then :meth:`execute` when the plan succeeded; the plan's failure otherwise."""
+        result = self.plan(world, state, block_id, grasp=grasp)
+        return self.execute(result, backend) if result else result

@@ -36,6 +36,7 @@ robot base frame.  Units: metres, radians, seconds.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -46,7 +47,7 @@ import numpy as np
 
 from robots.kinematics import ik_tcp
 from robots.models import RH_P12_RN, GripperModel
-from skills.base import Backend, Failure, Skill, SkillResult
+from skills.base import Failure, Skill, SkillResult
 from skills.motion import (
     DEFAULT_SETTINGS,
     PlannerSettings,
@@ -59,21 +60,23 @@ from skills.motion import (
     time_parameterize,
     via_candidates,
 )
+from skills.placing.structure import (
+    LATERAL_APPROACH,
+    PREPLACE_HEIGHT,
+    placed_parts,
+    approach_direction,
+    release_opening,
+)
+from skills.placing.targets import FINGER_DEPTH, PALM_GAP, finger_boxes_tcp, fingertip_depth
+from tamp.backends.base import Backend
 from tamp.blocks import BlockType
+from tamp.geometry import Convex, depth
+from tamp.world import BuildState, PlanningWorld
 
-# Finger geometry of the generated gripper (robots/urdfgen.py): pads
-# FINGER_DEPTH deep along the TCP x axis, reaching PALM_GAP towards the
-# flange from the TCP and fingertip_depth() away from it; the palm (gripper
-# housing) face is PALM_GAP from the TCP.  tests check these against the URDF.
-FINGER_DEPTH = 0.025
-PALM_GAP = 0.045
+# Finger geometry of the generated gripper (FINGER_DEPTH, PALM_GAP, fingertip_depth) is
+# skills.placing.targets'; tests check it against the URDF.
 
 _AXES = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0), "+z": (2, 1.0), "-z": (2, -1.0)}
-
-
-def fingertip_depth(gripper: GripperModel = RH_P12_RN) -> float:
-    """Distance (m) from the TCP to the fingertips along the TCP z axis."""
-    return gripper.finger_pad_height / 2 + 0.005
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,6 +369,17 @@ class GraspSkill(Skill):
     just placed a block), back off this far straight up first, fingers
     fully open, checked with ``d_min_approach`` (0 disables); ``seed``
     makes planning repeatable.
+
+    ``among_placed``: choose the grasp for building (what the build
+    pipeline does): the candidates are :func:`place_grasp_candidates` kept
+    only where the gripper, opened to release, clears every placed block of
+    ``state`` on the way in and out at the block's target
+    (:func:`grasps_for_target`), so the fingers never land on a neighbour;
+    when every such grasp is too close to its own block in the pocket for the
+    approach margin (a brick held across its length leaves 3 mm a side in the
+    stroke), the approach is planned again with a 2 mm margin (1 mm plus half
+    the 2 mm check step).  A failure for want of a grasp that fits at the
+    target has ``data["at_target"] = True`` (another seed will not change it).
     """
 
     name = "grasp"
@@ -388,6 +402,7 @@ class GraspSkill(Skill):
         ik_batch: int = 12,
         retreat_height: float = 0.08,
         seed: int = 0,
+        among_placed: bool = False,
     ) -> None:
         self.d_min = d_min
         self.d_min_approach = d_min_approach
@@ -404,10 +419,42 @@ class GraspSkill(Skill):
         self.ik_batch = ik_batch
         self.retreat_height = retreat_height
         self.seed = seed
+        self.among_placed = among_placed
 
     # -- planning -------------------------------------------------------------------
-    def plan(self, world: Any, state: Any, block_id: str) -> SkillResult:
-        """Plan the grasp of ``block_id`` from ``state`` in ``world`` (a ``PlanningWorld``).
+    def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
+        """Plan the grasp of ``block_id`` from ``state`` in ``world``; see :meth:`_plan_in_pocket` and
+        ``among_placed``.  ``grasp``, when given, is the only candidate."""
+        if grasp is not None:
+            return copy.copy(self)._with(candidates=lambda _bt: [grasp])._plan_in_pocket(world, state, block_id)
+        if not self.among_placed:
+            return self._plan_in_pocket(world, state, block_id)
+        try:
+            bt = world.block_type(block_id)
+        except KeyError as exc:
+            return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc).strip("\"'"))
+        cands, why = grasps_for_target(world.structure, block_id, dict(state.placed),
+                                       place_grasp_candidates(bt, world.robot.gripper))  # fmt: skip
+        if not cands:
+            return SkillResult.fail(self.name, Failure.NO_GRASP, why, at_target=True)
+        g = self._with(candidates=lambda _bt: cands)._plan_in_pocket(world, state, block_id)
+        if not g and g.failure == Failure.GOAL_IN_COLLISION:
+            tight = self._with(candidates=lambda _bt: cands, d_min_approach=0.001, approach_step=0.002)
+            g2 = tight._plan_in_pocket(world, state, block_id)
+            if g2:
+                return g2
+        return g
+
+    def _with(self, **changes: Any) -> GraspSkill:
+        """A copy with some settings changed (never among placed blocks again)."""
+        other = copy.copy(self)
+        other.among_placed = False
+        for k, v in changes.items():
+            setattr(other, k, v)
+        return other
+
+    def _plan_in_pocket(self, world: PlanningWorld, state: BuildState, block_id: str) -> SkillResult:
+        """Plan the grasp of ``block_id`` from ``state`` in ``world`` with this skill's candidates.
 
         The result's ``trajectories`` are (to pre-grasp, approach), preceded
         by a back-off straight up when the start was too close to something
@@ -715,7 +762,7 @@ class GraspSkill(Skill):
         return up, traj.checked_with(margin=certified(margin, fine)), ""
 
     # -- execution ------------------------------------------------------------------
-    def execute(self, result: SkillResult, backend: Backend) -> None:
+    def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Back off if planned (gripper fully open), open to the approach opening, move to
         pre-grasp, approach, close the gripper.
 
@@ -729,6 +776,7 @@ class GraspSkill(Skill):
         backend.execute_trajectory(result.data["to_pregrasp"])
         backend.execute_trajectory(result.data["approach"])
         backend.close_gripper(force=self.grip_force)
+        return result
 
     @staticmethod
     def next_state(result: SkillResult) -> Any:
@@ -745,3 +793,121 @@ def recheck(
     weights = world.sweep_radii(held)
     cf = world.collision_fn(margin=margin, held=held, ignore_fixture=ignore_fixture)
     return first_collision(path, cf, weights=weights, step=step) is None
+
+
+# --------------------------------------------------------------------------- grasps among placed blocks
+
+GRIPPER_CLEARANCE = 0.002
+"""Least gap (m) between the gripper, opened to release, and any placed block
+along the block's approach and the retreat (the grasp approach's margin)."""
+
+ROOMY_CLEARANCE = 0.005
+"""Grasps whose gripper clears the placed blocks by less than this (m) come after all others."""
+
+RISE = PREPLACE_HEIGHT
+"""Height (m) above the approach's start that the gripper's clearance is checked up to (the whole descent)."""
+
+
+
+def gripper_parts_tcp(opening: float, gripper: Any = None) -> list:
+    """The gripper's collision boxes in the TCP frame (:class:`tamp.geometry.Convex`): both fingers at
+    ``opening`` and the housing (the generated URDF's, robots/urdfgen.py)."""
+    g = gripper or RH_P12_RN
+    parts = [Convex.box(c, h) for c, h in finger_boxes_tcp(opening, g)]
+    length = g.tcp_offset - PALM_GAP
+    width = 0.09 if g.stroke < 0.09 else 0.13
+    parts.append(Convex.box((0.0, 0.0, -PALM_GAP - length / 2), (0.03, width / 2, length / 2)))
+    return parts
+
+
+def gripper_clearance(
+    structure: Any,
+    block_id: str,
+    grasp: Any,
+    placed: dict[str, np.ndarray],
+    *,
+    opening: float | None = None,
+    gripper: Any = None,
+    rise: float = RISE,
+    cap: float = 0.05,
+) -> tuple[float, str | None]:
+    """Least gap (m, at most ``cap``; negative: overlap) between the gripper holding ``block_id`` with
+    ``grasp`` and the ``placed`` blocks (id -> world pose), over the block's way in and the retreat.
+
+    The gripper is opened to ``opening`` (default :func:`release_opening` of the
+    grasp) everywhere, swept from the target back along the block's approach
+    direction by :data:`LATERAL_APPROACH` (sideways approaches) and up by
+    ``rise``.  Exact geometry (separating axes: the gap is a lower bound).
+    Returns (gap, the nearest block's id or None).
+    """
+    T_tcp = np.asarray(structure.world_pose(block_id), dtype=float) @ np.asarray(grasp.T_block_tcp, dtype=float)
+    o = release_opening(float(grasp.width), gripper) if opening is None else float(opening)
+    a = approach_direction(structure, block_id)
+    back = np.zeros(3) if a[2] < -0.999 else -a * LATERAL_APPROACH
+    up = np.array([0.0, 0.0, rise])
+    sweeps = []
+    for part in gripper_parts_tcp(o, gripper):
+        pw = part.transformed(T_tcp)
+        sweeps.append(pw.swept(back).swept(up) if back.any() else pw.swept(up))
+    best, who = cap, None
+    for bid, part in placed_parts(structure, placed):
+        if bid == block_id:
+            continue
+        plo, phi = part.aabb()
+        for sw in sweeps:
+            slo, shi = sw.aabb()
+            if np.any(slo - cap >= phi) or np.any(plo - cap >= shi):
+                continue
+            d, _ = depth(sw, part)
+            if -d < best:
+                best, who = -d, bid
+    return float(best), who
+
+
+def grasps_for_target(
+    structure: Any,
+    block_id: str,
+    placed: dict[str, np.ndarray],
+    candidates: list,
+    *,
+    clearance: float = GRIPPER_CLEARANCE,
+    gripper: Any = None,
+) -> tuple[list, str]:
+    """The ``candidates`` (grasps, best first) whose gripper clears the ``placed`` blocks by
+    ``clearance`` at the target of ``block_id`` (see :func:`gripper_clearance`), in their order
+    but those clearing by less than :data:`ROOMY_CLEARANCE` last (their score lowered by 1, so
+    that the grasp planner, which ranks by score, also tries them last), and, when none does,
+    why (the best one's nearest block).
+    """
+    keep, roomy, worst = [], [], None
+    cache: dict[bytes, tuple[float, str | None]] = {}
+    for g in candidates:
+        # Both TCP yaws of a grasp put the symmetric gripper in the same place.
+        T = np.asarray(g.T_block_tcp, dtype=float)
+        key = np.round(T[:3, 3], 6).tobytes() + np.round(np.abs(T[:3, :3]), 6).tobytes() + str(g.width).encode()
+        if key not in cache:
+            cache[key] = gripper_clearance(structure, block_id, g, placed, gripper=gripper)
+        gap, who = cache[key]
+        if gap >= ROOMY_CLEARANCE:
+            roomy.append(g)
+        elif gap >= clearance:
+            # Tight: only where nothing roomier is left (the grasp planner ranks by score).
+            keep.append(replace(g, score=g.score - 1.0))
+        elif worst is None:
+            worst = (gap, who)
+    keep = roomy + keep
+    why = ""
+    if not keep:
+        gap, who = worst if worst is not None else (0.0, None)
+        why = (f"no grasp of block {block_id!r} keeps the gripper {clearance * 1000:.0f} mm clear of the placed "
+               f"blocks at its target (best: {gap * 1000:.1f} mm from {who!r})")  # fmt: skip
+    return keep, why
+
+
+def place_grasp_candidates(block_type: Any, gripper: Any = None) -> list:
+    """Grasp candidates for building: :func:`skills.grasp.grasp_candidates` with shallower grasps too
+    (every 2.5 mm up to 30 mm above the deepest), the fingers 3 mm from the faces at the widest
+    (a brick held across its length in the 106 mm stroke) and the fingertips 2 mm clear of any
+    lower step of the block.  Best first."""
+    return grasp_candidates(block_type, gripper=gripper or RH_P12_RN, min_clearance=0.003, tip_clearance=0.002,
+                            raises=tuple(0.0025 * k for k in range(13)))  # fmt: skip

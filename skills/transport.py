@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from robots.kinematics import fk, ik_tcp
-from skills.base import Backend, Failure, Skill, SkillResult
+from skills.base import Failure, Skill, SkillResult
 from skills.grasp import Grasp, tcp_line_deviation
 from skills.motion import (
     DEFAULT_SETTINGS,
@@ -46,7 +46,8 @@ from skills.motion import (
     time_parameterize,
     via_candidates,
 )
-from tamp.world import Attachment
+from tamp.backends.base import Backend
+from tamp.world import Attachment, BuildState, PlanningWorld
 
 
 class TransportSkill(Skill):
@@ -103,7 +104,9 @@ class TransportSkill(Skill):
         T_block[:3, 3] += np.asarray(self.preplace_offset)
         return T_block @ grasp.T_block_tcp
 
-    def plan(self, world: Any, state: Any, block_id: str, grasp: Grasp | SkillResult) -> SkillResult:
+    def plan(
+        self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | SkillResult | None = None
+    ) -> SkillResult:
         """Plan lift and transport of ``block_id``, held with ``grasp``, from ``state``.
 
         ``grasp`` is a :class:`~skills.grasp.Grasp` or the successful result of
@@ -114,6 +117,8 @@ class TransportSkill(Skill):
         pose, ``data["state_after"]`` the build state at pre-place.
         """
         t0 = time.perf_counter()
+        if grasp is None:
+            return SkillResult.fail(self.name, Failure.BAD_REQUEST, f"transport of block {block_id!r} needs its grasp")
         if isinstance(grasp, SkillResult):
             if not grasp.success:
                 return SkillResult.fail(self.name, Failure.BAD_REQUEST, f"the grasp failed: {grasp.reason}")
@@ -264,11 +269,12 @@ class TransportSkill(Skill):
             stats={"transport": last.stats, "total_s": time.perf_counter() - t0},
         )
 
-    def execute(self, result: SkillResult, backend: Backend) -> None:
+    def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Run the lift and the transport; raises :class:`tamp.errors.PlanningError` for a failed result."""
         result.raise_for_failure()
         for traj in result.trajectories:
             backend.execute_trajectory(traj)
+        return result
 
     @staticmethod
     def next_state(result: SkillResult) -> Any:

@@ -16,15 +16,14 @@ import sys
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+from tamp.backends.registry import BACKENDS, open_backend
+from tamp.backends.ur10_config import add_ur10_arguments
 from tamp.errors import SpecError, TampError, did_you_mean
-
-if TYPE_CHECKING:
-    from tamp.plan import PlanOutcome
+from tamp.pipeline import BuildOptions, build
+from tamp.plan import PlanOutcome, plan_structure, write_outputs
 
 DEFAULT_SPEC = "sl_tower.yaml"
-BACKENDS = ("sim", "ur10")
 
 
 def shipped_specs() -> dict[str, Path]:
@@ -110,8 +109,6 @@ def make_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="print only the order, one block id a line")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
-    from tamp.backends.ur10_config import add_ur10_arguments
-
     add_ur10_arguments(parser)
     return parser
 
@@ -143,9 +140,7 @@ def _print_plan(outcome: PlanOutcome, paths: dict[str, Path], *, quiet: bool) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    """Plan the spec; then, unless ``--plan-only``, say that building is not available yet."""
-    from tamp.plan import plan_structure, write_outputs
-
+    """Plan the spec; then, unless ``--plan-only``, build it on the chosen backend."""
     if not args.settle_s > 0:
         raise SpecError(f"--settle-s must be positive, got {args.settle_s}")
     outcome = plan_structure(resolve_spec(args.spec), settle_s=args.settle_s)
@@ -157,21 +152,8 @@ def run(args: argparse.Namespace) -> int:
     return build_structure(outcome, args)
 
 
-def _open_backend(structure, args: argparse.Namespace):  # noqa: ANN001, ANN202
-    if args.backend == "sim":
-        from tamp.backends.sim import SimBackend
-        from tamp.sim_scene import build_sim_scene
-
-        return SimBackend(gui=args.gui, scene_builder=lambda client: build_sim_scene(client, structure))
-    from tamp.backends.ur10 import open_ur10_backend
-
-    return open_ur10_backend(args)
-
-
 def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     """Build the planned structure on the chosen backend; exit 0 only if every block is placed."""
-    from tamp.pipeline import BuildOptions, build
-
     if args.max_attempts < 1:
         raise SpecError(f"--max-attempts must be at least 1, got {args.max_attempts}")
     opts = BuildOptions(
@@ -179,7 +161,7 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
     )  # fmt: skip
-    with _open_backend(outcome.structure, args) as backend:
+    with open_backend(args.backend, outcome.structure, args) as backend:
         report = build(outcome.structure, backend, order=outcome.order.order, options=opts)
     print(report.table())
     if args.report is not None:

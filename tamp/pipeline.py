@@ -17,11 +17,24 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from PIL import Image
+from tqdm import tqdm
 
+from skills.base import SkillResult
+from skills.grasp import GraspSkill
+from skills.motion import Trajectory
+from skills.place import PlaceSkill
+from skills.transport import TransportSkill
+from tamp.backends.base import Backend, ObservesBlocks, Renders, ValidatesTrajectories, require
 from tamp.errors import BackendError, TampError
+from tamp.graph import AddBlock
+from tamp.order import construction_order
 from tamp.report import BlockOutcome, BuildReport, SkillOutcome
+from tamp.spec import Structure
+from tamp.world import BuildState, PlanningWorld
 
 SUCCESS_POS_MM = 5.0
 SUCCESS_ROT_DEG = 3.0
@@ -45,48 +58,53 @@ class BuildOptions:
     render_dir: Path | None = None
     gif_every_s: float = 0.25
     on_step: Callable[[str, str], None] | None = None  # (block id, skill name) before each skill
-    observe_blocks: bool = True
-    extra: dict = field(default_factory=dict)
+    observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _skill_outcome(name: str, res, exec_s: float = 0.0) -> SkillOutcome:  # noqa: ANN001 - SkillResult
+def _skill_outcome(name: str, res: SkillResult | None, exec_s: float = 0.0) -> SkillOutcome:
     plan_s = float(res.stats.get("total_s", res.stats.get("plan_s", 0.0))) if res is not None else 0.0
-    return SkillOutcome(name, bool(res), "" if res else res.reason, round(plan_s, 4), round(exec_s, 3))
+    return SkillOutcome(name, bool(res), "" if res else (res.reason if res is not None else ""), round(plan_s, 4),
+                        round(exec_s, 3))  # fmt: skip
 
 
-def build(structure, backend, *, order=None, options: BuildOptions | None = None, gripper: str = "rh_p12_rn") -> BuildReport:  # noqa: ANN001,E501
-    """Build ``structure`` (a :class:`tamp.spec.Structure`) on ``backend``.
+def build(
+    structure: Structure,
+    backend: Backend,
+    *,
+    order: list[AddBlock] | None = None,
+    options: BuildOptions | None = None,
+    gripper: str = "rh_p12_rn",
+) -> BuildReport:
+    """Build ``structure`` on ``backend``.
 
     ``order`` is a list of ``AddBlock`` steps (default: the construction
     order).  Returns the :class:`BuildReport`; never raises for a failed
     skill (the report says what failed), but lets a :class:`BackendError`
-    through after stopping the arm.
+    through after stopping the arm.  Blocks are observed after each
+    placement where the backend can (:class:`tamp.backends.base.ObservesBlocks`)
+    unless ``options.observe_blocks`` is False; a backend that validates
+    trajectories (:class:`tamp.backends.base.ValidatesTrajectories`) is given
+    the planning world.
     """
-    from skills.grasp import GraspSkill
-    from skills.place import PlaceSkill
-    from skills.transport import TransportSkill
-    from tamp.order import construction_order
-    from tamp.world import BuildState, PlanningWorld
-
     opt = options or BuildOptions()
+    observe = isinstance(backend, ObservesBlocks) and opt.observe_blocks is not False
     t_wall = time.perf_counter()
     steps = order if order is not None else construction_order(structure)
     ids = [s.block_id for s in steps]
-    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids,
-                         errors_measured=opt.observe_blocks)  # fmt: skip
+    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids, errors_measured=observe)
     place = PlaceSkill(policy=opt.place_policy)
     renderer = _Renderer(backend, opt) if opt.render_dir else None
     state = BuildState(q=tuple(backend.joint_positions()))
     bar = _progress(ids, opt.progress)
     world = PlanningWorld(structure, gripper=gripper)
-    if hasattr(backend, "planning_world"):
-        backend.planning_world = world  # the ur10 backend validates every trajectory against it
+    if isinstance(backend, ValidatesTrajectories):
+        backend.use_planning_world(world)  # the ur10 backend validates every trajectory against it
     try:
         for i, bid in enumerate(ids):
             out = BlockOutcome(bid)
             report.blocks.append(out)
-            state = _add_block(structure, backend, world, state, bid, out, place, opt, bar,
-                               GraspSkill, TransportSkill)  # fmt: skip
+            state = _add_block(backend, world, state, bid, out, place, opt, bar, observe)
             if renderer:
                 renderer.step_png(i, bid)
             if not out.success and out.pos_err_mm is None:
@@ -94,7 +112,8 @@ def build(structure, backend, *, order=None, options: BuildOptions | None = None
                 break
         else:
             report.message = ""
-        _final_errors(structure, backend, report, opt)
+        if observe and isinstance(backend, ObservesBlocks):
+            _final_errors(structure, backend, report)
     except BackendError as exc:
         _stop(backend)
         report.message = f"stopped: {exc}"
@@ -111,42 +130,59 @@ def build(structure, backend, *, order=None, options: BuildOptions | None = None
     return report
 
 
-def _add_block(structure, backend, world, state, bid, out, place, opt, bar, GraspSkill, TransportSkill):  # noqa: ANN001,ANN202,PLR0913
+def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
+    backend: Backend,
+    world: PlanningWorld,
+    state: BuildState,
+    bid: str,
+    out: BlockOutcome,
+    place: PlaceSkill,
+    opt: BuildOptions,
+    bar: _progress,
+    observe: bool,
+) -> BuildState:
     """Grasp, transport and place one block; returns the new build state."""
+    structure = world.structure
     for attempt in range(opt.max_attempts):
         out.attempts = attempt + 1
         seed = opt.seed + 101 * attempt
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
         bar.set(bid, "grasp")
-        g = _plan_grasp(structure, world, state, bid, seed, GraspSkill)
+        grasp_skill = GraspSkill(seed=seed, among_placed=True)
+        g = grasp_skill.plan(world, state, bid)
         out.skills.append(_skill_outcome("grasp", g))
         if not g:
             out.reason = f"grasp: {g.reason}"
             if g.data.get("at_target"):
                 break  # no grasp fits among the placed blocks: another seed will not change that
             continue
-        GraspSkill(seed=seed).execute(g, backend)
+        grasp_skill.execute(g, backend)
         out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
         held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
         world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
         bar.set(bid, "transport")
-        tr = TransportSkill(seed=seed).plan(world, held_state, bid, g)
+        transport = TransportSkill(seed=seed)
+        tr = transport.plan(world, held_state, bid, grasp=g)
         out.skills.append(_skill_outcome("transport", tr))
         if not tr:
             out.reason = f"transport: {tr.reason}"
             _put_back(backend, g, world, state)
             continue
-        TransportSkill(seed=seed).execute(tr, backend)
+        transport.execute(tr, backend)
         out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
         bar.set(bid, "place")
         t0 = time.perf_counter()
-        placed = {k: v for k, v in state.placed.items()}
-        pr = place.run(backend, structure, bid, placed=placed, grasp=g.data["grasp"])
+        # The placed blocks as observed (the grasp's state), the arm where transport left it.
+        at_preplace = TransportSkill.next_state(tr)
+        at_preplace = BuildState(dict(state.placed), at_preplace.held, tuple(backend.joint_positions()),
+                                 at_preplace.T_tcp_held)  # fmt: skip
+        pp = place.plan(world, at_preplace, bid, grasp=g.data["grasp"])
+        pr = place.execute(pp, backend) if pp else pp
         out.skills.append(_skill_outcome("place", pr, time.perf_counter() - t0))
-        out.skills[-1].controller = pr.data.get("controller") if pr is not None else None
-        T_obs = _observed_pose(backend, structure, bid, opt)
-        if opt.observe_blocks:
+        out.skills[-1].controller = pr.data.get("controller")
+        T_obs = _observed_pose(backend, structure, bid, observe)
+        if observe:
             out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
             out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
             out.success = bool(pr) and out.pos_err_mm <= SUCCESS_POS_MM and out.rot_err_deg <= SUCCESS_ROT_DEG
@@ -157,61 +193,28 @@ def _add_block(structure, backend, world, state, bid, out, place, opt, bar, Gras
             out.success = bool(pr)
             out.reason = "" if pr else f"place: {pr.reason}"
         new = state.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
-        if opt.observe_blocks:
-            try:
-                poses = backend.block_poses()
-                new = _with_observed(new, poses)
-            except TampError:
-                pass
+        if observe and isinstance(backend, ObservesBlocks):
+            new = _with_observed(new, backend.block_poses())
         world.sync(new)  # placed where observed (at its target where nothing is observed), nothing held
         return new
     out.success = False
     return state
 
 
-def _plan_grasp(structure, world, state, bid, seed, GraspSkill):  # noqa: ANN001,ANN202,N803
-    """Plan the grasp of ``bid`` with the grasps whose gripper clears the placed blocks at its target.
-
-    The candidates (:func:`skills.place.place_grasp_candidates`) are kept only
-    where the gripper, opened to release, clears every placed block on the way
-    in and out (:func:`skills.place.grasps_for_target`), so the fingers never
-    land on a neighbour.  When every such grasp is too close to its own block
-    in the pocket for the approach margin (a brick held across its length
-    leaves 3 mm a side in the stroke), the approach is planned again with a
-    2 mm margin (1 mm plus half the 2 mm check step).
-    """
-    from skills.base import Failure, SkillResult
-    from skills.place import grasps_for_target, place_grasp_candidates
-
-    cands, why = grasps_for_target(structure, bid, dict(state.placed), place_grasp_candidates(world.block_type(bid)))
-    if not cands:
-        return SkillResult.fail("grasp", Failure.NO_GRASP, why, at_target=True)
-    g = GraspSkill(seed=seed, candidates=lambda _bt: cands).plan(world, state, bid)
-    if not g and g.failure == Failure.GOAL_IN_COLLISION:
-        tight = GraspSkill(seed=seed, candidates=lambda _bt: cands, d_min_approach=0.001, approach_step=0.002)
-        g2 = tight.plan(world, state, bid)
-        if g2:
-            return g2
-    return g
-
-
-def _with_observed(state, poses):  # noqa: ANN001,ANN202
-    from tamp.world import BuildState
-
+def _with_observed(state: BuildState, poses: dict[str, np.ndarray]) -> BuildState:
     placed = {k: poses.get(k, v) for k, v in state.placed.items()}
     return BuildState(placed, None, state.q, None)
 
 
-def _observed_pose(backend, structure, bid, opt) -> np.ndarray:  # noqa: ANN001
-    if opt.observe_blocks:
-        try:
-            return np.asarray(backend.block_poses()[bid])
-        except (TampError, KeyError):
-            pass
+def _observed_pose(backend: Backend, structure: Structure, bid: str, observe: bool) -> np.ndarray:
+    if observe and isinstance(backend, ObservesBlocks):
+        poses = backend.block_poses()
+        if bid in poses:
+            return np.asarray(poses[bid])
     return np.asarray(structure.world_pose(bid))
 
 
-def _put_back(backend, grasp_result, world, state) -> None:  # noqa: ANN001
+def _put_back(backend: Backend, grasp_result: SkillResult, world: PlanningWorld, state: BuildState) -> None:
     """Release a block that cannot be transported back into its pocket and back off to the pre-grasp.
 
     The planning world goes back to ``state`` (the block in its pocket, nothing
@@ -226,25 +229,14 @@ def _put_back(backend, grasp_result, world, state) -> None:  # noqa: ANN001
             backend.execute_trajectory(_reversed(traj))
 
 
-def _reversed(traj):  # noqa: ANN001,ANN202
+def _reversed(traj: Trajectory) -> Trajectory:
     """The trajectory backwards in time, keeping how it was checked (``Trajectory.backwards``)."""
-    if hasattr(traj, "backwards"):
-        return traj.backwards()
-    from skills.motion import Trajectory
-
-    T = traj.t[-1]
-    return Trajectory(t=(T - traj.t)[::-1].copy(), q=traj.q[::-1].copy(), qd=-traj.qd[::-1].copy(),
-                      qdd=traj.qdd[::-1].copy())  # fmt: skip
+    return traj.backwards()
 
 
-def _final_errors(structure, backend, report: BuildReport, opt: BuildOptions) -> None:  # noqa: ANN001
+def _final_errors(structure: Structure, backend: ObservesBlocks, report: BuildReport) -> None:
     """Re-measure every placed block at the end: errors and how far it was disturbed."""
-    if not opt.observe_blocks:
-        return
-    try:
-        poses = backend.block_poses()
-    except TampError:
-        return
+    poses = backend.block_poses()
     worst = 0.0
     for b in report.blocks:
         if b.pos_err_mm is None or b.id not in poses:
@@ -260,7 +252,7 @@ def _final_errors(structure, backend, report: BuildReport, opt: BuildOptions) ->
     report.max_disturbance_mm = round(max(0.0, worst), 3)
 
 
-def _stop(backend) -> None:  # noqa: ANN001
+def _stop(backend: Backend) -> None:
     try:
         backend.stop()
     except TampError:
@@ -269,11 +261,7 @@ def _stop(backend) -> None:  # noqa: ANN001
 
 class _progress:  # noqa: N801 - a tiny wrapper used like a function
     def __init__(self, ids: list[str], enabled: bool) -> None:
-        self.bar = None
-        if enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=len(ids), unit="block", desc="build", leave=True)
+        self.bar: tqdm[Any] | None = tqdm(total=len(ids), unit="block", desc="build", leave=True) if enabled else None
         self.current: str | None = None
 
     def set(self, bid: str, skill: str) -> None:
@@ -292,27 +280,18 @@ class _progress:  # noqa: N801 - a tiny wrapper used like a function
 
 
 class _Renderer:
-    """PNG of the scene after each step and a GIF of the whole build (sim only)."""
+    """PNG of the scene after each step and a GIF of the whole build (backends that render)."""
 
-    def __init__(self, backend, opt: BuildOptions) -> None:  # noqa: ANN001
-        self.backend, self.dir = backend, Path(opt.render_dir)
+    def __init__(self, backend: Backend, opt: BuildOptions) -> None:
+        self.backend = require(backend, Renders, "--render")
+        self.dir = Path(opt.render_dir) if opt.render_dir is not None else Path(".")
         self.dir.mkdir(parents=True, exist_ok=True)
-        if not hasattr(backend, "render"):
-            from tamp.errors import NotSupported
-
-            raise NotSupported(f"the {backend.name} backend cannot render; drop --render")
-        backend.record_every = max(1, round(opt.gif_every_s / backend.dt))
-        backend.frames = []
+        self.backend.start_recording(opt.gif_every_s)
 
     def step_png(self, i: int, bid: str) -> None:
-        from PIL import Image
-
         Image.fromarray(self.backend.render(width=640, height=480)).save(self.dir / f"step_{i + 1:02d}_{bid}.png")
 
     def finish(self) -> None:
-        from PIL import Image
-
-        frames = [Image.fromarray(f) for f in self.backend.frames]
-        self.backend.record_every = 0
+        frames = [Image.fromarray(f) for f in self.backend.stop_recording()]
         if frames:
             frames[0].save(self.dir / "build.gif", save_all=True, append_images=frames[1:], duration=80, loop=0)

@@ -71,7 +71,7 @@ def test_grasps_for_target_keep_the_fingers_off_placed_neighbours() -> None:
     """The cantilever's tip has the weight 5 mm beside it: no finger fits there, so only grasps
     across the brick's length are left; an SL block interlocking with the one below is held by
     its upper layer only (fingertips above the block below)."""
-    from skills.place import grasps_for_target, gripper_clearance, place_grasp_candidates
+    from skills.grasp import grasps_for_target, gripper_clearance, place_grasp_candidates
     from tamp.build import resolve_spec
     from tamp.plan import plan_structure
 

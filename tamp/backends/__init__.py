@@ -1,9 +1,5 @@
 """Execution backends: ``sim`` (PyBullet with physics) and ``ur10`` (ur_rtde).
 
-Backends are looked up by name in :data:`BACKENDS` and imported late, so that
-``ur_rtde`` is only needed by whoever uses the real robot.
+The contract and its named features are in :mod:`tamp.backends.base`; the
+CLI opens a backend by name through :mod:`tamp.backends.registry`.
 """
-
-from __future__ import annotations
-
-BACKENDS = {"sim": "tamp.backends.sim:SimBackend", "ur10": "tamp.backends.ur10:UR10Backend"}

@@ -1,4 +1,25 @@
-"""The one contract every execution backend implements.
+"""The one contract every execution backend implements, and its named features.
+
+:class:`Backend` is what every backend does (joints, timed trajectories, the
+gripper, stop).  What a skill may need beyond that is a *feature*: a small
+runtime-checkable protocol below that a backend implements or not, and that
+skills and the pipeline ask for with ``isinstance(backend, Feature)`` (never
+``hasattr``), in the manner of compas_fab's backend feature interfaces:
+
+=========================  =========================================  =============
+feature                    what it gives                               sim    ur10
+=========================  =========================================  =============
+:class:`ObservesBlocks`    world poses of the blocks                   yes    no
+:class:`SensesWrench`      wrist force/torque at the flange            yes    yes
+:class:`SteppedPhysics`    its own physics stepped at the control      yes    no
+                           rate, for closed-loop placing
+:class:`ValidatesTrajectories`  checks every trajectory against the    no     yes
+                           planning world before it moves
+:class:`Renders`           RGB pictures of the scene                   yes    no
+=========================  =========================================  =============
+
+:func:`require` asks for a feature and raises :class:`tamp.errors.NotSupported`
+naming the backend and the feature when it is missing.
 
 Units and frames are the same for every backend: metres, radians, seconds;
 poses are 4x4 matrices in the world frame, which is the UR base frame.
@@ -12,9 +33,15 @@ anything was sent).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
+
+from robots.assembly import RobotHandle
+from tamp.errors import NotSupported
+
+if TYPE_CHECKING:  # the planning world is only a type here (tamp.world imports PyBullet scenes)
+    from tamp.world import PlanningWorld
 
 
 class TimedTrajectory(Protocol):
@@ -49,12 +76,6 @@ class Backend(ABC):
     def gripper_width(self) -> float:
         """Measured distance between the finger pads (m)."""
 
-    def block_poses(self) -> dict[str, np.ndarray]:
-        """World poses of the blocks the backend can observe."""
-        from tamp.errors import NotSupported
-
-        raise NotSupported(f"the {self.name} backend cannot observe block poses")
-
     # -- motion ----------------------------------------------------------------
     @abstractmethod
     def execute_trajectory(self, traj: TimedTrajectory) -> None:
@@ -65,8 +86,6 @@ class Backend(ABC):
 
         Used by closed-loop skills (the place policy at 20 Hz).
         """
-        from tamp.errors import NotSupported
-
         raise NotSupported(f"the {self.name} backend has no velocity control")
 
     # -- gripper ---------------------------------------------------------------
@@ -87,3 +106,104 @@ class Backend(ABC):
 
     def close(self) -> None:
         """Release connections and simulators; idempotent."""
+
+
+# =============================================================================
+# features
+# =============================================================================
+
+
+@runtime_checkable
+class ObservesBlocks(Protocol):
+    """A backend that can see where the blocks are (the simulator; a camera-equipped cell)."""
+
+    def block_poses(self) -> dict[str, np.ndarray]:
+        """World poses (4x4, m) of every block it observes, by block id."""
+        ...
+
+
+@runtime_checkable
+class SensesWrench(Protocol):
+    """A backend with a wrist force/torque sensor."""
+
+    def wrist_wrench(self) -> np.ndarray:
+        """(6,) force (N) and torque (N m) the gripper exerts on the flange, world frame, about the flange
+        origin, minus the reading at the last :meth:`zero_wrench` (a resting held block reads its weight
+        when zeroed with the gripper empty)."""
+        ...
+
+    def zero_wrench(self) -> None:
+        """Take the present reading as zero (``ur_rtde``'s ``zeroFtSensor``)."""
+        ...
+
+
+@runtime_checkable
+class SteppedPhysics(Protocol):
+    """A backend whose own physics a closed-loop skill steps at its control rate.
+
+    The placing environment (:meth:`skills.placing.env.PlaceBlockEnv.attach`)
+    drives the arm in ``physics_client`` directly; the skill tells the backend
+    how many physics steps it ran (:meth:`stepped_elsewhere`) so that its clock
+    and recordings stay right.
+    """
+
+    physics_client: int
+    robot: RobotHandle
+    dt: float
+
+    def block_body(self, block_id: str) -> int:
+        """The physics body of a block; raises KeyError for an unknown id."""
+        ...
+
+    def set_block_anchored(self, block_id: str, anchored: bool) -> None:
+        """Give a block its friction anchors (it rests) or take them away (it is being placed)."""
+        ...
+
+    def stepped_elsewhere(self, n: int) -> None:
+        """Account for ``n`` physics steps someone else ran on :attr:`physics_client`."""
+        ...
+
+
+@runtime_checkable
+class ValidatesTrajectories(Protocol):
+    """A backend that checks every trajectory against a planning world before anything moves."""
+
+    def use_planning_world(self, world: PlanningWorld) -> None:
+        """Validate against ``world`` from now on (it is kept in sync with what the build did)."""
+        ...
+
+
+@runtime_checkable
+class Renders(Protocol):
+    """A backend that can take pictures of its scene and record frames while it runs."""
+
+    def render(self, *, width: int = 480, height: int = 360) -> np.ndarray:
+        """An RGB image (H, W, 3, uint8)."""
+        ...
+
+    def start_recording(self, every_s: float) -> None:
+        """Keep a frame every ``every_s`` seconds of simulated time."""
+        ...
+
+    def stop_recording(self) -> list[np.ndarray]:
+        """Stop recording; the frames kept since :meth:`start_recording`."""
+        ...
+
+
+F = TypeVar("F")
+
+
+def require(backend: Backend, feature: type[F], what: str) -> F:
+    """``backend`` as a ``feature``; :class:`NotSupported` naming both and ``what`` needs it otherwise."""
+    if not isinstance(backend, feature):
+        raise NotSupported(f"the {backend.name} backend has no {feature.__name__} feature, which {what} needs")
+    return backend  # type: ignore[return-value]
+
+
+FEATURES: tuple[type, ...] = (ObservesBlocks, SensesWrench, SteppedPhysics, ValidatesTrajectories, Renders)
+"""Every named backend feature, for docs and tests."""
+
+
+def features_of(backend: object) -> list[str]:
+    """Names of the features ``backend`` implements."""
+    return [f.__name__ for f in FEATURES if isinstance(backend, f)]

@@ -5,6 +5,11 @@ pockets on the pickup table.
 World frame = UR base frame.  The simulation advances only inside the calls
 that move something (``execute_trajectory``, ``command_joint_velocity``,
 ``set_gripper``, ``settle``), at ``time_step`` (default 1/240 s).
+
+Features (:mod:`tamp.backends.base`): ``ObservesBlocks`` (true poses from
+the simulator), ``SensesWrench`` (PyBullet's force/torque sensor on the
+joint between the flange and the gripper), ``SteppedPhysics`` (closed-loop
+placing steps this client) and ``Renders``.
 """
 
 from __future__ import annotations
@@ -14,9 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from collections.abc import Callable
+
 from robots.assembly import RobotHandle, load_robot
 from tamp.backends.base import Backend, TimedTrajectory
 from tamp.errors import BackendError
+from tamp.sim_scene import block_pose, set_anchored
 
 HOME_Q = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
 """A safe start configuration: TCP pointing down above the workspace."""
@@ -48,7 +56,7 @@ class SimBackend(Backend):
         gripper: str = "rh_p12_rn",
         time_step: float = 1.0 / 240.0,
         q_start: np.ndarray | None = None,
-        scene_builder=None,
+        scene_builder: Callable[[int], dict[str, int]] | None = None,
         solver_iterations: int = 50,
     ) -> None:
         self.client = p.connect(p.GUI if gui else p.DIRECT)
@@ -67,6 +75,15 @@ class SimBackend(Backend):
         self.frames: list[np.ndarray] = []
         self.record_every: int = 0  # physics steps between recorded frames (0: off)
         self._step_count = 0
+        # The wrist sensor: the fixed joint from the flange to the gripper's base link.
+        self._ft_joint = self.robot.link_index[f"{self.robot.gripper.name}_base"]
+        p.enableJointForceTorqueSensor(self.robot.body, self._ft_joint, True, physicsClientId=self.client)
+        self._ft_zero = np.zeros(6)
+
+    @property
+    def physics_client(self) -> int:
+        """The PyBullet client this backend simulates in."""
+        return self.client
 
     # -- state -----------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
@@ -79,13 +96,34 @@ class SimBackend(Backend):
         return self.robot.opening()
 
     def block_poses(self) -> dict[str, np.ndarray]:
-        from tamp.sim_scene import block_pose
-
         return {bid: block_pose(self.client, body) for bid, body in self.blocks.items()}
 
     def block_velocities(self, block_id: str) -> tuple[np.ndarray, np.ndarray]:
         v, w = p.getBaseVelocity(self.blocks[block_id], physicsClientId=self.client)
         return np.array(v), np.array(w)
+
+    def block_body(self, block_id: str) -> int:
+        return self.blocks[block_id]
+
+    def set_block_anchored(self, block_id: str, anchored: bool) -> None:
+        set_anchored(self.client, self.blocks[block_id], anchored)
+
+    # -- wrist force/torque ----------------------------------------------------
+    def _raw_wrench(self) -> np.ndarray:
+        """The flange joint's reaction (force N, torque N m) turned into the world frame."""
+        r = self.robot
+        reaction = np.asarray(p.getJointState(r.body, self._ft_joint, physicsClientId=self.client)[2], dtype=float)
+        quat = p.getLinkState(r.body, r.flange_link, computeForwardKinematics=1, physicsClientId=self.client)[5]
+        R = np.asarray(p.getMatrixFromQuaternion(quat), dtype=float).reshape(3, 3)
+        # PyBullet reports what the joint does to the child (the gripper); the gripper's load on
+        # the flange is the opposite.
+        return -np.concatenate([R @ reaction[:3], R @ reaction[3:]])
+
+    def wrist_wrench(self) -> np.ndarray:
+        return self._raw_wrench() - self._ft_zero
+
+    def zero_wrench(self) -> None:
+        self._ft_zero = self._raw_wrench()
 
     # -- stepping --------------------------------------------------------------
     def _step(self, n: int = 1) -> None:
@@ -191,8 +229,16 @@ class SimBackend(Backend):
             p.disconnect(self.client)
 
     # -- pictures --------------------------------------------------------------
-    def render(self, *, width: int = 480, height: int = 360, target=(0.35, -0.3, 0.1), distance: float = 2.0,
-               yaw: float = 50.0, pitch: float = -35.0) -> np.ndarray:
+    def start_recording(self, every_s: float) -> None:
+        self.record_every = max(1, round(every_s / self.dt))
+        self.frames = []
+
+    def stop_recording(self) -> list[np.ndarray]:
+        frames, self.frames, self.record_every = self.frames, [], 0
+        return frames
+
+    def render(self, *, width: int = 480, height: int = 360, target: tuple[float, float, float] = (0.35, -0.3, 0.1),
+               distance: float = 2.0, yaw: float = 50.0, pitch: float = -35.0) -> np.ndarray:
         """An RGB image (H, W, 3, uint8) of the scene from PyBullet's CPU renderer."""
         view = p.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0, 2, physicsClientId=self.client)
         proj = p.computeProjectionMatrixFOV(50, width / height, 0.05, 10, physicsClientId=self.client)

@@ -59,7 +59,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -88,6 +88,9 @@ from tamp.backends.ur10_config import (  # re-exported (see __all__): the CLI im
     ur10_config_from_args,
 )
 from tamp.backends.validation import validate_trajectory
+
+if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
+    from tamp.world import PlanningWorld
 from tamp.errors import (
     BackendError,
     ConnectionFailed,
@@ -632,6 +635,10 @@ class UR10Backend(Backend):
         if self.gripper is None:
             raise NotSupported(f"the ur10 backend at {self.host} has no gripper driver (gripper.driver: none)")
         return self.gripper.width()
+
+    def use_planning_world(self, world: PlanningWorld) -> None:
+        """Validate every trajectory against ``world`` from now on (the build keeps it in sync)."""
+        self.planning_world = world
 
     def sync_planning_world(self) -> np.ndarray:
         """Copy the measured joint state (and finger opening) into the planning world; returns q (rad)."""

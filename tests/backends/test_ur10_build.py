@@ -56,7 +56,7 @@ def test_the_lift_out_of_the_pocket_is_validated_as_planned_and_refused_without_
         assert [tr.margin for tr in g.trajectories] == [pytest.approx(0.003), pytest.approx(0.001)]
         held_state = GraspSkill.next_state(g)
         world.sync(held_state)
-        tr = TransportSkill().plan(world, held_state, "base", g)
+        tr = TransportSkill().plan(world, held_state, "base", grasp=g)
         assert tr, tr.reason
         lift, transport = tr.trajectories
         assert lift.ignore_fixture and lift.margin == pytest.approx(0.001) and lift.held.block_id == "base"

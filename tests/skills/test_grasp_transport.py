@@ -159,7 +159,7 @@ def test_grasp_and_transport_are_collision_free_and_timed(stack):
     assert np.allclose(T_pre[:3, 3] - T_grasp[:3, 3], (0, 0, gs.pregrasp_height), atol=1e-6)
     assert np.allclose(T_grasp @ grasp.T_tcp_block, s.pocket_pose("top"), atol=1e-6)
 
-    t = ts.plan(w, g.data["state_after"], "top", g)
+    t = ts.plan(w, g.data["state_after"], "top", grasp=g)
     assert t.success, t.reason
     lift, carry = t.trajectories
     for traj in t.trajectories:
@@ -193,7 +193,7 @@ def test_planning_is_repeatable(stack):
 def test_execute_calls_the_backend_in_order(stack):
     _, w = stack
     g = GraspSkill().plan(w, BuildState(), "base")
-    t = TransportSkill().plan(w, g.data["state_after"], "base", g)
+    t = TransportSkill().plan(w, g.data["state_after"], "base", grasp=g)
     calls = []
 
     class Backend:
@@ -223,7 +223,7 @@ def test_next_grasp_backs_off_from_a_just_placed_block(stack):
 
     s, w = stack
     g0 = GraspSkill().plan(w, BuildState(), "base")
-    t0 = TransportSkill().plan(w, g0.data["state_after"], "base", g0)
+    t0 = TransportSkill().plan(w, g0.data["state_after"], "base", grasp=g0)
     # The arm as a place leaves it: fingers around the block at its target pose.
     Tf = w.robot.gripper.T_flange_tcp
     T_tcp = s.world_pose("base") @ g0.data["grasp"].T_block_tcp
@@ -281,7 +281,7 @@ def test_impossible_goal(stack):
     g = GraspSkill().plan(w, state, "top")
     # Pre-place 40 mm below the target: the block would sit inside the base block.
     t0 = time.perf_counter()
-    r = TransportSkill(preplace_offset=(0, 0, -0.04), time_limit=1.0).plan(w, g.data["state_after"], "top", g)
+    r = TransportSkill(preplace_offset=(0, 0, -0.04), time_limit=1.0).plan(w, g.data["state_after"], "top", grasp=g)
     assert time.perf_counter() - t0 < 2.0
     assert not r.success and r.failure == Failure.GOAL_IN_COLLISION
     assert "pre-place" in r.reason and "block 'base'" in r.reason
@@ -312,7 +312,7 @@ def test_every_block_of_every_shipped_spec_plans(name):
         for bid in order:
             g = gs.plan(w, state, bid)
             assert g.success, f"{name}: grasp {bid}: {g.reason}"
-            t = ts.plan(w, g.data["state_after"], bid, g)
+            t = ts.plan(w, g.data["state_after"], bid, grasp=g)
             assert t.success, f"{name}: transport {bid}: {t.reason}"
             for traj in (*g.trajectories, *t.trajectories):
                 _assert_traj_ok(traj)

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from skills.placing.evaluate import evaluate
-from skills.place import PolicyMissing, load_policy, shipped_policy, support_block
+from skills.place import PolicyMissing, load_policy, shipped_policy
+from skills.placing.structure import STRUCTURE_GATE_MARGIN, residual_gate_for, support_block
 
 BLOCKS = ["rect", "sl"]
 
@@ -77,7 +78,6 @@ def test_support_block_takes_the_block_below_or_a_virtual_one():
 
 
 def test_residual_gate_moves_out_with_the_hover_point_among_placed_blocks():
-    from skills.place import STRUCTURE_GATE_MARGIN, residual_gate_for
 
     # the placing env's own task: the trained gate unchanged
     assert residual_gate_for((0.02, 0.06), {"width": 0.05}) == pytest.approx((0.02, 0.06))

@@ -1,0 +1,188 @@
+"""Placing among placed blocks: what the placing environment never shows.
+
+The block the observation takes as its base (:func:`support_block`), the
+scripted controller's options for a placement in a structure
+(:func:`placing_options`: approach direction, alignment above the tallest
+neighbour, slow last stretch, offsets off flush faces, careful release), the
+release opening (:func:`release_opening`) and where a residual policy's gate
+sits there (:func:`residual_gate_for`).  Frames: world = robot base frame;
+units: metres, radians.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from robots.models import RH_P12_RN
+from skills.placing.scripted import APPROACH_HEIGHT
+from skills.placing.targets import fingertip_depth
+from tamp.geometry import face_contact
+
+PREPLACE_HEIGHT = 0.3
+"""Height (m) of the held block above its target where transport hands over (its default offset)."""
+
+RELEASE_GAP = 0.008
+"""Gap (m) the release opens between each finger and the block (the RH-P12-RN
+would open to its full 106 mm stroke and sweep whatever stands beside the block)."""
+
+NEIGHBOUR_GAP = 0.005
+"""A placed block within this distance (m) of the target's footprint stands beside it."""
+
+HOVER_MARGIN = 0.005
+"""Height (m) above the tallest neighbour at which the held block is aligned before it goes down."""
+
+LATERAL_APPROACH = 0.03
+"""How far (m) back along a sideways approach direction the held block is aligned."""
+
+NEAR_SPEED = 0.05
+"""Greatest speed (m/s) of the held block while it moves in past its neighbours."""
+
+RETREAT_CLEARANCE = 0.003
+"""Height (m) of the fingertips above the released block's top where the retreat speeds up."""
+
+FLUSH_GAP = 0.0002
+"""Gap (m) left at those faces: pressed against a neighbour by the arm, a block springs off it when let go."""
+
+FLUSH_OFFSET = 0.001
+"""How far (m) the held block stays off the side faces it must end up flush against until it is
+almost down (see :class:`skills.placing.scripted.ScriptedPlacer`'s ``offset``)."""
+
+SCRIPTED_EPISODES = 3
+"""Most placing-environment episodes (3 s each) the scripted controller may take for one block."""
+
+STRUCTURE_GATE_MARGIN = 0.03
+"""Extra distance (m) by which a residual policy's gate is moved out among placed blocks."""
+
+
+
+def support_block(structure: Any, block_id: str, placed: dict[str, np.ndarray]) -> tuple[str | None, np.ndarray]:
+    """The placed block the observation takes as the base, and its pose.
+
+    The nearest placed block whose target lies below the target of
+    ``block_id`` (what it rests on); failing that the nearest placed block
+    within 0.15 m; failing that a virtual block exactly under the target.
+    """
+    T_t = np.asarray(structure.world_pose(block_id), dtype=float)
+    best: tuple[float, str] | None = None
+    for bid, T in placed.items():
+        Tt = np.asarray(structure.world_pose(bid), dtype=float)
+        d = float(np.linalg.norm(Tt[:3, 3] - T_t[:3, 3]))
+        below = Tt[2, 3] < T_t[2, 3] - 1e-3
+        key = d if below else d + 1.0
+        if (below or d < 0.15) and (best is None or key < best[0]):
+            best = (key, bid)
+    if best is not None:
+        return best[1], np.asarray(placed[best[1]], dtype=float)
+    h = structure.block(block_id).type.extents[2]
+    T_virtual = T_t.copy()
+    T_virtual[2, 3] -= h
+    return None, T_virtual
+
+
+def relaxed(options: dict[str, Any], factor: float) -> dict[str, Any]:
+    """``options`` with the alignment and release tolerances times ``factor``."""
+    out = dict(options)
+    for key in ("align_tol", "align_rot_tol", "align_tilt_tol", "release_tol"):
+        if key in out:
+            out[key] = out[key] * factor
+    return out
+
+
+def release_opening(width: float, gripper: Any = None, gap: float = RELEASE_GAP) -> float:
+    """Opening (m) of a careful release of a block grasped ``width`` wide: ``gap`` per side, at most the stroke."""
+    g = gripper or RH_P12_RN
+    return float(min(g.stroke, width + 2 * gap))
+
+
+def approach_direction(structure: Any, block_id: str) -> np.ndarray:
+    """Unit direction (world) of the last motion of ``block_id`` into its target (the spec's ``approach``)."""
+    a = np.asarray(structure.block(block_id).approach, dtype=float)
+    a = np.asarray(structure.scene.T_world_place, dtype=float)[:3, :3] @ a
+    return a / float(np.linalg.norm(a))
+
+
+def placed_parts(structure: Any, placed: dict[str, np.ndarray]) -> list[tuple[str, Any]]:
+    return [(bid, part.transformed(np.asarray(T, dtype=float))) for bid, T in placed.items()
+            for part in structure.block(bid).type.parts]  # fmt: skip
+
+
+def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> tuple[float, float]:
+    """A residual policy's gate (inner, outer, m) for a placement with scripted ``options``.
+
+    In training the residual has faded out by the time the block reaches the
+    script's hover point (2 cm above the target); here the gate moves out by
+    however much farther this placement's hover point is (a taller
+    neighbour, a sideways approach, an offset off flush faces), and by
+    :data:`STRUCTURE_GATE_MARGIN` more when the block goes in among placed
+    blocks or sideways, so that the learned residual never acts near a
+    neighbour: there only the structure-aware script moves the block.
+    """
+    inner, outer = (float(x) for x in trained)
+    hover = float(options.get("approach_height", APPROACH_HEIGHT))
+    shift = max(0.0, hover - APPROACH_HEIGHT) + float(np.linalg.norm(options.get("offset", (0.0, 0.0, 0.0))))
+    if "near_speed" in options or "approach" in options:
+        shift += STRUCTURE_GATE_MARGIN
+    return inner + shift, outer + shift
+
+
+def placing_options(
+    structure: Any, block_id: str, placed: dict[str, np.ndarray], grasp: Any = None, gripper: Any = None
+) -> dict[str, Any]:
+    """:class:`skills.placing.scripted.ScriptedPlacer` options for placing ``block_id`` among the ``placed`` blocks.
+
+    The grasped width, a careful release opening (:func:`release_opening`) and
+    a slow start of the retreat until the fingertips clear the block's top;
+    the spec's approach direction; when placed blocks stand beside the
+    target (within :data:`NEIGHBOUR_GAP` of its footprint, rising above its
+    bottom), the block is aligned tightly (0.5 mm, turned 0.2 deg, tilted 0.6 deg) :data:`HOVER_MARGIN`
+    above the tallest of them and moves in at most :data:`NEAR_SPEED`; where it
+    must end up flush against side faces of placed blocks (all on one side),
+    it comes down :data:`FLUSH_OFFSET` away from them, closes in to
+    :data:`FLUSH_GAP` over the last 3 mm and is let go only within 0.5 mm of
+    its target.
+    """
+    opts: dict[str, Any] = {}
+    a = approach_direction(structure, block_id)
+    bt = structure.block(block_id).type
+    T_t = np.asarray(structure.world_pose(block_id), dtype=float)
+    corners = bt.bbox_vertices() @ T_t[:3, :3].T + T_t[:3, 3]
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    if grasp is not None:
+        opts["width"] = float(grasp.width)
+        opts["release_opening"] = release_opening(float(grasp.width), gripper)
+        # The opened fingers rise slowly until their tips clear the block's top.
+        opts["retreat_clear"] = float(hi[2] - T_t[2, 3]) + fingertip_depth() + RETREAT_CLEARANCE
+    held = [part.transformed(T_t) for part in bt.parts]
+    top = -np.inf
+    flush: list[tuple[np.ndarray, float]] = []
+    for bid, part in placed_parts(structure, placed):
+        if bid == block_id:
+            continue
+        plo, phi = part.aabb()
+        beside = np.all(plo[:2] < hi[:2] + NEIGHBOUR_GAP) and np.all(phi[:2] > lo[:2] - NEIGHBOUR_GAP)
+        if beside and phi[2] > lo[2] + 1e-3:
+            top = max(top, float(phi[2]))
+            for h in held:
+                c = face_contact(h, part, tol=0.001)
+                if c is not None and abs(c.normal[2]) < 0.1:
+                    flush.append((np.asarray(c.normal, dtype=float), float(c.area)))
+    if a[2] > -0.999:
+        opts["approach"] = tuple(float(x) for x in a)
+        opts["approach_height"] = LATERAL_APPROACH
+    if np.isfinite(top):
+        opts.update(align_tol=0.0005, align_ramp=0.001, align_rot_tol=0.003, align_tilt_tol=0.01,
+                    align_rot_ramp=0.005, near_speed=NEAR_SPEED)  # fmt: skip
+        if "approach" not in opts:
+            opts["approach_height"] = max(0.02, top - lo[2] + HOVER_MARGIN)
+        opts["near_height"] = opts["approach_height"]
+    if flush:
+        away = -sum(n * area for n, area in flush)
+        away[2] = 0.0
+        norm = float(np.linalg.norm(away))
+        if norm > 1e-9 and all(float(away @ n) / norm < -0.2 for n, _ in flush):
+            opts["offset"] = tuple(float(x) for x in away / norm * FLUSH_OFFSET)
+            opts["offset_kept"] = FLUSH_GAP
+            opts["release_tol"] = 0.0005
+    return opts
