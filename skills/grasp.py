@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from robots.kinematics import ik_tcp
+from robots.kinematics import fk, ik_tcp
 from robots.models import RH_P12_RN, GripperModel
 from skills.base import Failure, Skill, SkillResult
 from skills.motion import (
@@ -63,8 +63,8 @@ from skills.motion import (
 from skills.placing.structure import (
     LATERAL_APPROACH,
     PREPLACE_HEIGHT,
-    placed_parts,
     approach_direction,
+    placed_parts,
     release_opening,
 )
 from skills.placing.targets import FINGER_DEPTH, PALM_GAP, finger_boxes_tcp, fingertip_depth
@@ -331,8 +331,6 @@ def _lift(T: np.ndarray, dz: float) -> np.ndarray:
 
 def tcp_line_deviation(world: Any, q0: np.ndarray, q1: np.ndarray, n: int = 8) -> float:
     """Largest distance (m) of the TCP from the straight line between its end poses along a joint segment."""
-    from robots.kinematics import fk
-
     Tf = world.robot.gripper.T_flange_tcp
     a = (fk(q0) @ Tf)[:3, 3]
     b = (fk(q1) @ Tf)[:3, 3]

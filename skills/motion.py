@@ -50,6 +50,7 @@ from pybullet_planning.motion_planners.meta import direct_path
 from pybullet_planning.motion_planners.rrt_connect import rrt_connect
 from pybullet_planning.motion_planners.smoothing import smooth_path
 
+from robots.kinematics import fk, ik_tcp
 from skills.base import Failure
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -728,8 +729,6 @@ def raised(
     A candidate via point for :func:`plan_joint_path`: up out of a pocket or
     away from a structure before moving across.
     """
-    from robots.kinematics import fk, ik_tcp
-
     q = np.asarray(q, dtype=float)
     T = fk(q) @ T_flange_tcp
     T[2, 3] += dz

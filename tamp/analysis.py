@@ -16,7 +16,7 @@ import numpy as np
 from tamp.geometry import CONTACT_TOL, OVERLAP_TOL, Contact, Convex, face_contact, parts_overlap, union_aabb
 
 if TYPE_CHECKING:
-    from tamp.spec import Structure
+    from tamp.structure import Structure
 
 TABLE = "<table>"
 """Stands for the place table where a supporter is named (never a valid block id)."""

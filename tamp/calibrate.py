@@ -50,7 +50,12 @@ from pathlib import Path
 
 import numpy as np
 
+from tamp.backends.ur10 import UR10Backend
+from tamp.backends.ur10_config import GRIPPER_DRIVERS, default_config_path, load_ur10_config
+from tamp.build import resolve_spec
 from tamp.errors import TampError, did_you_mean
+from tamp.scene import Scene
+from tamp.spec import load_spec
 
 TABLES = ("pickup", "place")
 CORNERS = ("+x+y", "+x-y", "-x+y", "-x-y")
@@ -264,8 +269,6 @@ def measure_table(
 
 
 def make_parser() -> argparse.ArgumentParser:
-    from tamp.backends.ur10_config import GRIPPER_DRIVERS, default_config_path
-
     p = argparse.ArgumentParser(
         prog="python -m tamp.calibrate",
         description="Calibrate the table positions: hold the TCP above one corner of each table (teach mode) "
@@ -297,13 +300,8 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def _scene(spec: str | None):
-    from tamp.scene import Scene
-
     if spec is None:
         return Scene()
-    from tamp.build import resolve_spec
-    from tamp.spec import load_spec
-
     return load_spec(resolve_spec(spec)).scene
 
 
@@ -323,9 +321,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from tamp.backends.ur10 import UR10Backend
-    from tamp.backends.ur10_config import load_ur10_config
-
     if not math.isfinite(args.height_above) or not 0.0 <= args.height_above <= 0.5:
         raise TampError(f"--height-above: {args.height_above:g} m is outside [0, 0.5]")
     config = load_ur10_config(args.robot_config, overrides={"host": args.host, "gripper_driver": args.gripper_driver})

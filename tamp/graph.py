@@ -22,7 +22,7 @@ import networkx as nx
 
 from tamp import analysis
 from tamp.errors import SpecError
-from tamp.spec import Structure
+from tamp.structure import Structure
 
 EDGE_KINDS = ("support", "approach", "after")
 SKILLS = ("grasp", "transport", "place")

@@ -18,8 +18,8 @@ import networkx as nx
 
 from tamp.errors import OrderError, SpecError
 from tamp.graph import AddBlock, compile_graph
-from tamp.spec import Structure
 from tamp.stability import StabilityResult, check_stable
+from tamp.structure import Structure
 
 
 class UnbuildableError(OrderError, SpecError):

@@ -33,7 +33,7 @@ from tamp.errors import BackendError, TampError
 from tamp.graph import AddBlock
 from tamp.order import construction_order
 from tamp.report import BlockOutcome, BuildReport, SkillOutcome
-from tamp.spec import Structure
+from tamp.structure import Structure
 from tamp.world import BuildState, PlanningWorld
 
 SUCCESS_POS_MM = 5.0

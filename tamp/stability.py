@@ -18,7 +18,7 @@ import numpy as np
 
 from tamp.blocks import get_block_pose
 from tamp.geometry import matrix_from_quat_xyzw, quat_xyzw_from_matrix, rotation_angle
-from tamp.spec import Structure
+from tamp.structure import Structure
 
 TIME_STEP = 1.0 / 240.0
 """Simulation step (s); PyBullet's default, which its contact model is tuned for."""

@@ -15,7 +15,8 @@ import threading
 import time
 from collections.abc import Sequence
 
-from robots.ursim.emulator import DEFAULT_Q0, URControllerEmulator
+from robots.ursim.controller import Trigger
+from robots.ursim.emulator import DEFAULT_PORTS, DEFAULT_Q0, URControllerEmulator
 
 
 def _floats(text: str, n: int | None = None) -> list[float]:
@@ -90,8 +91,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="%(asctime)s ursim %(message)s")
     ports = None
     if args.port_offset:
-        from robots.ursim.emulator import DEFAULT_PORTS
-
         ports = {k: v + args.port_offset for k, v in DEFAULT_PORTS.items()}
     try:
         emu = URControllerEmulator(
@@ -143,8 +142,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _suspend_trigger(emu: URControllerEmulator, at: float, duration: float | None):
-    from robots.ursim.controller import Trigger
-
     return Trigger("suspend_data", lambda: emu.suspend_data(duration), at_time=at)
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from robots.kinematics import fk_all
 from robots.models import UR10, RobotModel
 from robots.ursim.arm import SimulatedArm, StopMotion, matrix_to_rotvec, rotvec_to_matrix, tcp_pose
+from robots.ursim.script import make_program
 
 log = logging.getLogger("robots.ursim")
 
@@ -308,8 +309,6 @@ class ControllerCore:
         ``script_start_delay`` seconds later (the controller compiles it),
         provided the arm is powered, brakes released and safety normal.
         """
-        from robots.ursim.script import make_program  # local: script imports this module
-
         with self.lock:
             self.scripts.append(text)
             prog = make_program(text, self)
@@ -385,8 +384,6 @@ class ControllerCore:
                 return True
             if self.last_program_text is None:
                 return False
-            from robots.ursim.script import make_program
-
             self._pending_program = (self.time, make_program(self.last_program_text, self))
             self._start_pending()
             return self.runtime_state == RuntimeState.PLAYING

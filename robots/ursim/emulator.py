@@ -27,9 +27,10 @@ from typing import Any
 
 import numpy as np
 
+import robots.ursim.rtde_protocol as P
 from robots.models import UR10, RobotModel
-from robots.ursim import rtde_protocol as P
 from robots.ursim.arm import tcp_pose
+from robots.ursim.control_server import handle_control_request
 from robots.ursim.controller import (
     CommandRecord,
     ControllerCore,
@@ -649,8 +650,6 @@ class URControllerEmulator:
                 line, _, rest = bytes(conn.inbuf).partition(b"\n")
                 conn.inbuf = bytearray(rest)
                 if conn.service == "control":
-                    from robots.ursim.remote import handle_control_request
-
                     reply, close = handle_control_request(self, line.decode("utf-8", errors="replace")), False
                     self._send(conn, (reply + "\n").encode())
                     continue

@@ -14,7 +14,6 @@ from skills.placing.targets import block_type, target_configs
 from skills.placing.task import TEST_SEED_START
 from tamp.errors import did_you_mean
 
-
 ACTION_SPACES = ("joint", "cartesian")
 
 

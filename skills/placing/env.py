@@ -97,12 +97,40 @@ from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import OBS_LAYOUT, rot6
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
-from skills.placing.task import (AREA_CENTER, AREA_SIZE, ARM_POSITION_GAIN, BLOCK_FRICTION, CONTROL_HZ, DT, FINGER_CONTACT, FINGER_MASS, FLOOR_CENTER, FLOOR_HALF, MAX_GRIPPER_DISTANCE, MAX_STEPS, MAX_TRACKING_LAG, PARK_SWEEPS, PHYSICS_HZ, Q_REF, RELEASE_DISTANCE, SETTLE_SUBSTEPS, SOLVER_ITERATIONS, SPAWN_CUBE, SPAWN_HEIGHT, SPAWN_TILT, SUBSTEPS, SUCCESS_BASE_TOL, SUCCESS_POS_TOL, SUCCESS_ROT_TOL, TABLE_CENTER, TABLE_HALF, TEST_SEED_START)
+from skills.placing.task import (
+    AREA_CENTER,
+    AREA_SIZE,
+    ARM_POSITION_GAIN,
+    BLOCK_FRICTION,
+    CONTROL_HZ,
+    DT,
+    FINGER_CONTACT,
+    FINGER_MASS,
+    FLOOR_CENTER,
+    FLOOR_HALF,
+    MAX_GRIPPER_DISTANCE,
+    MAX_STEPS,
+    MAX_TRACKING_LAG,
+    PARK_SWEEPS,
+    PHYSICS_HZ,
+    Q_REF,
+    RELEASE_DISTANCE,
+    SETTLE_SUBSTEPS,
+    SOLVER_ITERATIONS,
+    SPAWN_CUBE,
+    SPAWN_HEIGHT,
+    SPAWN_TILT,
+    SUBSTEPS,
+    SUCCESS_BASE_TOL,
+    SUCCESS_POS_TOL,
+    SUCCESS_ROT_TOL,
+    TABLE_CENTER,
+    TABLE_HALF,
+    TEST_SEED_START,
+)
 from tamp.blocks import BlockType
 from tamp.errors import PlanningError, did_you_mean
 from tamp.geometry import quat_xyzw_from_matrix
-
-
 
 
 @dataclass

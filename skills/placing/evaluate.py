@@ -38,6 +38,7 @@ from skills.placing import (
     PlaceEnvConfig,
     load_env_kwargs,
 )
+from skills.placing.scripted import ScriptedPlacer
 from tamp.errors import TampError
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -266,8 +267,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "--residual needs a learned policy; the scripted controller alone is --policy scripted"
                 )
             kw = _env_kwargs(args, None, "")
-            from skills.placing.scripted import ScriptedPlacer
-
             policy: Any = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
         else:
             block_hint = args.block or "rect"

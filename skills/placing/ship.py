@@ -19,7 +19,9 @@ import shutil
 import sys
 from pathlib import Path
 
-from skills.place import POLICY_DIR
+from skills.placing import PlaceBlockEnv, held_out_seeds
+from skills.placing.evaluate import evaluate
+from skills.placing.policies import POLICY_DIR, load_policy
 
 REFERENCE_EPISODES = 5
 """Held-out episodes whose first actions a shipped record keeps."""
@@ -28,8 +30,6 @@ REFERENCE_EPISODES = 5
 def reference_actions(predictor, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
     """The policy's deterministic actions on the first observation of the first held-out episodes."""
     import numpy as np
-
-    from skills.placing import PlaceBlockEnv, held_out_seeds
 
     env = PlaceBlockEnv(**{**env_kwargs, "exact_reset": True})
     out = []
@@ -62,9 +62,6 @@ def main(argv: list[str] | None = None) -> int:
     shutil.copyfile(src, dst)
     env_kwargs = {"block": block, **cfg["env_kwargs"]}
     (POLICY_DIR / f"place_{block}.env.json").write_text(json.dumps(env_kwargs, indent=2))
-    from skills.placing.evaluate import evaluate
-    from skills.place import load_policy
-
     predictor, kw, _ = load_policy(str(dst), block)
     res = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw, policy_name="td3")
     train_meta = {}

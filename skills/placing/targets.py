@@ -28,7 +28,7 @@ from functools import cache
 import numpy as np
 
 from robots.models import RH_P12_RN, GripperModel
-from tamp.blocks import BUILTIN_TYPES, BlockType, merge_voxels
+from tamp.blocks import BUILTIN_TYPES, SL_UNIT, SL_VOXELS, BlockType, merge_voxels
 from tamp.geometry import Convex, face_contact, parts_overlap
 
 # Finger geometry of the generated gripper URDF (robots/urdfgen.py,
@@ -156,8 +156,6 @@ def collision_boxes(block: str) -> tuple[tuple[tuple[float, ...], tuple[float, .
     bt = block_type(block)
     if block != "sl":
         return bt.boxes
-    from tamp.blocks import SL_UNIT, SL_VOXELS
-
     cells = {tuple(int(c) for c in v) for v in SL_VOXELS}
     arr = np.array(sorted(cells), dtype=float)
     centre = (arr.min(axis=0) + arr.max(axis=0) + 1.0) / 2.0 * SL_UNIT

@@ -29,6 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+import skills
+from skills.placing import MAX_STEPS
+from skills.placing.evaluate import evaluate
 from tamp.errors import TampError
 
 
@@ -130,8 +133,6 @@ def residual_penalty_wrapper(env, weight: float):
     (held-out episodes, the README's tables) uses the paper's cost alone.
     """
     import gymnasium as gym
-
-    from skills.placing import MAX_STEPS
 
     class ResidualPenalty(gym.Wrapper):
         def step(self, action):
@@ -235,8 +236,6 @@ class _Periodic:
 
 def held_out_episodes(model, cfg: TrainConfig, episodes: int) -> tuple[np.ndarray, np.ndarray, float]:
     """Costs, final position errors (mm) and success rate on the first held-out seeds."""
-    from skills.placing.evaluate import evaluate
-
     res = evaluate(
         model, block=cfg.block, episodes=episodes, env_kwargs=cfg.env_kwargs, progress=False, per_episode=True
     )
@@ -289,8 +288,6 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
     import gymnasium as gym
     from stable_baselines3 import TD3
     from stable_baselines3.common.monitor import Monitor
-
-    import skills
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))

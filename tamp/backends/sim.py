@@ -14,12 +14,11 @@ placing steps this client) and ``Renders``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
-
-from collections.abc import Callable
 
 from robots.assembly import RobotHandle, load_robot
 from tamp.backends.base import Backend, TimedTrajectory

@@ -91,6 +91,7 @@ from tamp.backends.validation import validate_trajectory
 
 if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
     from tamp.world import PlanningWorld
+from robots.assembly import load_robot
 from tamp.errors import (
     BackendError,
     ConnectionFailed,
@@ -363,8 +364,6 @@ class SimPreview:
 
     def __call__(self, traj: TimedTrajectory) -> None:
         import pybullet as p
-
-        from robots.assembly import load_robot
 
         if self.client is None:
             if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
