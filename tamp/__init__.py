@@ -5,4 +5,6 @@ ordered so that every intermediate structure stands; each step expands into
 grasp, transport and place skills executed on a backend (PyBullet or a UR10).
 """
 
+import robots  # noqa: F401 - PyBullet is imported quietly there, before any module below imports it
+
 __version__ = "0.1.0"

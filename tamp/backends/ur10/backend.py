@@ -53,37 +53,20 @@ import argparse
 import contextlib
 import math
 import os
-import socket
-import struct
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from robots.kinematics import fk
-from robots.models import GRIPPERS, RH_P12_RN, UR10, GripperModel
+from robots.models import GRIPPERS, UR10
 from tamp.backends.base import Backend, TimedTrajectory
 from tamp.backends.grippers import (
-    DynamixelSdkTransport,
     GripperDriver,
-    PymodbusTransport,
-    RHP12RNDriver,
-    SchunkEGHDriver,
 )
 from tamp.backends.ur10_config import (  # re-exported (see __all__): the CLI imports them from here
-    DEFAULT_HOST,
-    ENV_CONFIG,
-    ENV_GRIPPER,
-    ENV_HOST,
-    ENV_SPEED,
-    GRIPPER_DRIVERS,
-    GripperConfig,
     UR10Config,
-    add_ur10_arguments,
-    default_config_path,
     load_ur10_config,
     ur10_config_from_args,
 )
@@ -91,313 +74,30 @@ from tamp.backends.validation import validate_trajectory
 
 if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
     from tamp.world import PlanningWorld
-from robots.assembly import load_robot
+from tamp.backends.ur10.connection import (
+    ROBOT_MODE_RUNNING,
+    ROBOT_MODES,
+    RTDE_PORT,
+    SAFETY_MODES,
+    SCRIPT_STOP_GRACE,
+    RtdeInterfaces,
+    connect_rtde,
+    pose_vector_to_matrix,
+    set_speed_slider,
+)
+from tamp.backends.ur10.gripper import FakeGripper, make_gripper_driver
+from tamp.backends.ur10.preview import Confirm, Preview, SimPreview, _ask
 from tamp.errors import (
     BackendError,
     ConnectionFailed,
     NotSupported,
     RobotStopped,
-    TampError,
     TrajectoryRejected,
 )
 
-__all__ = [
-    "DEFAULT_HOST",
-    "ENV_CONFIG",
-    "ENV_GRIPPER",
-    "ENV_HOST",
-    "ENV_SPEED",
-    "GRIPPER_DRIVERS",
-    "FakeGripper",
-    "GripperConfig",
-    "RtdeInterfaces",
-    "SimPreview",
-    "UR10Backend",
-    "UR10Config",
-    "add_ur10_arguments",
-    "connect_rtde",
-    "default_config_path",
-    "load_ur10_config",
-    "make_gripper_driver",
-    "open_ur10_backend",
-    "pose_vector_to_matrix",
-    "probe_controller",
-    "set_speed_slider",
-    "ur10_config_from_args",
-]
-
-RTDE_PORT = 30004
-DASHBOARD_PORT = 29999
-
-SCRIPT_STOP_GRACE = 0.1
-"""How long (s) a stopped control script is watched for a safety stop that explains it."""
-
-SAFETY_MODES = {
-    1: "normal",
-    2: "reduced",
-    3: "protective stop",
-    4: "recovery mode",
-    5: "safeguard stop",
-    6: "system emergency stop",
-    7: "robot emergency stop",
-    8: "safety violation",
-    9: "safety fault",
-    10: "validate joint id",
-    11: "undefined safety mode",
-    12: "automatic mode safeguard stop",
-    13: "three-position enabling stop",
-}
-ROBOT_MODES = {
-    -1: "no controller",
-    0: "disconnected",
-    1: "confirm safety",
-    2: "booting",
-    3: "power off",
-    4: "power on",
-    5: "idle (brakes engaged)",
-    6: "backdrive",
-    7: "running",
-    8: "updating firmware",
-}
-ROBOT_MODE_RUNNING = 7
-
-
-# =============================================================================
-# connection
-# =============================================================================
-
-
-@dataclass
-class RtdeInterfaces:
-    """ur_rtde interfaces of one controller.
-
-    ``io`` (an ``RTDEIOInterface``), when given, is used once to set the speed
-    slider and then disconnected (see :func:`set_speed_slider`).
-    """
-
-    control: Any
-    receive: Any
-    io: Any = None
-
-    def disconnect(self) -> None:
-        for iface in (self.control, self.io, self.receive):
-            if iface is not None:
-                with contextlib.suppress(Exception):
-                    iface.disconnect()
-
-
-def probe_controller(host: str, *, timeout: float, hint: str) -> None:
-    """Check within ``timeout`` s that ``host`` answers RTDE on port 30004 and the dashboard on 29999.
-
-    Opens the RTDE port and negotiates the protocol version (RTDE package
-    ``V``, version 2), because ur_rtde's constructors block without a
-    timeout (and hold the GIL) on a port that accepts but does not speak
-    RTDE.  Raises ``ConnectionFailed`` naming the host and what to check.
-    """
-    deadline = time.monotonic() + timeout
-    what = f"cannot reach UR controller at {host}:{RTDE_PORT}"
-    check = f"check the robot is on, the network cable and {hint}"
-    try:
-        with socket.create_connection((host, RTDE_PORT), timeout=timeout) as s:
-            s.settimeout(max(0.05, deadline - time.monotonic()))
-            s.sendall(struct.pack(">HBH", 5, ord("V"), 2))
-            reply = b""
-            while len(reply) < 4:
-                chunk = s.recv(4 - len(reply))
-                if not chunk:
-                    raise ConnectionFailed(f"{what}: the connection closed during the RTDE handshake — {check}")
-                reply += chunk
-    except TimeoutError:
-        raise ConnectionFailed(f"{what}: no answer within {timeout:g} s — {check}") from None
-    except OSError as exc:
-        raise ConnectionFailed(f"{what} ({exc.strerror or exc}) — {check}") from None
-    _size, kind, accepted = struct.unpack(">HBB", reply)
-    if kind != ord("V") or not accepted:
-        raise ConnectionFailed(f"{what}: port {RTDE_PORT} does not speak RTDE protocol 2 — {check}")
-    try:
-        socket.create_connection((host, DASHBOARD_PORT), timeout=max(0.05, deadline - time.monotonic())).close()
-    except OSError as exc:
-        raise ConnectionFailed(
-            f"UR controller at {host} answers RTDE but not the dashboard server on port {DASHBOARD_PORT} "
-            f"({exc.strerror or exc}) — is this a UR controller? check {hint}"
-        ) from None
-
-
-def set_speed_slider(io, config: UR10Config) -> None:
-    """Set the speed slider to ``config.speed_scaling`` through ``io``, then disconnect ``io``.
-
-    The I/O interface lives only for this call: ur_rtde's ``RTDEIOInterface``
-    destructor aborts the whole process (an uncaught C++ exception) when its
-    connection was lost before, so it must not outlive a healthy connection.
-    The slider keeps its value after the interface disconnects.
-    """
-    try:
-        if not io.setSpeedSlider(float(config.speed_scaling)):
-            raise ConnectionFailed(f"UR controller at {config.host} refused the speed slider {config.speed_scaling:g}")
-    finally:
-        with contextlib.suppress(Exception):
-            io.disconnect()
-
-
-def connect_rtde(config: UR10Config) -> RtdeInterfaces:
-    """Open ur_rtde's receive, control and (with ``speed_scaling``) I/O interfaces, probing first.
-
-    Raises ``ConnectionFailed`` within about ``connect_timeout`` s when the
-    controller is unreachable, and ``TampError`` with an install hint
-    without ur_rtde.
-    """
-    try:
-        import rtde_control
-        import rtde_io
-        import rtde_receive
-    except ImportError:
-        raise TampError("the ur10 backend needs ur_rtde: pip install ur-rtde") from None
-    host = config.host
-    probe_controller(host, timeout=config.connect_timeout, hint=config.host_hint)
-    made = RtdeInterfaces(None, None, None)
-    try:
-        made.receive = rtde_receive.RTDEReceiveInterface(host, config.frequency)
-        made.control = rtde_control.RTDEControlInterface(host, config.frequency)
-        if config.speed_scaling is not None:
-            set_speed_slider(rtde_io.RTDEIOInterface(host), config)
-    except RuntimeError as exc:
-        made.disconnect()
-        raise ConnectionFailed(
-            f"UR controller at {host}: ur_rtde could not connect ({str(exc).strip() or type(exc).__name__}) — "
-            "check the robot is powered on with brakes released, in remote control, and that no other "
-            f"program holds it; {config.host_hint}"
-        ) from None
-    return made
-
-
-# =============================================================================
-# the backend
-# =============================================================================
-
-_NOTHING: Any = object()  # "nothing held" for UR10Backend.validate (None there means the world's attachment)
 Validator = Callable[[TimedTrajectory, np.ndarray], None]
-Preview = Callable[[TimedTrajectory], None]
-Confirm = Callable[[str], bool]
+_NOTHING: Any = object()  # "nothing held" for UR10Backend.validate (None there means the world's attachment)
 _DEFAULT: Any = object()
-
-
-class FakeGripper(GripperDriver):
-    """``driver: fake``: no gripper hardware -- commands are accepted and recorded, nothing moves.
-
-    For runs without a gripper (the controller emulator, a dry run of the arm
-    motions): arm motions only, the gripper is **not actuated**.  ``width()``
-    reports the last commanded opening (closing gives 0: there is no finger
-    to stop on a block).  The model is the RH-P12-RN, the gripper the
-    planner plans with by default, so the TCP offset matches the plan.
-    ``commands`` lists ``(width m, force N or None)`` in order.
-    """
-
-    name = "fake gripper (not actuated)"
-
-    def __init__(self, model: GripperModel = RH_P12_RN):
-        super().__init__(model, timeout=0.0)
-        self._width = model.stroke
-        self.commands: list[tuple[float, float | None]] = []
-
-    def move(self, width: float, force: float | None = None, *, wait: bool = True) -> None:
-        w, _ = self._clamp(width, force)
-        self.commands.append((w, force))
-        self._width = w
-
-    def width(self) -> float:
-        return self._width
-
-
-def make_gripper_driver(config: UR10Config) -> GripperDriver | None:
-    """The configured gripper driver on its real transport (None for ``driver: none``).
-
-    ``driver: fake`` gives a :class:`FakeGripper` (nothing is actuated).
-    """
-    g = config.gripper
-    if g.driver == "none":
-        return None
-    if g.driver == "fake":
-        return FakeGripper()
-    if g.driver == "schunk_egh":
-        transport = PymodbusTransport(g.host or config.host, g.port, unit=g.unit, timeout=min(g.timeout, 2.0))
-        return SchunkEGHDriver(transport, model=GRIPPERS["schunk_egh"], registers=g.registers, timeout=g.timeout)
-    if g.driver == "rh_p12_rn":
-        transport = DynamixelSdkTransport(g.serial_port, baudrate=g.baudrate, dxl_id=g.dxl_id)
-        return RHP12RNDriver(transport, model=GRIPPERS["rh_p12_rn"], timeout=g.timeout)
-    raise TampError(f"unknown gripper driver {g.driver!r}; known: {', '.join(GRIPPER_DRIVERS)}")  # pragma: no cover
-
-
-def pose_vector_to_matrix(pose) -> np.ndarray:
-    """4x4 transform of a UR pose ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad)."""
-    pose = np.asarray(pose, dtype=float)
-    T = np.eye(4)
-    T[:3, 3] = pose[:3]
-    r = pose[3:6]
-    th = float(np.linalg.norm(r))
-    if th > 1e-12:
-        k = r / th
-        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        T[:3, :3] = np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
-    return T
-
-
-def _ask(prompt: str) -> bool:
-    """Ask on the terminal; only an explicit yes counts."""
-    try:
-        return input(prompt).strip().lower() in ("y", "yes")
-    except EOFError:
-        return False
-
-
-class SimPreview:
-    """Shows a trajectory in a PyBullet GUI window: the arm and its TCP path, played in real time.
-
-    ``client`` None opens a GUI client on first use (``NotSupported`` where
-    no display is available).
-    """
-
-    def __init__(self, gripper: str = "schunk_egh", *, client: int | None = None, speed: float = 1.0):
-        self.gripper = gripper if gripper in GRIPPERS else "schunk_egh"
-        self.client = client
-        self.speed = speed
-        self._robot = None
-
-    def __call__(self, traj: TimedTrajectory) -> None:
-        import pybullet as p
-
-        if self.client is None:
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                raise NotSupported("--preview needs a display for the PyBullet window (DISPLAY is not set); run without --preview")
-            client = p.connect(p.GUI)
-            if client < 0:
-                raise NotSupported("--preview could not open the PyBullet window; run without --preview")
-            self.client = client
-        if self._robot is None:
-            self._robot = load_robot(self.client, gripper=self.gripper)
-        robot, c = self._robot, self.client
-        p.removeAllUserDebugItems(physicsClientId=c)
-        t, q = np.asarray(traj.t, dtype=float), np.asarray(traj.q, dtype=float)
-        prev = None
-        for qi in q[:: max(1, len(q) // 200)]:
-            robot.set_arm(qi)
-            pos = robot.tcp_pose()[:3, 3]
-            if prev is not None:
-                p.addUserDebugLine(prev, pos, [0.1, 0.4, 1.0], 2.0, physicsClientId=c)
-            prev = pos
-        start = time.monotonic()
-        while (now := (time.monotonic() - start) * self.speed) < t[-1]:
-            robot.set_arm([np.interp(now, t, q[:, j]) for j in range(q.shape[1])])
-            time.sleep(1.0 / 60.0)
-        robot.set_arm(q[-1])
-
-    def close(self) -> None:
-        import pybullet as p
-
-        if self.client is not None and self.client >= 0:
-            with contextlib.suppress(Exception):
-                p.disconnect(self.client)
-        self.client = None
-        self._robot = None
 
 
 class UR10Backend(Backend):
@@ -986,23 +686,3 @@ def open_ur10_backend(
     else:
         config = ur10_config_from_args(args_or_config, env=env)
     return UR10Backend(config, planning_world=planning_world)
-
-
-def _main(argv: list[str] | None = None) -> int:
-    """``python -m tamp.backends.ur10``: connect, print the state, disconnect (a connection check)."""
-    parser = add_ur10_arguments(argparse.ArgumentParser(prog="python -m tamp.backends.ur10", description=_main.__doc__))
-    args = parser.parse_args(argv)
-    try:
-        with open_ur10_backend(args) as b:
-            q = b.joint_positions()
-            print(f"connected to {b.host}: q = {np.array2string(q, precision=4)} rad")
-            if b.gripper is not None:
-                print(f"gripper {b.gripper.name}: {b.gripper.width() * 1000:.1f} mm")
-    except TampError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(_main())
