@@ -19,6 +19,20 @@ Every field of :class:`UR10Config` and :class:`GripperConfig` may appear
 (``yes`` only as a flag); unknown keys and bad values are errors naming the
 file, the line and the key, or the variable or flag.  This module is the only
 place the raw YAML is seen.  Units: metres, radians, seconds, hertz.
+
+The file is read strictly: at most :data:`MAX_CONFIG_BYTES` of UTF-8 text,
+each key given once, no YAML aliases (``*name``; so no "billion laughs"),
+mappings and lists nested at most :data:`MAX_CONFIG_DEPTH` deep.  Each of
+these is a one-line ``TampError``.
+
+Values that relax a safety check are refused unless the same file (or an
+``overrides`` entry) confirms them with ``allow_unsafe: true`` (see
+:data:`SAFE_RANGES`): the watchdog off or under 1 Hz (``watchdog_hz: 0``),
+``stale_data_s`` over 1 s, ``path_tolerance`` over 0.5 rad, ``tol_start``
+over 0.05 rad and ``stop_deceleration`` under 1 rad/s^2.  The hard ranges
+(e.g. ``speed_scaling`` in (0, 1], the controller's own maximum) hold even
+then.  The config has no joint-speed, acceleration or joint-limit fields:
+those come from :data:`robots.models.UR10` and cannot be widened here.
 """
 
 from __future__ import annotations
@@ -32,6 +46,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from tamp.backends.grippers import SchunkRegisterMap
 from tamp.errors import TampError, did_you_mean
 
@@ -41,6 +57,10 @@ ENV_HOST = "TAMP_UR_HOST"
 ENV_SPEED = "TAMP_UR_SPEED_SCALING"
 ENV_GRIPPER = "TAMP_GRIPPER"
 GRIPPER_DRIVERS = ("schunk_egh", "rh_p12_rn", "none", "fake")
+MAX_CONFIG_BYTES = 64 * 1024
+"""Largest robot config file read (bytes); a real one is well under 1 KiB."""
+MAX_CONFIG_DEPTH = 16
+"""Deepest nesting of mappings/lists in a robot config (the schema needs 3)."""
 
 
 def default_config_path(env: Mapping[str, str] = os.environ) -> Path:
@@ -101,7 +121,9 @@ class UR10Config:
     ur_rtde watchdog minimum frequency while streaming (0: off).
     ``stop_deceleration`` (rad/s^2): used by ``servoStop``/``speedStop``/``stopJ``.
     ``preview``/``yes``: show each trajectory in the simulator first / skip
-    the confirmation.  ``source``: where the host came from (for messages).
+    the confirmation.  ``allow_unsafe``: accept values outside
+    :data:`SAFE_RANGES` (a watchdog off, looser monitoring, softer stops).
+    ``source``: where the host came from (for messages).
     """
 
     host: str = DEFAULT_HOST
@@ -120,6 +142,7 @@ class UR10Config:
     stop_deceleration: float = 4.0
     preview: bool = False
     yes: bool = False
+    allow_unsafe: bool = False
     gripper: GripperConfig = GripperConfig()
     source: str = "the default"
 
@@ -149,12 +172,89 @@ _RANGES: dict[str, tuple[float, float]] = {
     "stop_deceleration": (0.1, 40.0),
     "timeout": (0.1, 120.0),
 }
+"""Hard ranges of the float fields: a value outside is always an error."""
+
+SAFE_RANGES: dict[str, tuple[float, float, str]] = {
+    "watchdog_hz": (1.0, math.inf, "lets the arm run on for over 1 s after the command stream stops"),
+    "stale_data_s": (0.0, 1.0, "notices a lost connection only after more than 1 s"),
+    "path_tolerance": (0.0, 0.5, "lets a tracking error of over 0.5 rad go unnoticed"),
+    "tol_start": (0.0, 0.05, "lets a trajectory start over 0.05 rad away from the measured joints"),
+    "stop_deceleration": (1.0, math.inf, "makes a stop from full speed take over 2 s"),
+}
+"""Fields whose value relaxes a safety check outside (low, high): (low, high, why).
+
+Such a value needs ``allow_unsafe: true``; inside the hard :data:`_RANGES`
+either way.
+"""
+
+
+def _short(value: Any) -> str:
+    """``repr`` on one line, at most 60 characters."""
+    r = " ".join(repr(value).split())
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def _check_safe(name: str, value: Any, at: str, confirm: str) -> None:
+    """Refuse a value outside :data:`SAFE_RANGES` (``at`` names it, ``confirm`` says how to confirm)."""
+    if name not in SAFE_RANGES or not isinstance(value, (int, float)):
+        return
+    lo, hi, why = SAFE_RANGES[name]
+    if lo <= value <= hi:
+        return
+    off = name == "watchdog_hz" and value == 0
+    what = "turns the ur_rtde watchdog off and so" if off else "relaxes a safety check: it"
+    bound = f">= {lo:g}" if value < lo else f"<= {hi:g}"
+    raise TampError(f"{at}: {value:g} {what} {why}; use a value {bound}, or confirm with {confirm}")
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """A ``SafeLoader`` that refuses aliases, duplicate keys and deep nesting.
+
+    Errors are ``TampError`` naming ``source`` and the line.  Refusing
+    aliases bounds the document to the size of the file (no alias bombs).
+    """
+
+    def __init__(self, text: str, source: str) -> None:
+        super().__init__(text)
+        self.source = source
+        self._depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        event = self.peek_event()
+        line = event.start_mark.line + 1
+        if isinstance(event, yaml.AliasEvent):
+            raise TampError(
+                f"{self.source}:{line}: YAML alias *{event.anchor} is not allowed in the robot config; write the value out"
+            )
+        self._depth += 1
+        try:
+            if self._depth > MAX_CONFIG_DEPTH:
+                raise TampError(
+                    f"{self.source}:{line}: nested more than {MAX_CONFIG_DEPTH} levels deep; "
+                    "the robot config is a mapping of a few levels"
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def compose_mapping_node(self, anchor: str | None) -> yaml.MappingNode:
+        node = super().compose_mapping_node(anchor)
+        first: dict[str, int] = {}
+        for k, _ in node.value:
+            if not isinstance(k, yaml.ScalarNode) or k.value == "<<":
+                continue
+            line = k.start_mark.line + 1
+            if k.value in first:
+                raise TampError(
+                    f"{self.source}:{line}: {k.value}: duplicate key (first given on line {first[k.value]}); "
+                    "give each key once"
+                )
+            first[k.value] = line
+        return node
 
 
 def _key_lines(node, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
     """Line (1-based) of every mapping key in a composed YAML node tree."""
-    import yaml
-
     out: dict[tuple[str, ...], int] = {}
     if isinstance(node, yaml.MappingNode):
         for k, v in node.value:
@@ -194,7 +294,10 @@ def _coerce(value: Any, typ: Any, path: tuple[str, ...], where: Callable[[tuple[
         if base == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise TypeError
-            v = float(value)
+            try:
+                v = float(value)
+            except OverflowError:  # an integer too large for a float
+                v = math.inf
             lo, hi = _RANGES.get(name, (-math.inf, math.inf))
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise TampError(f"{where(path)}: {v:g} is outside [{lo:g}, {hi:g}]")
@@ -204,14 +307,14 @@ def _coerce(value: Any, typ: Any, path: tuple[str, ...], where: Callable[[tuple[
                 raise TypeError
             return value.strip()
     except TypeError:
-        raise TampError(f"{where(path)}: expected {typ}, got {value!r}") from None
+        raise TampError(f"{where(path)}: expected {typ}, got {_short(value)}") from None
     raise AssertionError(f"unhandled field type {typ}")  # pragma: no cover - programming error
 
 
 def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, ...]], str], base=None):
     """A frozen dataclass ``cls`` from a YAML mapping, every key checked."""
     if not isinstance(data, Mapping):
-        raise TampError(f"{where(prefix) if prefix else where.source}: expected a mapping, got {data!r}")  # type: ignore[attr-defined]
+        raise TampError(f"{where(prefix) if prefix else where.source}: expected a mapping, got {_short(data)}")  # type: ignore[attr-defined]
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
     values: dict[str, Any] = {}
     for key, value in data.items():
@@ -235,24 +338,61 @@ def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, 
     return dataclasses.replace(base, **values) if base is not None else cls(**values)
 
 
-def _read_file(path: Path) -> UR10Config:
-    import yaml
-
+def _read_text(path: Path) -> str:
+    """The file's text: at most :data:`MAX_CONFIG_BYTES`, UTF-8."""
     try:
-        text = path.read_text()
+        with path.open("rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise TampError(f"{path}: cannot read the robot config ({exc.strerror})") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise TampError(
+            f"{path}: larger than {MAX_CONFIG_BYTES // 1024} KiB; a robot config is a few lines, "
+            f"check that --robot-config / ${ENV_CONFIG} names the right file"
+        )
     try:
-        node = yaml.compose(text)
-        data = yaml.safe_load(text)
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TampError(f"{path}: not a UTF-8 text file (byte {exc.start}); save the robot config as UTF-8") from None
+
+
+def _parse(text: str, source: str) -> tuple[Any, yaml.Node | None]:
+    """(data, root node) of a YAML document, read with :class:`_StrictLoader`."""
+    loader: _StrictLoader | None = None
+    try:
+        loader = _StrictLoader(text, source)  # reads ahead: may already reject a character
+        node = loader.get_single_node()
+        data = loader.construct_document(node) if node is not None else None
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        at = f"{source}:{mark.line + 1}" if mark is not None else source
+        what = " ".join(" ".join(str(s).split()) for s in (exc.context, exc.problem) if s)
+        raise TampError(f"{at}: not valid YAML ({what})") from None
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1
+        raise TampError(f"{source}:{line}: not valid YAML (character U+{exc.character:04X} is not allowed)") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f"{path}:{mark.line + 1}" if mark is not None else str(path)
-        raise TampError(f"{at}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        raise TampError(f"{source}: not valid YAML ({' '.join(str(exc).split())})") from None
+    except RecursionError:
+        raise TampError(f"{source}: not valid YAML (nested too deeply)") from None
+    except (ValueError, TypeError, OverflowError) as exc:  # e.g. a date like 2024-13-45, a 5000-digit integer
+        raise TampError(f"{source}: a value cannot be read ({' '.join(str(exc).split())})") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+    return data, node
+
+
+def _read_file(path: Path) -> UR10Config:
+    data, node = _parse(_read_text(path), str(path))
     if data is None:
         return UR10Config(source=str(path))
     where = _Where(str(path), _key_lines(node))
     cfg = _build(UR10Config, data, (), where)
+    if not cfg.allow_unsafe:
+        for name in SAFE_RANGES:
+            if name in data:
+                _check_safe(name, getattr(cfg, name), where((name,)), f"'allow_unsafe: true' in {path}")
     return dataclasses.replace(cfg, source=str(path))
 
 
@@ -274,8 +414,10 @@ def load_ur10_config(
         path = env[ENV_CONFIG]
     if path is not None:
         p = Path(path).expanduser()
-        if not p.is_file():
+        if not p.exists():
             raise TampError(f"{p}: no such robot config file (from --robot-config or {ENV_CONFIG})")
+        if not p.is_file():
+            raise TampError(f"{p}: not a regular file (a directory or a device); give the robot config YAML file")
         cfg = _read_file(p)
     else:
         p = default_config_path(env)
@@ -295,7 +437,11 @@ def load_ur10_config(
         cfg = dataclasses.replace(cfg, speed_scaling=_coerce(value, "float", ("speed_scaling",), env_where(ENV_SPEED)))
     if env.get(ENV_GRIPPER):
         cfg = _with_driver(cfg, env[ENV_GRIPPER].strip(), f"${ENV_GRIPPER}")
-    for key, value in (overrides or {}).items():
+    overrides = dict(overrides or {})
+    if overrides.get("allow_unsafe") is not None:  # first, so it covers the other overrides
+        confirm = _coerce(overrides.pop("allow_unsafe"), "bool", ("allow_unsafe",), lambda _p: "allow_unsafe")
+        cfg = dataclasses.replace(cfg, allow_unsafe=confirm)
+    for key, value in overrides.items():
         if value is None:
             continue
         if key == "gripper_driver":
@@ -306,7 +452,11 @@ def load_ur10_config(
             f = {f.name: f for f in dataclasses.fields(UR10Config)}.get(key)
             if f is None:
                 raise TampError(f"unknown robot setting {key!r}{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}")
-            cfg = dataclasses.replace(cfg, **{key: _coerce(value, f.type, (key,), lambda _p, k=key: f"--{k.replace('_', '-')}")})
+            flag = f"--{key.replace('_', '-')}"
+            value = _coerce(value, f.type, (key,), lambda _p, flag=flag: flag)
+            if not cfg.allow_unsafe:
+                _check_safe(key, value, flag, "allow_unsafe")
+            cfg = dataclasses.replace(cfg, **{key: value})
     return cfg
 
 
