@@ -35,6 +35,14 @@ WOOD_DENSITY = 600.0
 HULL_MARGIN = 1e-4
 """Collision margin (m) of convex-hull (mesh) shapes in PyBullet; boxes need none."""
 
+MAX_MESH_FACES = 20_000
+"""Most triangles a mesh block type may have (more makes the convex split and SAT slow)."""
+
+MAX_MESH_BYTES = 64 * 1024 * 1024
+"""Largest mesh file read (bytes); :data:`MAX_MESH_FACES` triangles need far less."""
+
+_SIMPLIFY = "simplify it (e.g. decimate it in Blender or MeshLab)"
+
 Box = tuple[Vec3, Vec3]
 """(centre, half extents) of a box in the block frame (m)."""
 
@@ -351,20 +359,28 @@ def mesh_type(
     The mesh is moved so its bounding-box centre is the block frame origin.
     A convex mesh is one part; otherwise it is split into convex parts with
     PyBullet's V-HACD.  The mass needs a watertight mesh unless ``mass`` is set.
+    A path that is missing, a directory or not a regular file, a file over
+    :data:`MAX_MESH_BYTES`, a mesh over :data:`MAX_MESH_FACES` triangles and
+    a file trimesh cannot read are one-line ``ValueError`` naming the file.
     """
     import trimesh
 
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"mesh file {str(p)!r} not found")
+    _check_mesh_file(p)
     if not scale > 0 or not np.isfinite(scale):
         raise ValueError(f"scale must be positive, got {scale}")
     try:
         mesh = trimesh.load(str(p), force="mesh")
-    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds for unreadable files
-        raise ValueError(f"cannot read mesh {str(p)!r}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds (even ImportError) for unreadable files
+        why = "" if isinstance(exc, ImportError) else f" ({_first_line(exc)})"
+        raise ValueError(
+            f"cannot read mesh {str(p)!r}: corrupt or not a {p.suffix or 'mesh'} file{why}; "
+            "export it again (STL or OBJ)"
+        ) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) < 4:
-        raise ValueError(f"mesh {str(p)!r} has no usable triangles")
+        raise ValueError(f"mesh {str(p)!r} has no usable triangles: it is empty, corrupt or not a mesh file")
+    if len(mesh.faces) > MAX_MESH_FACES:
+        raise ValueError(_too_many_faces(p, len(mesh.faces)))
     mesh = mesh.copy()
     mesh.apply_scale(scale)
     lo, hi = mesh.bounds
@@ -395,6 +411,44 @@ def mesh_type(
     except Exception as exc:  # noqa: BLE001 - qhull and V-HACD fail in many ways on degenerate input
         raise ValueError(f"cannot split mesh {str(p)!r} into convex parts: {exc}") from None
     return bt
+
+
+def _check_mesh_file(p: Path) -> None:
+    """Raise ``ValueError`` unless ``p`` is a regular file of a size a mesh block may have.
+
+    A binary STL's face count is read from its header, so an oversized one
+    fails before it is loaded.
+    """
+    if not p.exists():
+        raise ValueError(f"mesh file {str(p)!r} not found")
+    if p.is_dir():
+        raise ValueError(f"mesh file {str(p)!r} is a directory; give the path of a mesh file (STL, OBJ, ...)")
+    if not p.is_file():
+        raise ValueError(f"mesh file {str(p)!r} is not a regular file (a device or a pipe?); give a mesh file")
+    try:
+        size = p.stat().st_size
+        with p.open("rb") as f:
+            head = f.read(84)
+    except OSError as exc:
+        raise ValueError(f"cannot read mesh {str(p)!r}: {exc.strerror}") from None
+    if size > MAX_MESH_BYTES:
+        mib = f"{size / 2**20:.0f} MiB; at most {MAX_MESH_BYTES // 2**20} MiB"
+        raise ValueError(f"mesh file {str(p)!r} is {mib}: {_SIMPLIFY}")
+    if p.suffix.lower() == ".stl" and len(head) == 84:
+        count = int.from_bytes(head[80:84], "little")
+        if size == 84 + 50 * count and count > MAX_MESH_FACES:  # binary STL: 50 bytes a triangle
+            raise ValueError(_too_many_faces(p, count))
+
+
+def _too_many_faces(p: Path, count: int) -> str:
+    return f"mesh {str(p)!r} has {count} faces; at most {MAX_MESH_FACES} are supported: {_SIMPLIFY}"
+
+
+def _first_line(exc: BaseException) -> str:
+    """An exception as one short line: its type, then the first line of its message."""
+    text = str(exc).strip().splitlines()
+    msg = text[0][:120] if text else ""
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
 def _convex_parts(mesh: trimesh.Trimesh) -> tuple[tuple[Vec3, ...], ...]:

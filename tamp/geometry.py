@@ -110,12 +110,45 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
 
 
 def _dedupe_directions(v: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """Drop directions parallel (or antiparallel) to an earlier one."""
-    out: list[np.ndarray] = []
-    for d in _unit_rows(v):
-        if all(abs(abs(float(d @ o)) - 1.0) > tol for o in out):
-            out.append(d)
-    return np.array(out).reshape(-1, 3)
+    """Drop directions parallel (or antiparallel) to an earlier one; unit rows, first ones kept.
+
+    Two unit directions ``d``, ``o`` are parallel when ``||d . o| - 1| <= tol``
+    (dimensionless).  O(n log n): rows are given one sign (largest component
+    positive) and rounded to a grid much finer than ``tol`` allows, so equal
+    directions collapse in ``np.unique``; a k-d tree then finds the remaining
+    parallel pairs among the first row of each cell, and each is dropped if a
+    kept earlier one is parallel to it.  This is the pairwise rule exactly,
+    except for directions that chain within a few ``tol`` of each other.
+    """
+    from scipy.spatial import cKDTree  # scipy ships with trimesh's dependencies
+
+    u = _unit_rows(v)
+    if len(u) < 2:
+        return u.reshape(-1, 3)
+    big = np.argmax(np.abs(u), axis=1)
+    c = u * np.sign(u[np.arange(len(u)), big])[:, None]
+    r = math.sqrt(2.0 * tol)  # |d - o| <= r  <=>  d . o >= 1 - tol, for unit d, o
+    cell = r / 4.0  # a cell's diagonal is 0.43 r: rows in one cell are parallel
+    _, first = np.unique(np.round(c / cell), axis=0, return_index=True)
+    reps = np.sort(first)  # the first row of each cell, in input order
+    m = len(reps)
+    cr = c[reps]
+    # Both signs: rows with two near-equal largest components may get opposite signs.
+    pairs = cKDTree(np.vstack([cr, -cr])).query_pairs(r * (1.0 + 1e-6) + 1e-15, output_type="ndarray")
+    a, b = pairs[:, 0] % m, pairs[:, 1] % m
+    a, b = np.minimum(a, b), np.maximum(a, b)
+    same = (a != b) & (np.abs(np.abs(np.einsum("ij,ij->i", cr[a], cr[b])) - 1.0) <= tol)
+    a, b = a[same], b[same]
+    keep = np.ones(m, dtype=bool)
+    if len(a):
+        order = np.lexsort((a, b))
+        a, b = a[order], b[order]
+        starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+        for lo, hi in zip(starts, np.r_[starts[1:], len(b)]):
+            later = b[lo]
+            if keep[a[lo:hi]].any():
+                keep[later] = False
+    return u[reps[keep]].reshape(-1, 3)
 
 
 @dataclass(frozen=True, eq=False)
