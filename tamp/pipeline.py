@@ -32,7 +32,7 @@ from tamp.backends.base import Backend, ObservesBlocks, Renders, ValidatesTrajec
 from tamp.errors import BackendError, TampError
 from tamp.graph import AddBlock
 from tamp.order import construction_order
-from tamp.report import BlockOutcome, BuildReport, SkillOutcome
+from tamp.report import DISTURBED_MM, BlockOutcome, BuildReport, SkillOutcome
 from tamp.structure import Structure
 from tamp.world import BuildState, PlanningWorld
 
@@ -98,6 +98,7 @@ def build(
     state = BuildState(q=tuple(backend.joint_positions()))
     bar = _progress(ids, opt.progress)
     world = PlanningWorld(structure, gripper=gripper)
+    at_place: dict[str, np.ndarray] = {}  # observed pose of each placed block right after its placement
     if isinstance(backend, ValidatesTrajectories):
         backend.use_planning_world(world)  # the ur10 backend validates every trajectory against it
     try:
@@ -105,6 +106,8 @@ def build(
             out = BlockOutcome(bid)
             report.blocks.append(out)
             state = _add_block(backend, world, state, bid, out, place, opt, bar, observe)
+            if out.pos_err_mm is not None:
+                at_place[bid] = np.asarray(state.placed[bid], dtype=float)
             if renderer:
                 renderer.step_png(i, bid)
             if not out.success and out.pos_err_mm is None:
@@ -113,7 +116,7 @@ def build(
         else:
             report.message = ""
         if observe and isinstance(backend, ObservesBlocks):
-            _final_errors(structure, backend, report)
+            _final_errors(structure, backend, report, at_place)
     except BackendError as exc:
         _stop(backend)
         report.message = f"stopped: {exc}"
@@ -125,8 +128,6 @@ def build(
             renderer.finish()
         report.finish()
         report.wall_s = round(time.perf_counter() - t_wall, 2)
-        done = [b for b in report.blocks if b.success]
-        report.success = len(done) == len(ids) and not report.message
     return report
 
 
@@ -148,7 +149,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         seed = opt.seed + 101 * attempt
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
-        bar.set(bid, "grasp")
+        _announce(bar, opt, bid, "grasp")
         grasp_skill = GraspSkill(seed=seed, among_placed=True)
         g = grasp_skill.plan(world, state, bid)
         out.skills.append(_skill_outcome("grasp", g))
@@ -161,7 +162,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
         held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
         world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
-        bar.set(bid, "transport")
+        _announce(bar, opt, bid, "transport")
         transport = TransportSkill(seed=seed)
         tr = transport.plan(world, held_state, bid, grasp=g)
         out.skills.append(_skill_outcome("transport", tr))
@@ -171,7 +172,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             continue
         transport.execute(tr, backend)
         out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
-        bar.set(bid, "place")
+        _announce(bar, opt, bid, "place")
         t0 = time.perf_counter()
         # The placed blocks as observed (the grasp's state), the arm where transport left it.
         at_preplace = TransportSkill.next_state(tr)
@@ -185,6 +186,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         if observe:
             out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
             out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
+            out.pos_err_mm_at_place, out.rot_err_deg_at_place = out.pos_err_mm, out.rot_err_deg
             out.success = bool(pr) and out.pos_err_mm <= SUCCESS_POS_MM and out.rot_err_deg <= SUCCESS_ROT_DEG
             out.reason = "" if out.success else (f"place: {pr.reason}" if not pr else "placed outside 5 mm / 3 deg")
         else:
@@ -199,6 +201,13 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         return new
     out.success = False
     return state
+
+
+def _announce(bar: _progress, opt: BuildOptions, bid: str, skill: str) -> None:
+    """Show the skill about to run and call ``opt.on_step``."""
+    bar.set(bid, skill)
+    if opt.on_step is not None:
+        opt.on_step(bid, skill)
 
 
 def _with_observed(state: BuildState, poses: dict[str, np.ndarray]) -> BuildState:
@@ -234,22 +243,40 @@ def _reversed(traj: Trajectory) -> Trajectory:
     return traj.backwards()
 
 
-def _final_errors(structure: Structure, backend: ObservesBlocks, report: BuildReport) -> None:
-    """Re-measure every placed block at the end: errors and how far it was disturbed."""
+def _final_errors(
+    structure: Structure, backend: ObservesBlocks, report: BuildReport, at_place: dict[str, np.ndarray]
+) -> None:
+    """Re-measure every placed block at the end: its errors, and how far it moved after its own placement.
+
+    ``at_place``: the observed pose of each placed block right after it was
+    placed.  Every placed block counts, whatever its outcome (a block placed
+    outside tolerance that later blocks pushed further is still measured).
+    """
     poses = backend.block_poses()
-    worst = 0.0
     for b in report.blocks:
-        if b.pos_err_mm is None or b.id not in poses:
+        if b.id not in at_place or b.id not in poses:
             continue
-        T = poses[b.id]
+        T = np.asarray(poses[b.id], dtype=float)
+        corners = structure.block(b.id).type.bbox_vertices()
+        moved = _corner_motion(corners, at_place[b.id], T) * 1000
         err = float(np.linalg.norm(T[:3, 3] - structure.world_pose(b.id)[:3, 3])) * 1000
-        worst = max(worst, err - b.pos_err_mm)
         b.pos_err_mm = round(err, 3)
         b.rot_err_deg = round(rotation_error_deg(T, structure.world_pose(b.id)), 3)
+        b.moved_after_place_mm = round(moved, 3)
+        b.disturbed = moved > DISTURBED_MM
+        was = b.success
         b.success = b.success and err <= SUCCESS_POS_MM and b.rot_err_deg <= SUCCESS_ROT_DEG
-        if not b.success and not b.reason:
+        if was and not b.success:
             b.reason = "disturbed by later blocks"
-    report.max_disturbance_mm = round(max(0.0, worst), 3)
+        elif b.disturbed and b.success:
+            b.reason = f"moved {moved:.1f} mm by later blocks"
+
+
+def _corner_motion(corners: np.ndarray, A: np.ndarray, B: np.ndarray) -> float:
+    """Largest displacement (m) of the bounding-box ``corners`` (block frame, (8, 3)) between poses A and B."""
+    a = corners @ A[:3, :3].T + A[:3, 3]
+    b = corners @ B[:3, :3].T + B[:3, 3]
+    return float(np.max(np.linalg.norm(a - b, axis=1)))
 
 
 def _stop(backend: Backend) -> None:

@@ -1,10 +1,50 @@
-"""What a build did: per-block outcomes, errors and timings, as JSON and a table."""
+"""What a build did: per-block outcomes, errors and timings, as JSON and a table.
+
+The JSON report (``python -m tamp.build --report PATH``), format version
+:data:`REPORT_VERSION`:
+
+Top level
+    ``report_version`` (int), ``spec``, ``backend``, ``order`` (block ids),
+    ``success`` (every block placed within tolerance and none disturbed by
+    more than :data:`DISTURBED_MM` after its placement, the build not
+    stopped), ``message`` (why it stopped, empty otherwise),
+    ``blocks_failed`` (blocks not placed or outside tolerance, at placement
+    or at the end), ``blocks_disturbed`` (placed blocks that moved more than
+    :data:`DISTURBED_MM` after their own placement), ``collapsed`` (some
+    placed block ended more than :data:`COLLAPSED_MM` from its target),
+    ``max_pos_err_mm`` / ``max_rot_err_deg`` (worst error at the end),
+    ``max_disturbance_mm`` (the largest movement of any placed block after its
+    own placement; no block is left out), ``errors_measured`` (false where the
+    backend cannot observe blocks: every error field is then null),
+    ``plan_time_s``, ``exec_time_s`` (simulated or robot time), ``wall_s``.
+
+Per block (``blocks``)
+    ``id``, ``success``, ``attempts``, ``reason``; ``pos_err_mm_at_place`` /
+    ``rot_err_deg_at_place`` (right after its own placement),
+    ``pos_err_mm`` / ``rot_err_deg`` (at the end of the build),
+    ``moved_after_place_mm`` (the largest displacement of a corner of its
+    bounding box between its placement and the end), ``disturbed``
+    (moved more than :data:`DISTURBED_MM`); ``skills``: one entry per skill
+    run (``name``, ``success``, ``reason``, ``plan_s``, ``exec_s``,
+    ``controller`` for place).  Errors are of the block frame against its
+    target pose in the spec (mm, degrees); null for a block that was never
+    placed or where nothing is measured.
+"""
 
 from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
+
+REPORT_VERSION = 2
+"""Version of the JSON format; 2 added the at-placement errors, the disturbance of every block,
+``blocks_failed``, ``blocks_disturbed`` and ``collapsed``."""
+DISTURBED_MM = 1.0
+"""A placed block that moves more than this (mm) after its own placement is disturbed."""
+COLLAPSED_MM = 20.0
+"""A placed block that ends more than this (mm) from its target means the structure collapsed."""
 
 
 @dataclass
@@ -26,7 +66,7 @@ class SkillOutcome:
 
 @dataclass
 class BlockOutcome:
-    """How one block went; errors are against its target pose in the spec."""
+    """How one block went; errors are against its target pose in the spec (see the module docstring)."""
 
     id: str
     success: bool = False
@@ -35,11 +75,15 @@ class BlockOutcome:
     attempts: int = 0
     reason: str = ""
     skills: list[SkillOutcome] = field(default_factory=list)
+    pos_err_mm_at_place: float | None = None
+    rot_err_deg_at_place: float | None = None
+    moved_after_place_mm: float | None = None
+    disturbed: bool = False
 
 
 @dataclass
 class BuildReport:
-    """The JSON report of ``python -m tamp.build --report PATH``."""
+    """The JSON report of ``python -m tamp.build --report PATH`` (format: the module docstring)."""
 
     spec: str
     backend: str
@@ -50,23 +94,34 @@ class BuildReport:
     max_pos_err_mm: float | None = None
     max_rot_err_deg: float | None = None
     max_disturbance_mm: float | None = None
+    blocks_failed: int = 0
+    blocks_disturbed: int = 0
+    collapsed: bool = False
     errors_measured: bool = True
-    """False where the backend cannot observe blocks (the real UR10): every ``pos_err_mm`` /
-    ``rot_err_deg`` is then None and a block counts as placed when its skills ran without error."""
+    """False where the backend cannot observe blocks (the real UR10): every error field is then None
+    and a block counts as placed when its skills ran without error."""
     plan_time_s: float = 0.0
     exec_time_s: float = 0.0
     wall_s: float = 0.0
+    report_version: int = REPORT_VERSION
 
     def finish(self) -> None:
-        """Fill the summary fields from the blocks."""
+        """Fill the summary fields from the blocks; ``success`` is false for any failed or disturbed block."""
         pos = [b.pos_err_mm for b in self.blocks if b.pos_err_mm is not None]
         rot = [b.rot_err_deg for b in self.blocks if b.rot_err_deg is not None]
+        moved = [b.moved_after_place_mm for b in self.blocks if b.moved_after_place_mm is not None]
         self.max_pos_err_mm = max(pos) if pos else None
         self.max_rot_err_deg = max(rot) if rot else None
+        self.max_disturbance_mm = max(moved) if moved else (0.0 if self.errors_measured and pos else None)
         self.plan_time_s = sum(s.plan_s for b in self.blocks for s in b.skills)
         self.exec_time_s = sum(s.exec_s for b in self.blocks for s in b.skills)
+        not_reached = len(self.order) - len(self.blocks)
+        self.blocks_failed = sum(not b.success for b in self.blocks) + not_reached
+        self.blocks_disturbed = sum(b.disturbed for b in self.blocks)
+        self.collapsed = any(e > COLLAPSED_MM for e in pos)
+        self.success = self.blocks_failed == 0 and self.blocks_disturbed == 0 and not self.message
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     def write(self, path: Path) -> None:
@@ -78,21 +133,33 @@ class BuildReport:
         tmp.replace(path)
 
     def table(self) -> str:
-        """A plain-text summary table, one row per block."""
-        head = f"{'block':<14}{'ok':<4}{'pos err mm':>11}{'rot err deg':>12}{'attempts':>9}  reason"
+        """A plain-text summary table, one row per block; disturbed blocks are marked."""
+        def num(v: float | None) -> str:
+            return "-" if v is None else f"{v:.2f}"
+
+        head = (f"{'block':<14}{'ok':<4}{'placed mm':>10}{'end mm':>9}{'end deg':>9}{'moved mm':>10}"
+                f"{'attempts':>9}  reason")  # fmt: skip
         rows = [head, "-" * len(head)]
         for b in self.blocks:
-            pe = "-" if b.pos_err_mm is None else f"{b.pos_err_mm:.2f}"
-            re_ = "-" if b.rot_err_deg is None else f"{b.rot_err_deg:.2f}"
-            rows.append(f"{b.id:<14}{'yes' if b.success else 'no':<4}{pe:>11}{re_:>12}{b.attempts:>9}  {b.reason}")
+            moved = num(b.moved_after_place_mm) + ("*" if b.disturbed else " ")
+            rows.append(
+                f"{b.id:<14}{'yes' if b.success else 'no':<4}{num(b.pos_err_mm_at_place):>10}{num(b.pos_err_mm):>9}"
+                f"{num(b.rot_err_deg):>9}{moved:>10}{b.attempts:>9}  {b.reason}"
+            )
         rows.append("-" * len(head))
         status = "success" if self.success else "FAILED"
+        placed = sum(b.success for b in self.blocks)
         rows.append(
-            f"{status}: {sum(b.success for b in self.blocks)}/{len(self.order)} blocks, "
-            f"plan {self.plan_time_s:.1f} s, execution {self.exec_time_s:.1f} s (simulated/robot time), "
-            f"wall {self.wall_s:.1f} s"
+            f"{status}: {placed}/{len(self.order)} blocks, plan {self.plan_time_s:.1f} s, "
+            f"execution {self.exec_time_s:.1f} s (simulated/robot time), wall {self.wall_s:.1f} s"
         )
-        if not self.errors_measured:
+        if self.errors_measured:
+            rows.append(
+                f"{self.blocks_failed} failed, {self.blocks_disturbed} disturbed (* moved > {DISTURBED_MM:g} mm after "
+                f"placement), largest movement {num(self.max_disturbance_mm)} mm"
+                + (f"; COLLAPSED (a block ended > {COLLAPSED_MM:g} mm off)" if self.collapsed else "")
+            )
+        else:
             rows.append(
                 f"placing errors not measured: the {self.backend} backend cannot observe blocks "
                 "(a block counts as placed when its grasp, transport and place ran without error)"

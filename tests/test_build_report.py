@@ -1,0 +1,107 @@
+"""The build report does not understate a failure (issue 22): errors at placement and at the end,
+the movement of every placed block after its placement, failed/disturbed counts, collapse, exit status."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from skills.place import PlaceSkill
+from tamp import build as build_cli
+from tamp.backends.sim import SimBackend
+from tamp.build import resolve_spec
+from tamp.pipeline import BuildOptions, build
+from tamp.report import REPORT_VERSION, BlockOutcome, BuildReport
+from tamp.sim_scene import build_sim_scene
+from tamp.spec import load_spec
+
+
+def _shift(backend: SimBackend, bid: str, dx: float) -> None:
+    body = backend.block_body(bid)
+    pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=backend.client)
+    p.resetBasePositionAndOrientation(body, (pos[0] + dx, pos[1], pos[2]), quat, physicsClientId=backend.client)
+
+
+def _build(structure, on_step=None):  # noqa: ANN001, ANN202
+    opts = BuildOptions(place_policy="scripted", progress=False, on_step=on_step)
+    with SimBackend(scene_builder=lambda c: build_sim_scene(c, structure)) as backend:
+        holder["backend"] = backend
+        return build(structure, backend, options=opts)
+
+
+holder: dict = {}
+
+
+@pytest.fixture(scope="module")
+def stack():
+    return load_spec(resolve_spec("rect_stack_2"))
+
+
+def test_a_block_pushed_off_after_its_placement_is_disturbed_and_fails_the_build(stack) -> None:
+    def push(bid: str, skill: str) -> None:
+        if (bid, skill) == ("top", "grasp"):
+            _shift(holder["backend"], "base", 0.003)  # 3 mm: inside the 5 mm tolerance, but moved
+
+    rep = _build(stack, push)
+    base = rep.blocks[0]
+    assert base.id == "base" and base.pos_err_mm_at_place is not None and base.pos_err_mm_at_place < 1.0
+    assert base.moved_after_place_mm == pytest.approx(3.0, abs=0.5)
+    assert base.disturbed and rep.blocks_disturbed >= 1
+    assert rep.max_disturbance_mm >= 2.5
+    assert not rep.success, rep.table()
+    assert "*" in rep.table()  # disturbed blocks are marked
+    d = json.loads(json.dumps(rep.to_dict()))
+    assert d["report_version"] == REPORT_VERSION and d["blocks_disturbed"] >= 1
+
+
+def test_a_block_landing_outside_tolerance_counts_as_failed_though_others_stand_on_it(stack, monkeypatch) -> None:
+    original = PlaceSkill.execute
+
+    def bad_landing(self, result, backend):  # noqa: ANN001, ANN202
+        out = original(self, result, backend)
+        if result.data["placement"].block_id == "base":
+            _shift(backend, "base", 0.008)  # it "lands" 8 mm off
+        return out
+
+    monkeypatch.setattr(PlaceSkill, "execute", bad_landing)
+    rep = _build(stack)
+    base, top = rep.blocks
+    assert base.pos_err_mm_at_place == pytest.approx(8.0, abs=1.0) and not base.success
+    assert top.pos_err_mm_at_place is not None  # the build went on and placed the top block on it
+    assert rep.blocks_failed >= 1 and not rep.success
+    assert rep.max_pos_err_mm >= 7.0
+
+
+def test_an_undisturbed_build_reports_zero_failures(stack) -> None:
+    rep = _build(stack)
+    assert rep.success and rep.blocks_failed == 0 and rep.blocks_disturbed == 0 and not rep.collapsed
+    assert all(b.moved_after_place_mm is not None and b.moved_after_place_mm < 1.0 for b in rep.blocks)
+    assert rep.max_disturbance_mm == max(b.moved_after_place_mm for b in rep.blocks)
+
+
+def test_collapse_and_unreached_blocks_are_counted() -> None:
+    rep = BuildReport(spec="s", backend="sim", order=["a", "b", "c"])
+    rep.blocks = [BlockOutcome("a", True, pos_err_mm=25.0, rot_err_deg=1.0, pos_err_mm_at_place=0.2,
+                               moved_after_place_mm=25.0, disturbed=True),
+                  BlockOutcome("b", False, pos_err_mm=3.0, rot_err_deg=1.0)]  # fmt: skip
+    rep.finish()
+    assert rep.collapsed and rep.blocks_failed == 2 and rep.blocks_disturbed == 1 and not rep.success
+    assert rep.max_disturbance_mm == 25.0
+
+
+def test_the_cli_exits_non_zero_for_a_disturbed_build(monkeypatch, stack, tmp_path) -> None:
+    def fake_build(structure, backend, **_):  # noqa: ANN001, ANN202
+        rep = BuildReport(spec="s", backend="sim", order=["base"])
+        rep.blocks = [BlockOutcome("base", True, pos_err_mm=1.5, rot_err_deg=0.1, pos_err_mm_at_place=0.1,
+                                   moved_after_place_mm=1.4, disturbed=True)]  # fmt: skip
+        rep.finish()
+        return rep
+
+    monkeypatch.setattr(build_cli, "build", fake_build)
+    rc = build_cli.main([str(resolve_spec("rect_stack_2")), "--backend", "sim", "--no-progress", "--out",
+                         str(tmp_path / "o"), "--report", str(tmp_path / "r.json")])  # fmt: skip
+    assert rc == 1
+    assert json.loads((tmp_path / "r.json").read_text())["blocks_disturbed"] == 1
