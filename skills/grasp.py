@@ -71,6 +71,7 @@ from skills.placing.targets import FINGER_DEPTH, PALM_GAP, finger_boxes_tcp, fin
 from tamp.backends.base import Backend
 from tamp.blocks import BlockType
 from tamp.geometry import Convex, depth
+from tamp.structure import Structure
 from tamp.world import BuildState, PlanningWorld
 
 # Finger geometry of the generated gripper (FINGER_DEPTH, PALM_GAP, fingertip_depth) is
@@ -329,7 +330,7 @@ def _lift(T: np.ndarray, dz: float) -> np.ndarray:
     return out
 
 
-def tcp_line_deviation(world: Any, q0: np.ndarray, q1: np.ndarray, n: int = 8) -> float:
+def tcp_line_deviation(world: PlanningWorld, q0: np.ndarray, q1: np.ndarray, n: int = 8) -> float:
     """Largest distance (m) of the TCP from the straight line between its end poses along a joint segment."""
     Tf = world.robot.gripper.T_flange_tcp
     a = (fk(q0) @ Tf)[:3, 3]
@@ -629,8 +630,8 @@ class GraspSkill(Skill):
 
     def _plan_candidate(
         self,
-        world: Any,
-        state: Any,
+        world: PlanningWorld,
+        state: BuildState,
         block_id: str,
         q_start: np.ndarray,
         g: Grasp,
@@ -737,7 +738,7 @@ class GraspSkill(Skill):
             approach=tr2,
         )
 
-    def _retreat(self, world: Any, q: np.ndarray) -> tuple[np.ndarray, Trajectory | None, str]:
+    def _retreat(self, world: PlanningWorld, q: np.ndarray) -> tuple[np.ndarray, Trajectory | None, str]:
         """Straight up by ``retreat_height`` from ``q``, fingers fully open, checked with the approach
         margin: (configuration above, its trajectory or ``None``, why not)."""
         Tf = world.robot.gripper.T_flange_tcp
@@ -784,7 +785,7 @@ class GraspSkill(Skill):
 
 
 def recheck(
-    world: Any, traj: Trajectory, *, margin: float, held: Any = None, ignore_fixture: bool = False, step: float = 0.002
+    world: PlanningWorld, traj: Trajectory, *, margin: float, held: Any = None, ignore_fixture: bool = False, step: float = 0.002
 ) -> bool:
     """Whether a trajectory's waypoints path is free at ``margin`` (m), checked every ``step`` (m of sweep)."""
     path = traj.waypoints if traj.waypoints is not None else traj.q
@@ -819,7 +820,7 @@ def gripper_parts_tcp(opening: float, gripper: Any = None) -> list:
 
 
 def gripper_clearance(
-    structure: Any,
+    structure: Structure,
     block_id: str,
     grasp: Any,
     placed: dict[str, np.ndarray],
@@ -863,7 +864,7 @@ def gripper_clearance(
 
 
 def grasps_for_target(
-    structure: Any,
+    structure: Structure,
     block_id: str,
     placed: dict[str, np.ndarray],
     candidates: list,

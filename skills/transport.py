@@ -98,7 +98,7 @@ class TransportSkill(Skill):
         self.via_height = via_height
         self.seed = seed
 
-    def preplace_tcp(self, world: Any, block_id: str, grasp: Grasp) -> np.ndarray:
+    def preplace_tcp(self, world: PlanningWorld, block_id: str, grasp: Grasp) -> np.ndarray:
         """TCP pose (4x4, world) at pre-place: the block at its target pose moved by ``preplace_offset``."""
         T_block = np.asarray(world.structure.world_pose(block_id), dtype=float).copy()
         T_block[:3, 3] += np.asarray(self.preplace_offset)

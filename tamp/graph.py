@@ -20,12 +20,13 @@ from pathlib import Path
 
 import networkx as nx
 
+from skills.sequence import SKILL_NAMES
 from tamp import analysis
 from tamp.errors import SpecError
 from tamp.structure import Structure
 
 EDGE_KINDS = ("support", "approach", "after")
-SKILLS = ("grasp", "transport", "place")
+SKILLS = SKILL_NAMES  # the expansion of a step lives in skills.sequence
 
 
 @dataclass(frozen=True, order=True)
@@ -40,7 +41,7 @@ class AddBlock:
 
 
 def expand_step(step: AddBlock) -> tuple[str, ...]:
-    """Names of the skills that carry out a step, in order: grasp, transport, place."""
+    """Names of the skills that carry out a step, in order (:data:`skills.sequence.SKILL_NAMES`)."""
     if not isinstance(step, AddBlock):
         raise TypeError(f"expected an AddBlock, got {type(step).__name__}")
     return SKILLS

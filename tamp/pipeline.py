@@ -27,6 +27,7 @@ from skills.base import SkillResult
 from skills.grasp import GraspSkill
 from skills.motion import Trajectory
 from skills.place import PlaceSkill
+from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
 from tamp.backends.base import Backend, ObservesBlocks, Renders, ValidatesTrajectories, require
 from tamp.errors import BackendError, TampError
@@ -150,7 +151,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
         _announce(bar, opt, bid, "grasp")
-        grasp_skill = GraspSkill(seed=seed, among_placed=True)
+        grasp_skill, transport, place = add_block_skills(seed=seed, place=place)
         g = grasp_skill.plan(world, state, bid)
         out.skills.append(_skill_outcome("grasp", g))
         if not g:
@@ -163,7 +164,6 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
         world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
         _announce(bar, opt, bid, "transport")
-        transport = TransportSkill(seed=seed)
         tr = transport.plan(world, held_state, bid, grasp=g)
         out.skills.append(_skill_outcome("transport", tr))
         if not tr:

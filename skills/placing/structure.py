@@ -19,6 +19,7 @@ from robots.models import RH_P12_RN
 from skills.placing.scripted import APPROACH_HEIGHT
 from skills.placing.targets import fingertip_depth
 from tamp.geometry import face_contact
+from tamp.structure import Structure
 
 PREPLACE_HEIGHT = 0.3
 """Height (m) of the held block above its target where transport hands over (its default offset)."""
@@ -57,7 +58,7 @@ STRUCTURE_GATE_MARGIN = 0.03
 
 
 
-def support_block(structure: Any, block_id: str, placed: dict[str, np.ndarray]) -> tuple[str | None, np.ndarray]:
+def support_block(structure: Structure, block_id: str, placed: dict[str, np.ndarray]) -> tuple[str | None, np.ndarray]:
     """The placed block the observation takes as the base, and its pose.
 
     The nearest placed block whose target lies below the target of
@@ -96,14 +97,14 @@ def release_opening(width: float, gripper: Any = None, gap: float = RELEASE_GAP)
     return float(min(g.stroke, width + 2 * gap))
 
 
-def approach_direction(structure: Any, block_id: str) -> np.ndarray:
+def approach_direction(structure: Structure, block_id: str) -> np.ndarray:
     """Unit direction (world) of the last motion of ``block_id`` into its target (the spec's ``approach``)."""
     a = np.asarray(structure.block(block_id).approach, dtype=float)
     a = np.asarray(structure.scene.T_world_place, dtype=float)[:3, :3] @ a
     return a / float(np.linalg.norm(a))
 
 
-def placed_parts(structure: Any, placed: dict[str, np.ndarray]) -> list[tuple[str, Any]]:
+def placed_parts(structure: Structure, placed: dict[str, np.ndarray]) -> list[tuple[str, Any]]:
     return [(bid, part.transformed(np.asarray(T, dtype=float))) for bid, T in placed.items()
             for part in structure.block(bid).type.parts]  # fmt: skip
 
@@ -128,7 +129,7 @@ def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> 
 
 
 def placing_options(
-    structure: Any, block_id: str, placed: dict[str, np.ndarray], grasp: Any = None, gripper: Any = None
+    structure: Structure, block_id: str, placed: dict[str, np.ndarray], grasp: Any = None, gripper: Any = None
 ) -> dict[str, Any]:
     """:class:`skills.placing.scripted.ScriptedPlacer` options for placing ``block_id`` among the ``placed`` blocks.
 

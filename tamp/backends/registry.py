@@ -18,16 +18,17 @@ from tamp.backends.sim import SimBackend
 from tamp.backends.ur10 import open_ur10_backend
 from tamp.errors import TampError, did_you_mean
 from tamp.sim_scene import build_sim_scene
+from tamp.structure import Structure
 
 Opener = Callable[[Any, argparse.Namespace], Backend]
 
 
-def _open_sim(structure: Any, args: argparse.Namespace) -> Backend:
+def _open_sim(structure: Structure, args: argparse.Namespace) -> Backend:
     """The PyBullet backend with ``structure``'s tables, pockets and blocks (``--gui`` shows it)."""
     return SimBackend(gui=bool(getattr(args, "gui", False)), scene_builder=lambda client: build_sim_scene(client, structure))
 
 
-def _open_ur10(structure: Any, args: argparse.Namespace) -> Backend:
+def _open_ur10(structure: Structure, args: argparse.Namespace) -> Backend:
     """A UR10 through ``ur_rtde``, connected from the robot config and the connection flags."""
     return open_ur10_backend(args)
 
@@ -36,7 +37,7 @@ BACKENDS: dict[str, Opener] = {"sim": _open_sim, "ur10": _open_ur10}
 """Backend name -> opener."""
 
 
-def open_backend(name: str, structure: Any, args: argparse.Namespace) -> Backend:
+def open_backend(name: str, structure: Structure, args: argparse.Namespace) -> Backend:
     """Open the backend called ``name`` for ``structure``; a ``TampError`` naming the known ones otherwise."""
     try:
         opener = BACKENDS[name]

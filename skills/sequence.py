@@ -1,0 +1,40 @@
+"""How a block-add step expands into skills: the one place the graph and the pipeline both read.
+
+A step that adds block ``b`` runs :class:`~skills.grasp.GraspSkill` (pick
+``b`` out of its pocket with a grasp that fits among the placed blocks),
+:class:`~skills.transport.TransportSkill` (carry it above its target) and
+:class:`~skills.place.PlaceSkill` (set it down, closed-loop where the backend
+allows), in that order.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from skills.grasp import GraspSkill
+from skills.place import PlaceSkill
+from skills.transport import TransportSkill
+
+ADD_BLOCK_SKILLS: tuple[type[GraspSkill], type[TransportSkill], type[PlaceSkill]] = (
+    GraspSkill,
+    TransportSkill,
+    PlaceSkill,
+)
+"""The skill classes of a block-add step, in order."""
+
+SKILL_NAMES: tuple[str, ...] = tuple(cls.name for cls in ADD_BLOCK_SKILLS)
+"""Their names: ``("grasp", "transport", "place")``."""
+
+
+class AddBlockSkills(NamedTuple):
+    """The skills of one attempt at adding a block."""
+
+    grasp: GraspSkill
+    transport: TransportSkill
+    place: PlaceSkill
+
+
+def add_block_skills(*, seed: int, place: PlaceSkill) -> AddBlockSkills:
+    """The skills for one attempt, planning with ``seed``; ``place`` is shared across attempts (its policy
+    is loaded once)."""
+    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True), TransportSkill(seed=seed), place)
