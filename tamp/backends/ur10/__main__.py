@@ -21,9 +21,9 @@ from tamp.errors import (
 )
 
 
-def _main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """``python -m tamp.backends.ur10``: connect, print the state, disconnect (a connection check)."""
-    parser = add_ur10_arguments(argparse.ArgumentParser(prog="python -m tamp.backends.ur10", description=_main.__doc__))
+    parser = add_ur10_arguments(argparse.ArgumentParser(prog="python -m tamp.backends.ur10", description=main.__doc__))
     args = parser.parse_args(argv)
     try:
         with open_ur10_backend(args) as b:
@@ -38,4 +38,4 @@ def _main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_main())
+    sys.exit(main())
