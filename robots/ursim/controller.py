@@ -29,6 +29,7 @@ import numpy as np
 from robots.kinematics import fk_all
 from robots.models import UR10, RobotModel
 from robots.ursim.arm import SimulatedArm, StopMotion, matrix_to_rotvec, rotvec_to_matrix, tcp_pose
+from robots.ursim.contact import CONTACT_STIFFNESS, ContactModel
 from robots.ursim.script import make_program
 
 log = logging.getLogger("robots.ursim")
@@ -183,6 +184,7 @@ class ControllerCore:
         serial_number: str = "2018300001",
         robot_model_name: str = "UR10",
         remote_control: bool = True,
+        contact_stiffness: float = CONTACT_STIFFNESS,
     ):
         self.lock = threading.RLock()
         self.model = model
@@ -239,6 +241,9 @@ class ControllerCore:
         self._q_prev = self.arm.q.copy()
         self._tcp_prev = np.asarray(tcp_pose(self.arm.q, self.tcp_offset, model))
         self._tcp_speed = np.zeros(6)
+        #: Contact surfaces, tool box and the wrist reading (:mod:`robots.ursim.contact`).
+        self.contact = ContactModel(contact_stiffness)
+        self.contact.update(self._tcp_prev[:3])
 
     # ------------------------------------------------------------------ log
 
@@ -512,6 +517,7 @@ class ControllerCore:
             self._tcp_speed = np.concatenate([lin, matrix_to_rotvec(dR) / dt])
             self._tcp_prev = tcp
             self._q_prev = q_before
+            self.contact.update(tcp[:3])
 
     def _check_watchdog(self) -> None:
         if self.watchdog is None or self.runtime_state != RuntimeState.PLAYING:
@@ -578,7 +584,7 @@ class ControllerCore:
             "target_current": zeros6, "target_moment": zeros6,
             "actual_q": q, "actual_qd": qd, "actual_qdd": qdd,
             "actual_current": zeros6, "actual_moment": zeros6, "joint_control_output": zeros6,
-            "actual_TCP_pose": tcp, "actual_TCP_speed": speed, "actual_TCP_force": zeros6,
+            "actual_TCP_pose": tcp, "actual_TCP_speed": speed, "actual_TCP_force": self.contact.reading(),
             "target_TCP_pose": tcp, "target_TCP_speed": speed,
             "actual_digital_input_bits": self.digital_in,
             "joint_temperatures": [30.0] * 6,

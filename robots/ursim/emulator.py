@@ -30,6 +30,7 @@ import numpy as np
 import robots.ursim.rtde_protocol as P
 from robots.models import UR10, RobotModel
 from robots.ursim.arm import tcp_pose
+from robots.ursim.contact import CONTACT_STIFFNESS
 from robots.ursim.control_server import handle_control_request
 from robots.ursim.controller import (
     CommandRecord,
@@ -128,6 +129,13 @@ class URControllerEmulator:
     control_port:
         Port of the JSON-lines control service (fault injection and queries
         from another process, see :mod:`robots.ursim.remote`); None: off.
+    contact_surfaces, surface_offset, tool_box, held_mass, contact_stiffness:
+        The contact model (:mod:`robots.ursim.contact`): axis-aligned boxes in
+        the base frame (dicts with ``min``/``max``, m) whose top faces push
+        back on the tool; a z shift of all of them (m); the tool box as
+        ``{"min": [dx, dy, dz], "max": [...]}`` offsets from the TCP (m);
+        the held payload's weight (kg); the spring constant (N/m).  Also
+        settable later (:meth:`set_contact_surfaces`, :meth:`set_tool_box`).
     """
 
     def __init__(
@@ -146,6 +154,11 @@ class URControllerEmulator:
         remote_control: bool = True,
         model: RobotModel = UR10,
         control_port: int | None = None,
+        contact_surfaces: Sequence[dict[str, Any]] = (),
+        surface_offset: float = 0.0,
+        tool_box: dict[str, Sequence[float]] | None = None,
+        held_mass: float = 0.0,
+        contact_stiffness: float = CONTACT_STIFFNESS,
     ):
         if not host.startswith("127.") and host not in ("localhost", "::1"):
             raise ValueError(f"the emulator only binds loopback addresses, not {host!r}")
@@ -168,7 +181,11 @@ class URControllerEmulator:
             serial_number=serial_number,
             robot_model_name=model.name.upper(),
             remote_control=remote_control,
+            contact_stiffness=contact_stiffness,
         )
+        self.set_contact_surfaces(contact_surfaces, surface_offset=surface_offset)
+        tb = tool_box or {}
+        self.set_tool_box(tb.get("min"), tb.get("max"), held_mass=held_mass)
         self.dashboard_log: list[str] = []
         self.rtde_messages: list[str] = []
         self._sel: selectors.BaseSelector | None = None
@@ -374,6 +391,32 @@ class URControllerEmulator:
     def payload(self) -> tuple[float, list[float]]:
         """(mass kg, centre of gravity m)."""
         return self.core.payload_mass, list(self.core.payload_cog)
+
+    # -------------------------------------------------------------- contact
+
+    def set_contact_surfaces(self, surfaces: Sequence[dict[str, Any]], surface_offset: float | None = None) -> None:
+        """Replace the contact surfaces (base-frame boxes, ``min``/``max`` m) and optionally their z offset (m)."""
+        with self.core.lock:
+            self.core.contact.set_surfaces(surfaces, surface_offset)
+            self.core.contact.update(self.core._tcp_prev[:3])
+
+    def set_tool_box(self, min: Sequence[float] | None = None, max: Sequence[float] | None = None,  # noqa: A002
+                     held_mass: float | None = None) -> None:
+        """Set the tool box (offsets from the TCP along the base axes, m; None: the TCP point) and held mass (kg)."""
+        with self.core.lock:
+            self.core.contact.set_tool(min, max, held_mass)
+            self.core.contact.update(self.core._tcp_prev[:3])
+
+    def reset_contact_peak(self) -> None:
+        """Forget the peak contact force (it restarts from the present force)."""
+        with self.core.lock:
+            self.core.contact.reset_peak()
+
+    def contact_state(self) -> dict[str, Any]:
+        """The contact model now: ``force`` and ``peak_force`` (N), ``penetration`` (m), ``reading``
+        (``actual_TCP_force``), ``bias``, the surfaces, offset, tool box, held mass and stiffness."""
+        with self.core.lock:
+            return self.core.contact.state()
 
     def client_count(self, service: str | None = None) -> int:
         """Open client connections (of one service: 'rtde', 'dashboard', 'realtime', ...).

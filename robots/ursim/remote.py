@@ -324,6 +324,23 @@ class EmulatorProcess:
     def load_script(self, text: str) -> None:
         self.call("load_script", text=text)
 
+    # contact model (robots.ursim.contact)
+    def set_contact_surfaces(self, surfaces: Sequence[dict[str, Any]], surface_offset: float | None = None) -> None:
+        """Replace the contact surfaces (base-frame boxes, ``min``/``max`` m) and optionally their z offset (m)."""
+        self.call("set_contact_surfaces", surfaces=list(surfaces), surface_offset=surface_offset)
+
+    def set_tool_box(self, min: Sequence[float] | None = None, max: Sequence[float] | None = None,  # noqa: A002
+                     held_mass: float | None = None) -> None:
+        """Set the tool box (offsets from the TCP, base axes, m) and the held mass (kg)."""
+        self.call("set_tool_box", min=min, max=max, held_mass=held_mass)
+
+    def reset_contact_peak(self) -> None:
+        self.call("reset_contact_peak")
+
+    def contact_state(self) -> dict[str, Any]:
+        """``force``/``peak_force`` (N), ``penetration`` (m), ``reading`` (actual_TCP_force), ... (see the emulator)."""
+        return self.call("contact_state")
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m robots.ursim.remote [--host H] [--port P] OP [JSON-ARGS]``: one control request."""

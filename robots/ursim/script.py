@@ -621,7 +621,10 @@ class RtdeControlProgram(Program):
             m = StopMotion(1.2)
             arm.start(m)
             self._block_on_motion(m)
-        elif cmd in (8, 20, 21, 55, 56, 57, 59):  # accepted, no effect on the kinematic arm
+        elif cmd == 8:  # ZERO_FT_SENSOR: the present contact reading becomes the bias
+            core.record_command(cmd, {})
+            core.contact.zero()
+        elif cmd in (20, 21, 55, 56, 57, 59):  # accepted, no effect on the kinematic arm
             core.record_command(cmd, {"values": [rd_f(k) for k in range(7)]})
         elif cmd == 254:
             core.record_command(cmd, {})
