@@ -97,7 +97,8 @@ from skills.placing.structure import (
     support_block,
 )
 from skills.placing.task import CONTROL_HZ, SUBSTEPS
-from tamp.backends.base import Backend, SteppedPhysics
+from tamp.backends.base import Backend, Contact, GuardedMotion, SensesWrench, SteppedPhysics
+from tamp.errors import NotSupported
 from tamp.world import Attachment, BuildState, PlanningWorld
 
 RETREAT = 0.08
@@ -280,8 +281,21 @@ class PlaceSkill(Skill):
         backend.execute_trajectory(traj.checked_with(margin=CONTACT_MARGIN))  # released: nothing held
 
     def _open_loop(self, backend: Backend, pl: _Placement) -> SkillResult:
-        """Descend onto the target, release and retreat, without feedback (backends that cannot see blocks).
+        """Descend onto the target, release and retreat (backends that cannot see blocks).
 
+        On a backend that senses the wrist wrench and has guarded motion
+        (:class:`SensesWrench` and :class:`GuardedMotion`: the UR10) the last
+        :data:`CONTACT_ZONE` is force-guarded: the sensor is zeroed at the
+        contact-zone start, the descent aims at the block standing exactly on
+        its target and stops on contact (the backend's configured force
+        threshold), or at its configured maximum push past the target
+        without contact -- then the block is not released and the place
+        fails.  The result says ``controller="force-guarded"`` with
+        ``contact_z`` (m, world z of the TCP at the stop), ``contact_push`` (m
+        past the expected contact; negative: above it), ``contact_force`` and
+        ``peak_force`` (N, the force rise against the descent).  Otherwise
+        (or with guarded motion turned off) the descent is blind, to
+        :data:`DROP` above the target (``controller="open-loop"``).
         See the module docstring for the collision checks.
         """
         t0 = time.perf_counter()
@@ -297,7 +311,27 @@ class PlaceSkill(Skill):
 
         # 25 % of the joint limits in free space, 10 % near the placement.
         move([q, q_mid], FREE_MARGIN, held, 0.25)
-        move([q_mid, q_dn], CONTACT_MARGIN, held, 0.1)
+        contact: Contact | None = None
+        if isinstance(backend, SensesWrench) and isinstance(backend, GuardedMotion):
+            q_contact = _at_contact(q_dn)
+            if q_contact is None:
+                return SkillResult.fail(self.name, Failure.NO_IK, f"no IK for the expected contact of {pl.block_id!r}")
+            backend.zero_wrench()
+            try:
+                contact = backend.descend_until_contact(q_mid, q_contact, held=held, margin=CONTACT_MARGIN)
+            except NotSupported:
+                contact = None  # guarded motion turned off: blind, as below
+        if contact is None:
+            move([q_mid, q_dn], CONTACT_MARGIN, held, 0.1)
+        elif not contact.contact:
+            return SkillResult.fail(
+                self.name, Failure.NO_PATH,
+                f"no contact under {pl.block_id!r} within {contact.push * 1000:.1f} mm past its target (force rise "
+                f"{contact.force:.1f} N); the block was not released and the arm stands there",
+                stats={"plan_s": 0.0, "wall_s": time.perf_counter() - t0}, controller="force-guarded",
+                contact_z=float(contact.T_tcp[2, 3]), contact_push=contact.push, contact_force=contact.force,
+                peak_force=contact.peak_force,
+            )  # fmt: skip
         # Let go with the careful release opening (as in simulation), up, then open fully.
         gripper: GripperModel = pl.world.robot.gripper
         if pl.grasp is not None:
@@ -311,8 +345,19 @@ class PlaceSkill(Skill):
         backend.open_gripper()
         # plan_s 0 (no total_s): the build report counts the motions as execution, not planning.
         stats = {"plan_s": 0.0, "wall_s": time.perf_counter() - t0}
+        if contact is not None:
+            return SkillResult.ok(self.name, [], stats=stats, controller="force-guarded", pos_err=None, rot_err=None,
+                                  measured=False, contact_z=float(contact.T_tcp[2, 3]), contact_push=contact.push,
+                                  contact_force=contact.force, peak_force=contact.peak_force)  # fmt: skip
         return SkillResult.ok(self.name, [], stats=stats, controller="open-loop", pos_err=None, rot_err=None,
                               measured=False)  # fmt: skip
+
+
+def _at_contact(q_dn: np.ndarray) -> np.ndarray | None:
+    """Joints (rad) with the held block exactly on its target: :data:`DROP` straight below ``q_dn``; None: no IK."""
+    T = fk(q_dn)
+    T[2, 3] -= DROP
+    return ik(T, seed=q_dn).nearest(q_dn)
 
 
 def _open_loop_plan(

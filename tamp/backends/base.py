@@ -16,6 +16,8 @@ feature                    what it gives                               sim    ur
 :class:`ValidatesTrajectories`  checks every trajectory against the    no     yes
                            planning world before it moves
 :class:`Renders`           RGB pictures of the scene                   yes    no
+:class:`GuardedMotion`     a straight descent that stops on contact    no     yes
+                           force (force-guarded placing)
 =========================  =========================================  =============
 
 :func:`require` asks for a feature and raises :class:`tamp.errors.NotSupported`
@@ -33,6 +35,7 @@ anything was sent).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
@@ -137,6 +140,47 @@ class SensesWrench(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class Contact:
+    """How a guarded descent (:meth:`GuardedMotion.descend_until_contact`) ended.
+
+    ``contact``: the force threshold was reached (else the descent went the
+    whole way, ``max_push`` past the expected contact, and stopped there).
+    ``q`` (rad): measured joints once the arm stood still.  ``T_tcp`` (4x4,
+    world frame, m): the TCP pose at ``q``.  ``push`` (m): how far past the
+    expected contact the TCP stands along the descent (negative: stopped
+    before it, e.g. on a surface higher than planned).  ``force`` (N): the
+    rise of the wrist force against the descent at the stop;
+    ``peak_force`` (N): its largest value during the descent; ``wrench``:
+    :meth:`SensesWrench.wrist_wrench` at the stop.
+    """
+
+    contact: bool
+    q: np.ndarray
+    T_tcp: np.ndarray
+    push: float
+    force: float
+    peak_force: float
+    wrench: np.ndarray
+
+
+@runtime_checkable
+class GuardedMotion(Protocol):
+    """A backend that can descend in a straight line until the wrist senses contact."""
+
+    def descend_until_contact(
+        self, q_start: np.ndarray, q_contact: np.ndarray, *, held=None, margin: float = 0.0,
+        force_threshold: float | None = None, max_push: float | None = None, speed: float | None = None,
+    ) -> Contact:
+        """From ``q_start`` (rad; the arm stands there) straight towards ``q_contact`` (the expected contact)
+        and up to ``max_push`` m beyond it, stopping once the wrist force against the motion rose by
+        ``force_threshold`` N over its reading at the start (None: the backend's configured values; ``speed``
+        m/s along the line).  ``held``/``margin`` say how the path to ``q_contact`` is checked against the
+        planning world where the backend validates (the push beyond it at ``margin - max_push``).
+        Raises :class:`tamp.errors.NotSupported` before anything moves when guarded motion is turned off."""
+        ...
+
+
 @runtime_checkable
 class SteppedPhysics(Protocol):
     """A backend whose own physics a closed-loop skill steps at its control rate.
@@ -200,7 +244,9 @@ def require(backend: Backend, feature: type[F], what: str) -> F:
     return backend  # type: ignore[return-value]
 
 
-FEATURES: tuple[type, ...] = (ObservesBlocks, SensesWrench, SteppedPhysics, ValidatesTrajectories, Renders)
+FEATURES: tuple[type, ...] = (
+    ObservesBlocks, SensesWrench, SteppedPhysics, ValidatesTrajectories, Renders, GuardedMotion,
+)
 """Every named backend feature, for docs and tests."""
 
 

@@ -124,6 +124,19 @@ class UR10Config:
     the confirmation.  ``allow_unsafe``: accept values outside
     :data:`SAFE_RANGES` (a watchdog off, looser monitoring, softer stops).
     ``source``: where the host came from (for messages).
+
+    Force-guarded placing (:meth:`tamp.backends.ur10.UR10Backend.descend_until_contact`,
+    used by :class:`skills.place.PlaceSkill`): ``place_force_threshold`` (N)
+    is the rise of the wrist force against the direction of the descent
+    (``getActualTCPForce`` after ``zeroFtSensor``) that counts as contact;
+    None turns guarded placing off (the place descends blind, as without a
+    force/torque reading).  ``place_max_push`` (m): how far past the expected
+    contact the descent may go before it stops without contact (then the
+    block is not released).  ``place_force_limit`` (N): a reading above it
+    during the descent stops the arm as a fault (``RobotStopped``); it must
+    exceed the threshold.  ``place_speed`` (m/s): the TCP speed of the
+    guarded descent (the stopping distance after the threshold is about one
+    or two controller cycles at this speed).
     """
 
     host: str = DEFAULT_HOST
@@ -143,8 +156,20 @@ class UR10Config:
     preview: bool = False
     yes: bool = False
     allow_unsafe: bool = False
+    place_force_threshold: float | None = 10.0
+    place_max_push: float = 0.005
+    place_force_limit: float = 30.0
+    place_speed: float = 0.01
     gripper: GripperConfig = GripperConfig()
     source: str = "the default"
+
+    def __post_init__(self) -> None:
+        t = self.place_force_threshold
+        if t is not None and not t < self.place_force_limit:
+            raise TampError(
+                f"place_force_threshold {t:g} N must be below place_force_limit {self.place_force_limit:g} N "
+                "(the guarded descent stops at the threshold; the limit is the fault above it)"
+            )
 
     @property
     def host_hint(self) -> str:
@@ -171,6 +196,10 @@ _RANGES: dict[str, tuple[float, float]] = {
     "watchdog_hz": (0.0, 1000.0),
     "stop_deceleration": (0.1, 40.0),
     "timeout": (0.1, 120.0),
+    "place_force_threshold": (1.0, 100.0),
+    "place_max_push": (0.0005, 0.02),
+    "place_force_limit": (2.0, 150.0),
+    "place_speed": (0.001, 0.05),
 }
 """Hard ranges of the float fields: a value outside is always an error."""
 
@@ -180,6 +209,9 @@ SAFE_RANGES: dict[str, tuple[float, float, str]] = {
     "path_tolerance": (0.0, 0.5, "lets a tracking error of over 0.5 rad go unnoticed"),
     "tol_start": (0.0, 0.05, "lets a trajectory start over 0.05 rad away from the measured joints"),
     "stop_deceleration": (1.0, math.inf, "makes a stop from full speed take over 2 s"),
+    "place_max_push": (0.0, 0.01, "lets the guarded place push over 10 mm past the expected contact"),
+    "place_force_limit": (0.0, 50.0, "lets the guarded place press on the structure with over 50 N"),
+    "place_speed": (0.0, 0.02, "descends onto the structure faster than 20 mm/s (a longer stop after contact)"),
 }
 """Fields whose value relaxes a safety check outside (low, high): (low, high, why).
 

@@ -36,6 +36,24 @@ How a trajectory reaches the arm
    A ur_rtde watchdog (``watchdog_hz``) makes the controller stop the
    program if the stream stalls, e.g. on a dropped network cable.
 
+Wrist force/torque and force-guarded placing
+--------------------------------------------
+:meth:`UR10Backend.wrist_wrench` (the :class:`~tamp.backends.base.SensesWrench`
+feature) reads ``getActualTCPForce``: the external wrench on the tool in the
+base frame, torques about the controller's TCP (the pendant's TCP); it is
+returned in the contract's convention, the wrench the gripper exerts on the
+flange, world (= base) frame, torques moved to the flange origin
+(``tau_flange = tau_tcp + (p_tcp - p_flange) x F``).  A resting held block
+reads its weight (-z); a block pressed onto a surface reads +z.
+:meth:`UR10Backend.zero_wrench` is ``zeroFtSensor``.
+:meth:`UR10Backend.descend_until_contact` (:class:`~tamp.backends.base.GuardedMotion`)
+streams a straight descent with the same servoJ loop and per-cycle fault
+checks as a trajectory, reads the force every cycle and stops the stream in
+the cycle the force against the motion has risen by
+``config.place_force_threshold`` (N); without contact it stops
+``config.place_max_push`` (m) past the expected contact.  A reading above
+``config.place_force_limit`` (N) is a fault (``RobotStopped``).
+
 Configuration
 -------------
 :class:`~tamp.backends.ur10_config.UR10Config` (host, speed scaling, gripper
@@ -55,13 +73,14 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robots.kinematics import fk
+from robots.kinematics import fk, ik
 from robots.models import GRIPPERS, UR10
-from tamp.backends.base import Backend, TimedTrajectory
+from tamp.backends.base import Backend, Contact, TimedTrajectory
 from tamp.backends.grippers import (
     GripperDriver,
 )
@@ -96,6 +115,16 @@ from tamp.errors import (
 )
 
 Validator = Callable[[TimedTrajectory, np.ndarray], None]
+Guard = Callable[[], "bool | BackendError"]
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """A timed piecewise-linear joint path (a :class:`TimedTrajectory`) built here."""
+
+    t: np.ndarray  # (N,) s
+    q: np.ndarray  # (N, 6) rad
+    qd: np.ndarray  # (N, 6) rad/s
 _NOTHING: Any = object()  # "nothing held" for UR10Backend.validate (None there means the world's attachment)
 _DEFAULT: Any = object()
 
@@ -456,8 +485,15 @@ class UR10Backend(Backend):
             self._preview = SimPreview(g.model.name if isinstance(g, FakeGripper) else self.config.gripper.driver)
         return self._preview
 
-    def _stream(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
+    def _stream(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray, *, until: Guard | None = None) -> bool:
+        """Stream a timed joint path with servoJ (module doc, steps 4-5); True when ``until`` stopped it.
+
+        ``until()`` is asked every cycle after the fault checks, before the
+        next target is sent: True ends the stream there (servoStop), an error
+        stops the arm and is raised.
+        """
         cfg = self.config
+        stopped = False
         dt = 1.0 / cfg.frequency
         T = float(t[-1])
         during = f"a {T:.2f} s trajectory"
@@ -486,6 +522,13 @@ class UR10Backend(Backend):
                     elif now - last_fresh > cfg.stale_data_s:
                         err = self._lost(f"{during} at t={s:.2f} s", f"no RTDE data for {now - last_fresh:.2f} s")
                 q_meas = np.asarray(r.getActualQ(), dtype=float) if err is None else None
+                if err is None and until is not None:
+                    verdict = until()
+                    if isinstance(verdict, BackendError):
+                        err = verdict
+                    elif verdict:
+                        stopped = True
+                        break
                 if err is None and s < T:
                     target = np.array([np.interp(s, t, q[:, j]) for j in range(6)])
                     speed = np.abs([np.interp(s, t, qd[:, j]) for j in range(6)])
@@ -545,6 +588,7 @@ class UR10Backend(Backend):
         finally:
             c = r = None
         self._finish_servo(watchdog)
+        return stopped
 
     def _finish_servo(self, watchdog: bool) -> None:
         during = "the end of a trajectory"
@@ -603,6 +647,127 @@ class UR10Backend(Backend):
             c = None
             if self._mode == "speed":
                 self._halt()
+
+    # -- wrist force/torque and guarded motion --------------------------------
+    def wrist_wrench(self) -> np.ndarray:
+        """(6,) force (N) and torque (N m) the gripper exerts on the flange, base frame, about the flange origin.
+
+        From ``getActualTCPForce`` (external wrench on the tool, base frame,
+        about the controller's TCP; minus the bias of the last
+        :meth:`zero_wrench`), torques moved to the flange origin with the
+        controller's TCP pose and this library's flange kinematics.
+        """
+        raw = np.asarray(self._call("_r", "getActualTCPForce", during="reading the wrist wrench"), dtype=float)
+        p_tcp = np.asarray(self._call("_r", "getActualTCPPose", during="reading the wrist wrench"), dtype=float)[:3]
+        p_flange = fk(self.joint_positions(), UR10)[:3, 3]
+        force = raw[:3]
+        return np.concatenate([force, raw[3:] + np.cross(p_tcp - p_flange, force)])
+
+    def zero_wrench(self) -> None:
+        """Take the present reading as zero (``zeroFtSensor``; hold the arm still)."""
+        self._ensure_open()
+        self.check("zeroing the force/torque sensor")
+        if not self._call("_c", "zeroFtSensor", during="zeroing the force/torque sensor"):
+            raise self.fault("zeroing the force/torque sensor") or RobotStopped(
+                f"UR10 at {self.host}: ur_rtde rejected zeroFtSensor"
+            )
+
+    def descend_until_contact(
+        self,
+        q_start: np.ndarray,
+        q_contact: np.ndarray,
+        *,
+        held=None,
+        margin: float = 0.0,
+        force_threshold: float | None = None,
+        max_push: float | None = None,
+        speed: float | None = None,
+    ) -> Contact:
+        """Descend from ``q_start`` towards ``q_contact`` and up to ``max_push`` m beyond, until contact.
+
+        The TCP goes in a straight line (joint-space interpolation between
+        ``q_start``, ``q_contact`` and the IK solution ``max_push`` further
+        along the same line: the few millimetres of a place) at ``speed`` m/s
+        (default ``config.place_speed``).  Contact: the force against the
+        motion direction has risen by ``force_threshold`` N (default
+        ``config.place_force_threshold``) over the reading at the start.
+        Validated before anything is sent, like a trajectory: the path to
+        ``q_contact`` at ``margin`` with ``held`` (None: the planning world's
+        attachment), the push beyond it at ``margin - max_push`` (it may go
+        that much deeper into what it expects to touch, no deeper); refusals
+        raise ``TrajectoryRejected``.  A reading above
+        ``config.place_force_limit`` stops the arm (``RobotStopped``); faults
+        as for :meth:`execute_trajectory`.  ``NotSupported`` (nothing sent)
+        when ``config.place_force_threshold`` is None.
+        """
+        self._ensure_open()
+        cfg = self.config
+        threshold = cfg.place_force_threshold if force_threshold is None else float(force_threshold)
+        if threshold is None:
+            raise NotSupported(
+                f"the ur10 backend at {self.host} has guarded motion turned off (place_force_threshold: null "
+                "in the robot config)"
+            )
+        push = cfg.place_max_push if max_push is None else float(max_push)
+        v = cfg.place_speed if speed is None else float(speed)
+        limit = cfg.place_force_limit
+        if not (0.0 < threshold < limit and push >= 0.0 and v > 0.0):
+            raise TrajectoryRejected(
+                f"guarded descent rejected: threshold {threshold:g} N (must be in (0, {limit:g}) N), max push "
+                f"{push:g} m, speed {v:g} m/s"
+            )
+        q_start, q_contact = np.asarray(q_start, dtype=float), np.asarray(q_contact, dtype=float)
+        T0, T1 = self.tcp_pose_at(q_start), self.tcp_pose_at(q_contact)
+        d = T1[:3, 3] - T0[:3, 3]
+        length = float(np.linalg.norm(d))
+        if length < 1e-4:
+            raise TrajectoryRejected("guarded descent rejected: start and expected contact are less than 0.1 mm apart")
+        u = d / length
+        T2 = T1.copy()
+        T2[:3, 3] += u * push
+        q_deep = ik(T2 @ np.linalg.inv(self._T_flange_tcp), UR10, seed=q_contact).nearest(q_contact)
+        if q_deep is None or float(np.max(np.abs(q_deep - q_contact))) > 0.1:
+            raise TrajectoryRejected(
+                f"guarded descent rejected: no IK near the expected contact for the {push * 1000:.1f} mm push beyond it"
+            )
+        during = "a guarded descent"
+        self.check(f"the check before {during}")
+        q_actual = self.sync_planning_world()
+        approach = _segment([q_start, q_contact], [0.0, length / v])
+        beyond = _segment([q_contact, q_deep], [0.0, max(push, 1e-4) / v])
+        self.validate(approach, q_actual, held=held, margin=margin)
+        self.validate(beyond, q_contact, held=held, margin=margin - push)
+        path = _segment([q_start, q_contact, q_deep], [0.0, length / v, (length + push) / v])
+        f0 = np.asarray(self._call("_r", "getActualTCPForce", during=during), dtype=float)[:3]
+        peak = [0.0]
+
+        def rise() -> float:
+            f = np.asarray(self._r.getActualTCPForce(), dtype=float)[:3]
+            return float(-(f - f0) @ u)
+
+        def guard() -> bool | BackendError:
+            f = rise()
+            peak[0] = max(peak[0], f)
+            if f > limit:
+                return RobotStopped(
+                    f"UR10 at {self.host}: the wrist force rose by {f:.1f} N during {during}, over the "
+                    f"limit of {limit:g} N (place_force_limit); the arm was stopped"
+                )
+            return f >= threshold
+
+        if self._mode == "speed":
+            self._halt()
+        contact = self._stream(path.t, path.q, path.qd, until=guard)
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and float(np.max(np.abs(self.joint_velocities()))) > 1e-4:
+            time.sleep(1.0 / cfg.frequency)
+        q = self.joint_positions()
+        T = self.tcp_pose_at(q)
+        f = rise()
+        return Contact(
+            contact=bool(contact), q=q, T_tcp=T, push=float((T[:3, 3] - T1[:3, 3]) @ u), force=f,
+            peak_force=max(peak[0], f), wrench=self.wrist_wrench(),
+        )  # fmt: skip
 
     # -- gripper ---------------------------------------------------------------
     def set_gripper(self, width: float, *, force: float | None = None, wait: bool = True) -> None:
@@ -665,6 +830,14 @@ class UR10Backend(Backend):
         self._c = self._r = self._io = None
         if isinstance(self._preview, SimPreview):
             self._preview.close()
+
+
+def _segment(q: list[np.ndarray], t: list[float]) -> _Segment:
+    """The piecewise-linear joint path through ``q`` (rad) at times ``t`` (s); qd each sample's mean slope."""
+    tt, qq = np.asarray(t, dtype=float), np.asarray(q, dtype=float)
+    slopes = np.diff(qq, axis=0) / np.diff(tt)[:, None]
+    qd = np.vstack([slopes[:1], (slopes[:-1] + slopes[1:]) / 2, slopes[-1:]]) if len(slopes) > 1 else np.vstack([slopes, slopes])
+    return _Segment(tt, qq, qd)
 
 
 def open_ur10_backend(
