@@ -251,6 +251,7 @@ class FakeControl:
     def speedStop(self, a=10.0): self._log("speedStop", a); return True
     def stopJ(self, a=2.0, asynchronous=False): self._log("stopJ", a)
     def setWatchdog(self, f): self._log("setWatchdog", f); return True
+    def zeroFtSensor(self): self._log("zeroFtSensor"); return True
     def teachMode(self): self._log("teachMode"); return True
     def endTeachMode(self): self._log("endTeachMode"); return True
     def stopScript(self): self._log("stopScript")

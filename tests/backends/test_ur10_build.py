@@ -88,7 +88,9 @@ def test_a_whole_build_on_fake_interfaces_counts_without_measurements(structure,
         return original(self, traj, **kw)
 
     monkeypatch.setattr(UR10Backend, "execute_trajectory", record)
-    b, _c, r = fake_backend(gripper_driver=FakeGripper())
+    # Guarded placing off (place_force_threshold None): the fake interfaces model no contact force;
+    # the force-guarded place is tested against the emulator (test_ur10_guarded_place.py).
+    b, _c, r = fake_backend(gripper_driver=FakeGripper(), place_force_threshold=None)
     r.q = np.array(HOME_Q)
     report = build(structure, b, options=BuildOptions(observe_blocks=False, progress=False))
     assert report.success, report.table()
@@ -122,6 +124,11 @@ def test_python_m_tamp_build_on_the_emulator(tmp_path, clean_env, monkeypatch, c
         return original(self, traj, **kw)
 
     monkeypatch.setattr(UR10Backend, "execute_trajectory", record)
+    # The emulator here has no contact surfaces, so a guarded place would find no contact:
+    # guarded placing off (its emulator test: test_ur10_guarded_place.py).
+    robot_config = tmp_path / "ur10.yaml"
+    robot_config.write_text("place_force_threshold: null\n")
+    monkeypatch.setenv("TAMP_UR_CONFIG", str(robot_config))
     report_path = tmp_path / "ur10_report.json"
     with EmulatorProcess(EMULATOR_HOST) as emu:
         t0 = time.monotonic()
