@@ -124,11 +124,8 @@ def test_python_m_tamp_build_on_the_emulator(tmp_path, clean_env, monkeypatch, c
         return original(self, traj, **kw)
 
     monkeypatch.setattr(UR10Backend, "execute_trajectory", record)
-    # The emulator here has no contact surfaces, so a guarded place would find no contact:
-    # guarded placing off (its emulator test: test_ur10_guarded_place.py).
-    robot_config = tmp_path / "ur10.yaml"
-    robot_config.write_text("place_force_threshold: null\n")
-    monkeypatch.setenv("TAMP_UR_CONFIG", str(robot_config))
+    # With the fake gripper (a rehearsal, no block held) the place goes down blind; the force-guarded
+    # place is tested against the emulator in test_ur10_guarded_place.py.
     report_path = tmp_path / "ur10_report.json"
     with EmulatorProcess(EMULATOR_HOST) as emu:
         t0 = time.monotonic()

@@ -671,6 +671,22 @@ class UR10Backend(Backend):
             raise self.fault("zeroing the force/torque sensor") or RobotStopped(
                 f"UR10 at {self.host}: ur_rtde rejected zeroFtSensor"
             )
+        # The reading arrives on the receive stream, a package or two after the command took
+        # effect: wait for two fresh packages so that the next wrist_wrench() is relative to now.
+        self._fresh_packages(2, during="zeroing the force/torque sensor")
+
+    def _fresh_packages(self, n: int, *, during: str, timeout: float = 1.0) -> None:
+        """Wait until ``n`` RTDE packages newer than now have arrived; ``ConnectionFailed`` after ``timeout`` s."""
+        last = self._call("_r", "getTimestamp", during=during)
+        deadline = time.monotonic() + timeout
+        while n > 0:
+            stamp = self._call("_r", "getTimestamp", during=during)
+            if stamp != last:
+                last, n = stamp, n - 1
+            elif time.monotonic() > deadline:
+                raise self._lost(during, f"no RTDE data for {timeout:g} s")
+            else:
+                time.sleep(0.2 / self.config.frequency)
 
     def descend_until_contact(
         self,
@@ -698,10 +714,13 @@ class UR10Backend(Backend):
         raise ``TrajectoryRejected``.  A reading above
         ``config.place_force_limit`` stops the arm (``RobotStopped``); faults
         as for :meth:`execute_trajectory`.  ``NotSupported`` (nothing sent)
-        when ``config.place_force_threshold`` is None.
+        when ``config.place_force_threshold`` is None, or with the ``fake`` gripper driver (a dry run holds
+        no block: there is nothing to feel, and the place goes down blind as the arm-only rehearsal it is).
         """
         self._ensure_open()
         cfg = self.config
+        if cfg.gripper.driver == "fake":
+            raise NotSupported(f"the ur10 backend at {self.host} rehearses with the fake gripper: no block to feel")
         threshold = cfg.place_force_threshold if force_threshold is None else float(force_threshold)
         if threshold is None:
             raise NotSupported(
