@@ -1,4 +1,4 @@
-"""The layering of the code, checked from the source (see README, "Architecture").
+"""The layering of the code, checked from the source (see docs/pipeline.md, "Architecture").
 
 Floors, bottom up: 1 robot models and kinematics (``robots``); 2 the cell's
 data and geometry, the planning world and the backends (part of ``tamp``);

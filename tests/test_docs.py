@@ -21,7 +21,8 @@ Two kinds of checks:
   loaded with :func:`tamp.backends.ur10_config.load_ur10_config`) or
   calibration files (``<!-- calibration -->``,
   :func:`tamp.calibrate.load_calibration`); ``bash`` blocks marked
-  ``<!-- run -->`` are run with bash in a temporary folder that has ``specs/``.
+  ``<!-- run -->`` are run with bash in a temporary folder that has ``specs/``
+  (a command shown on two pages runs once).
   A block that must not run says why: ``<!-- no-run: needs a robot -->``; a
   ``bash`` block has to say one or the other.  ``console`` and ``text`` blocks
   are transcripts and are not run; a block of any other language, or without
@@ -352,7 +353,17 @@ def test_yaml_block_loads(block, tmp_path, mesh_dir):
         tamp.spec.parse_spec(block.code, source=f"docs/{block.page}:{block.line}", base_dir=mesh_dir)
 
 
-@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang == "bash" and b.marker == "run"], ids=lambda b: b.id)
+def _distinct(blocks: list[Block]) -> list[Block]:
+    """The first of each set of blocks with the same code (a command shown on two pages runs once)."""
+    seen: dict[str, Block] = {}
+    for b in blocks:
+        seen.setdefault(b.code, b)
+    return list(seen.values())
+
+
+@pytest.mark.parametrize(
+    "block", _distinct([b for b in BLOCKS if b.lang == "bash" and b.marker == "run"]), ids=lambda b: b.id
+)
 def test_bash_block_runs(block, tmp_path):
     (tmp_path / "specs").symlink_to(REPO / "specs")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))

@@ -5,7 +5,7 @@
 Copies ``RUN/{best,place_<block>}.zip`` to ``skills/policies/place_<block>.zip``
 with its ``.env.json``, evaluates it on ``--episodes`` held-out episodes and
 writes ``place_<block>.train.json``: the training command, seed, steps, wall
-time, the configuration, that evaluation (the numbers the README quotes
+time, the configuration, that evaluation (the numbers docs/results.md quotes
 and the tests check against), and the policy's actions on the first
 observations of a few held-out episodes (:func:`reference_actions`; a test
 checks the shipped file still gives them).

@@ -7,7 +7,7 @@ steps the policy is evaluated on held-out seeds (never used in training, see
 step count) are written to ``DIR/checkpoint*``; a restarted run with the same
 ``--out`` resumes from the last one.
 
-Defaults are chosen for sample efficiency on two CPU cores (see README,
+Defaults are chosen for sample efficiency on two CPU cores (see docs/results.md,
 "Placing with TD3"): the residual mode over the scripted controller with the
 residual gated out within 2-6 cm of the target, Cartesian
 end-effector-velocity actions, 2x128 networks, the paper's learning-rate
@@ -37,7 +37,7 @@ from tamp.errors import TampError
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyperparameters with their defaults (documented in the README)."""
+    """Hyperparameters with their defaults (documented in docs/training.md)."""
 
     block: str = "rect"
     steps: int = 300_000
@@ -130,7 +130,7 @@ def residual_penalty_wrapper(env, weight: float):
     mostly noise and the actor drifts to saturated residuals that cost a
     little.  A small quadratic cost on the residual makes "add nothing" the
     default that only a real gain in the paper's cost overrides.  Evaluation
-    (held-out episodes, the README's tables) uses the paper's cost alone.
+    (held-out episodes, the tables of docs/results.md) uses the paper's cost alone.
     """
     import gymnasium as gym
 

@@ -1,6 +1,6 @@
 """The shipped placing policies load, give the actions recorded when they were
 shipped, and on 20 held-out episodes reach the accuracy recorded next to them
-(the README's figures, from 1,000 episodes) within a tolerance that a policy
+(the figures of docs/results.md, from 1,000 episodes) within a tolerance that a policy
 without the residual gate, or a missing one, cannot meet."""
 
 from __future__ import annotations
