@@ -14,6 +14,10 @@ Two kinds of checks:
   field the loader does not accept.  Every default written as a literal is
   checked by loading a spec with the field set to it and one without.
 
+* **The robot config keys** (``docs/real_cell.md``): the key table lists
+  exactly the fields of ``UR10Config`` and ``GripperConfig`` (read with
+  ``dataclasses.fields``), with their numeric defaults.
+
 * **Every code block meant to run is run.**  In every ``docs/*.md``:
   ``python`` blocks are executed in a temporary folder; ``yaml`` blocks are
   spec examples loaded with :func:`tamp.spec.parse_spec` (a ``brick.stl`` mesh
@@ -33,6 +37,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import dataclasses
 import io
 import os
 import re
@@ -45,7 +50,8 @@ import pytest
 import yaml
 
 import tamp.spec
-from tamp.backends.ur10_config import load_ur10_config
+from tamp.backends.grippers import SchunkRegisterMap
+from tamp.backends.ur10_config import GripperConfig, UR10Config, load_ur10_config
 from tamp.calibrate import load_calibration
 from tamp.errors import SpecError
 
@@ -310,6 +316,42 @@ def test_documented_defaults_are_the_loaders(mesh_dir):
         assert with_default == without, f"specs.md:{row.line}: {path}: the documented default {m.group(1)} is not the loader's"
         checked += 1
     assert checked >= 15, f"only {checked} literal defaults found in specs.md"
+
+
+# --------------------------------------------------------------------------- robot config keys
+
+
+def config_rows() -> dict[str, tuple[str, ...]]:
+    """The robot config key table of real_cell.md: ``| `key` | default | range | meaning |``."""
+    lines = (DOCS / "real_cell.md").read_text(encoding="utf-8").splitlines()
+    start = lines.index("| key | default | range | meaning |")
+    rows: dict[str, tuple[str, ...]] = {}
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        m = re.match(r"^\|\s*`([^`]+)`\s*\|(.*)\|\s*$", line)
+        assert m, f"real_cell.md: not a key row: {line}"
+        rows[m.group(1)] = tuple(c.strip() for c in m.group(2).split("|"))
+    return rows
+
+
+def test_robot_config_keys_are_documented_with_their_defaults():
+    rows = config_rows()
+    fields = {f.name: f.default for f in dataclasses.fields(UR10Config) if f.name not in ("source", "gripper")}
+    fields |= {f"gripper.{f.name}": f.default for f in dataclasses.fields(GripperConfig)}
+    fields["gripper"] = None
+    undocumented = sorted(set(fields) - set(rows))
+    assert not undocumented, f"robot config keys docs/real_cell.md does not list: {undocumented}"
+    unknown = sorted(set(rows) - set(fields))
+    assert not unknown, f"docs/real_cell.md lists robot config keys that do not exist: {unknown}"
+    for key, default in fields.items():
+        if isinstance(default, bool) or not isinstance(default, (int, float)):
+            continue
+        m = re.search(r"[-+]?\d+(\.\d+)?(e-?\d+)?", rows[key][0])
+        assert m and float(m.group(0)) == default, f"real_cell.md: {key}: default {rows[key][0]!r}, the code's is {default}"
+    registers = rows["gripper.registers"][-1]
+    missing = [f.name for f in dataclasses.fields(SchunkRegisterMap) if f"`{f.name}`" not in registers]
+    assert not missing, f"real_cell.md: gripper.registers does not name: {missing}"
 
 
 # --------------------------------------------------------------------------- code blocks
