@@ -11,7 +11,8 @@ from typing import Any
 
 from skills.placing.cost import CostParams
 from skills.placing.targets import block_type, target_configs
-from skills.placing.task import TEST_SEED_START
+from skills.placing.task import MAX_PEAK_FORCE, TEST_SEED_START
+from skills.placing.uncertainty import Uncertainty
 from tamp.errors import did_you_mean
 
 
@@ -21,6 +22,10 @@ ACTION_SPACES = ("joint", "cartesian")
 @dataclass(frozen=True)
 class PlaceEnvConfig:
     """Options of :class:`PlaceBlockEnv` (see its docstring); plain values, JSON-able.
+
+    ``uncertainty`` is kept as a preset name or a dict of
+    :class:`skills.placing.uncertainty.Uncertainty` fields (whatever is
+    passed, an :class:`Uncertainty` included, is normalized to that form).
 
     This is the schema of a policy's ``.env.json`` (:func:`save_env_kwargs`);
     :meth:`from_dict` parses one, missing keys taking their defaults.
@@ -43,9 +48,24 @@ class PlaceEnvConfig:
     solver_iterations: int | None = None
     exact_reset: bool = False
     cost: CostParams = field(default_factory=CostParams)
+    uncertainty: str | dict[str, Any] = "none"
+    wrench_obs: bool = False
+    wrench_force_noise: float = 1.0
+    wrench_torque_noise: float = 0.05
+    contact_stiffness: float | None = None
+    max_peak_force: float = MAX_PEAK_FORCE
 
     def __post_init__(self) -> None:
         block_type(self.block)  # KeyError naming the known types
+        # A preset name or a dict of fields (JSON-able); ValueError naming a bad preset or field.
+        object.__setattr__(self, "uncertainty", Uncertainty.parse(self.uncertainty).to_json())
+        for name in ("wrench_force_noise", "wrench_torque_noise"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.contact_stiffness is not None and not self.contact_stiffness > 0:
+            raise ValueError(f"contact_stiffness must be positive (N/m) or None, got {self.contact_stiffness}")
+        if not self.max_peak_force > 0:
+            raise ValueError(f"max_peak_force must be positive (N), got {self.max_peak_force}")
         if self.action_space not in ACTION_SPACES:
             raise ValueError(
                 f"unknown action_space '{self.action_space}'{did_you_mean(self.action_space, ACTION_SPACES)};"
@@ -77,6 +97,11 @@ class PlaceEnvConfig:
         d["residual_gate"] = list(self.residual_gate) if self.residual_gate is not None else None
         return d
 
+    @property
+    def uncertainty_model(self) -> Uncertainty:
+        """``uncertainty`` parsed."""
+        return Uncertainty.parse(self.uncertainty)
+
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> PlaceEnvConfig:
         """Parse env kwargs (e.g. a ``.env.json``); unknown keys raise ValueError."""
@@ -85,6 +110,8 @@ class PlaceEnvConfig:
         if bad:
             raise ValueError(f"unknown env option '{bad[0]}'{did_you_mean(bad[0], names)}")
         kw = dict(d)
+        if isinstance(kw.get("uncertainty"), Mapping):
+            kw["uncertainty"] = dict(kw["uncertainty"])
         if isinstance(kw.get("cost"), Mapping):
             kw["cost"] = CostParams(**kw["cost"])
         if kw.get("configurations") is not None:

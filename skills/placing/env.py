@@ -80,6 +80,7 @@ metres, radians, seconds.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -95,14 +96,18 @@ from skills.placing.config import PlaceEnvConfig
 from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
 from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import OBS_LAYOUT, rot6
+from skills.placing.spaces import OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, rot6
+from skills.placing.uncertainty import NONE, Uncertainty, UncertaintyDraw
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
 from skills.placing.task import (AREA_CENTER, AREA_SIZE, ARM_POSITION_GAIN, BLOCK_FRICTION, CONTROL_HZ, DT, FINGER_CONTACT, FINGER_MASS, FLOOR_CENTER, FLOOR_HALF, MAX_GRIPPER_DISTANCE, MAX_STEPS, MAX_TRACKING_LAG, PARK_SWEEPS, PHYSICS_HZ, Q_REF, RELEASE_DISTANCE, SETTLE_SUBSTEPS, SOLVER_ITERATIONS, SPAWN_CUBE, SPAWN_HEIGHT, SPAWN_TILT, SUBSTEPS, SUCCESS_BASE_TOL, SUCCESS_POS_TOL, SUCCESS_ROT_TOL, TABLE_CENTER, TABLE_HALF, TEST_SEED_START)
 from tamp.blocks import BlockType
 from tamp.errors import PlanningError, did_you_mean
 from tamp.geometry import quat_xyzw_from_matrix
 
-
+GRAVITY = 9.81
+"""Gravity (m/s^2), along -z of the world."""
+_WRENCH_STREAM = 0xF7_12
+"""Mixed into the episode seed for the wrist sensor's noise (its own stream: the observation's is untouched)."""
 
 
 @dataclass
@@ -167,6 +172,12 @@ class PlaceBlockEnv(gymnasium.Env):
         solver_iterations: int | None = None,
         exact_reset: bool = False,
         cost: CostParams | Mapping[str, float] | None = None,
+        uncertainty: Uncertainty | str | Mapping[str, Any] | None = "none",
+        wrench_obs: bool = False,
+        wrench_force_noise: float = 1.0,
+        wrench_torque_noise: float = 0.05,
+        contact_stiffness: float | None = None,
+        max_peak_force: float = PlaceEnvConfig.max_peak_force,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -189,8 +200,18 @@ class PlaceBlockEnv(gymnasium.Env):
             solver_iterations=None if solver_iterations is None else int(solver_iterations),
             exact_reset=bool(exact_reset),
             cost=cost if isinstance(cost, CostParams) else CostParams(**(cost or {})),
+            uncertainty=Uncertainty.parse(uncertainty).to_json(),
+            wrench_obs=bool(wrench_obs),
+            wrench_force_noise=float(wrench_force_noise),
+            wrench_torque_noise=float(wrench_torque_noise),
+            contact_stiffness=None if contact_stiffness is None else float(contact_stiffness),
+            max_peak_force=float(max_peak_force),
         )
         cfg = self.config
+        self.uncertainty: Uncertainty = cfg.uncertainty_model
+        self.obs_layout: ObsLayout = OBS_LAYOUT_WRENCH if cfg.wrench_obs else OBS_LAYOUT
+        self._noise_std = _noise_std(self.uncertainty)
+        self._draw: UncertaintyDraw | None = None
         self.block_type = block_type(cfg.block)
         self.grasp_region = GRASPS[cfg.block]
         all_targets = target_configs(cfg.block)
@@ -199,7 +220,7 @@ class PlaceBlockEnv(gymnasium.Env):
             all_targets if names is None else tuple(c for c in all_targets if c.name in names)
         )
 
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_LAYOUT.size,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_layout.size,), dtype=np.float32)
         low = np.array([-1.0] * 6 + [0.0], dtype=np.float32)
         self.action_space = spaces.Box(low, np.ones(7, dtype=np.float32), dtype=np.float32)
 
@@ -212,6 +233,10 @@ class PlaceBlockEnv(gymnasium.Env):
         self._attached: tuple[Any, ...] | None = None
         self._t = 0
         self._done = True
+        self._restore: list[tuple[int, int, dict[str, Any]]] = []
+        self._attach_restore: list[tuple[int, int, dict[str, Any]]] = []
+        self._begin_sensing(0, None)
+        self._wrench = np.zeros(6)
 
     # -- world ----------------------------------------------------------------
     def _build_world(self) -> None:
@@ -227,10 +252,18 @@ class PlaceBlockEnv(gymnasium.Env):
         )
         # Finite boxes, not planes: a plane's infinite bounding box would keep a
         # contact manifold with every block alive across episodes.
+        statics = []
         for centre, half in ((TABLE_CENTER, TABLE_HALF), (FLOOR_CENTER, FLOOR_HALF)):
             shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
             body = p.createMultiBody(0.0, shape, basePosition=centre, physicsClientId=c)
             p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, physicsClientId=c)
+            statics.append(body)
+        self._table = statics[0]
+        if cfg.contact_stiffness is not None:
+            k = cfg.contact_stiffness
+            p.changeDynamics(self._table, -1, contactStiffness=k, contactDamping=_damping(k, self.block_type.mass),
+                             physicsClientId=c)  # fmt: skip
+        self._friction_scaled = False
         self.robot: RobotHandle = load_robot(c)
         r = self.robot
         # A multibody that moves little for 2 s falls asleep in Bullet, and its
@@ -287,6 +320,8 @@ class PlaceBlockEnv(gymnasium.Env):
         self._dv_ramp = np.arange(1, SUBSTEPS + 1)[:, None] * (DT / SUBSTEPS) * self.config.max_joint_acceleration
         self._tcp_offset = r.gripper.tcp_offset
         self._T_flange_tcp = r.gripper.T_flange_tcp
+        self._tool_set = frozenset(tool_links(self._client, r))
+        self._finger_friction = [p.getDynamicsInfo(r.body, j, physicsClientId=self._client)[1] for j in self._fingers]
 
     def _make_blocks(self, T_base: np.ndarray, T_held: np.ndarray) -> None:
         """Replace both block bodies by new ones at the given block-frame poses.
@@ -325,6 +360,9 @@ class PlaceBlockEnv(gymnasium.Env):
                 b, -1, localInertiaDiagonal=[bt.inertia[i][i] for i in range(3)], lateralFriction=BLOCK_FRICTION,
                 activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c,
             )  # fmt: skip
+            if self.config.contact_stiffness is not None:
+                k = self.config.contact_stiffness
+                p.changeDynamics(b, -1, contactStiffness=k, contactDamping=_damping(k, bt.mass), physicsClientId=c)
             bodies.append(b)
         self._base, self._held = bodies
 
@@ -413,7 +451,16 @@ class PlaceBlockEnv(gymnasium.Env):
             p.resetSimulation(physicsClientId=self._client)
             self._build_world()
         c, r = self._client, self.robot
-        self._make_blocks(ep.T_base, ep.T_spawn)
+        if self.config.exact_reset:
+            self._restore = []  # the bodies are new
+        self._undo_dynamics()
+        draw = None if self.uncertainty.is_none else self.uncertainty.draw(ep.seed)
+        # The in-hand error: the block truly sits in_hand_dz along its up axis from the planned grasp.
+        T_spawn = ep.T_spawn if draw is None else ep.T_spawn @ _pose(np.array([0.0, 0.0, draw.in_hand_dz]), np.eye(3))
+        self._make_blocks(ep.T_base, T_spawn)
+        self._restore = [(b, l, kw) for b, l, kw in self._perturb(draw, self._held, self._base, [self._table])
+                         if b == self._table or b == r.body]  # fmt: skip
+        self._begin_sensing(ep.seed, draw)
         r.set_arm(ep.q0)
         width = self._width
         for j in self._fingers:
@@ -436,8 +483,159 @@ class PlaceBlockEnv(gymnasium.Env):
         for k in range(1, SETTLE_SUBSTEPS + 1):
             squeeze(k / SETTLE_SUBSTEPS)
             p.stepSimulation(physicsClientId=c)
+            self._sense()
         self._read_state()
+        self._end_sensing(SETTLE_SUBSTEPS)
         self._prev_tcp_vel = (self._tcp_v.copy(), self._tcp_w.copy())
+
+    # -- uncertainty and sensing -------------------------------------------------------
+    def _perturb(
+        self, draw: UncertaintyDraw | None, held: int, base: int, others: Sequence[int]
+    ) -> list[tuple[int, int, dict[str, Any]]]:
+        """Scale the blocks' masses and every block contact's friction by ``draw``.
+
+        Each block's mass and inertia get its factor; the friction factor is
+        split as its square root over the held and base blocks, ``others``
+        (the table) and the fingers, so that every pair among them (PyBullet
+        multiplies the two coefficients) gets the whole factor.  Returns what
+        was changed, as ``(body, link, original values)``, for
+        :meth:`_undo_dynamics`.
+        """
+        saved: list[tuple[int, int, dict[str, Any]]] = []
+        if draw is None:
+            return saved
+        c = self._client
+        fk = math.sqrt(draw.friction)
+        items = [(held, -1, draw.mass_held)] + ([(base, -1, draw.mass_base)] if base >= 0 else [])
+        items += [(b, -1, 1.0) for b in others] + [(self.robot.body, j, 1.0) for j in self._fingers]
+        for body, link, m in items:
+            info = p.getDynamicsInfo(body, link, physicsClientId=c)
+            new: dict[str, Any] = {}
+            old: dict[str, Any] = {}
+            if m != 1.0:
+                old.update(mass=info[0], localInertiaDiagonal=list(info[2]))
+                new.update(mass=info[0] * m, localInertiaDiagonal=[x * m for x in info[2]])
+            if fk != 1.0:
+                old["lateralFriction"] = info[1]
+                new["lateralFriction"] = info[1] * fk
+            if new:
+                p.changeDynamics(body, link, physicsClientId=c, **new)
+                saved.append((body, link, old))
+        return saved
+
+    def _undo_dynamics(self) -> None:
+        """Put back what :meth:`_perturb` changed on bodies that outlive the episode."""
+        for body, link, old in self._restore:
+            p.changeDynamics(body, link, physicsClientId=self._client, **old)
+        self._restore = []
+
+    def _begin_sensing(self, seed: int, draw: UncertaintyDraw | None) -> None:
+        """Start an episode's draw, latency queue, sensor noise streams and force peaks."""
+        self._draw = draw
+        self._wrench_rng = np.random.default_rng([int(seed) & 0xFFFF_FFFF_FFFF_FFFF, _WRENCH_STREAM])
+        self._noise_rng = np.random.default_rng(draw.noise_seed) if draw is not None else None
+        lat = self.uncertainty.latency_steps if draw is None else draw.model.latency_steps
+        hold = np.array([0.0] * 6 + [1.0])  # no motion, gripper closed
+        self._pending: deque[np.ndarray] | None = (
+            deque([hold.copy() for _ in range(lat)]) if draw is not None and lat > 0 else None
+        )
+        self._peak_base = self._peak_other = 0.0
+        self._ft_sum = np.zeros(6)
+        self._ft_gripped = 0
+        if self._held >= 0:
+            c = self._client
+            self._held_mass = p.getDynamicsInfo(self._held, -1, physicsClientId=c)[0]
+            self._held_v = np.array(p.getBaseVelocity(self._held, physicsClientId=c)[0])
+
+    def _sense(self) -> None:
+        """After a physics step: add up the wrist's load, update the contact-force peaks.
+
+        Wrist (see :meth:`_end_sensing`): the normal forces (N) of the held
+        block's and the tool's contacts with everything else and their
+        moments about the world origin, summed, and how many physics steps
+        the held block touched the fingers.  Peaks: the summed normal force
+        (N) of the held block's and the robot's contacts on the base block,
+        and on anything else that is not the robot or the held block (the
+        table; other blocks on a backend).
+        """
+        c, body, held, base, tool = self._client, self.robot.body, self._held, self._base, self._tool_set
+        on_base = on_other = 0.0
+        fx = fy = fz = mx = my = mz = 0.0
+        gripped = False
+        for a_body, other, pts in (
+            (held, body, p.getContactPoints(bodyA=held, physicsClientId=c)),
+            (body, held, p.getContactPoints(bodyA=body, physicsClientId=c)),
+        ):
+            for pt in pts:
+                b = pt[2]
+                if b == other:
+                    gripped = True
+                    continue
+                if b == base:
+                    on_base += pt[9]
+                else:
+                    on_other += pt[9]
+                if a_body == body and pt[3] not in tool:
+                    continue
+                # The normal force on A (PyBullet's normal points from B towards A).
+                fn, n = pt[9], pt[7]
+                gx, gy, gz = fn * n[0], fn * n[1], fn * n[2]
+                x, y, z = pt[5]
+                fx += gx
+                fy += gy
+                fz += gz
+                mx += y * gz - z * gy
+                my += z * gx - x * gz
+                mz += x * gy - y * gx
+        acc = self._ft_sum
+        acc[0] += fx
+        acc[1] += fy
+        acc[2] += fz
+        acc[3] += mx
+        acc[4] += my
+        acc[5] += mz
+        self._ft_gripped += gripped
+        if on_base > self._peak_base:
+            self._peak_base = on_base
+        if on_other > self._peak_other:
+            self._peak_other = on_other
+
+    def _end_sensing(self, n: int) -> None:
+        """The control step's wrist wrench from ``n`` summed physics steps.
+
+        ``self._wrench``: force (N) and torque (N m, about the flange origin
+        at the end of the step) that the tool's load exerts on it, world
+        axes, averaged over the step: what a tared force/torque sensor at
+        the flange reads, less the tool's own inertia.  The load is the
+        held block while it touches the fingers (its weight and inertia,
+        ``m (g - a)`` at its centre of mass, ``a`` its mean acceleration
+        over the step, plus the normal forces of its contacts with anything
+        but the robot) and the normal forces of the tool's own contacts.
+        At rest it reads the held block's weight (z = -m g); a contact from
+        below makes z rise.  Friction of those contacts is left out
+        (PyBullet's reported friction directions were found to flip sign
+        between pairs).  Plus the sensor noise (``wrench_force_noise`` N,
+        ``wrench_torque_noise`` N m, white).
+        """
+        raw = self._ft_sum / n
+        share = self._ft_gripped / n
+        self._ft_sum = np.zeros(6)
+        self._ft_gripped = 0
+        c, body = self._client, self.robot.body
+        o = np.array(p.getLinkState(body, self.robot.flange_link, computeForwardKinematics=1, physicsClientId=c)[4])
+        F = raw[:3].copy()
+        T = raw[3:] - _cross(o, F)
+        v = np.array(p.getBaseVelocity(self._held, physicsClientId=c)[0])
+        if share > 0:
+            com = np.array(p.getBasePositionAndOrientation(self._held, physicsClientId=c)[0])
+            load = self._held_mass * (np.array([0.0, 0.0, -GRAVITY]) - (v - self._held_v) / (n * DT / SUBSTEPS))
+            F += share * load
+            T += share * _cross(com - o, load)
+        self._held_v = v
+        noise = self._wrench_rng.standard_normal(6)
+        noise[:3] *= self.config.wrench_force_noise
+        noise[3:] *= self.config.wrench_torque_noise
+        self._wrench = np.concatenate([F, T]) + noise
 
     # -- stepping -------------------------------------------------------------------
     def _joint_velocity(self, a: np.ndarray) -> np.ndarray:
@@ -458,10 +656,15 @@ class PlaceBlockEnv(gymnasium.Env):
             # The residual steers the arm; when to let go stays the base controller's call.
             a = np.append(base[:6] + self.residual_weight(self._last_obs) * a[:6], base[6])
         a = np.clip(np.nan_to_num(a), self.action_space.low, self.action_space.high)
+        if self._pending is not None:
+            # Actuation latency: what runs now was decided latency_steps control steps ago.
+            self._pending.append(a)
+            a = self._pending.popleft()
         qd = np.clip(self._joint_velocity(a), -self._vel_cap, self._vel_cap)
         self._apply(qd, float(a[6]))
         self._t += 1
         self._read_state()
+        self._end_sensing(SUBSTEPS)
         return self._evaluate()
 
     @property
@@ -508,11 +711,13 @@ class PlaceBlockEnv(gymnasium.Env):
         q = q0 + np.cumsum(v, axis=0) * (DT / SUBSTEPS)
         arm, eff, kp, kd = self._arm, self._effort, self._kp, self._kd
         ctrl, mode, step = p.setJointMotorControlArray, p.POSITION_CONTROL, p.stepSimulation
+        sense = self._sense
         for target, tv in zip(q.tolist(), v.tolist()):
             ctrl(body, arm, mode, targetPositions=target, targetVelocities=tv, forces=eff,
                  positionGains=kp, velocityGains=kd, physicsClientId=c)  # fmt: skip
             squeeze()
             step(physicsClientId=c)
+            sense()
         self._q_cmd = q[-1]
         self._qd_cmd = v[-1]
 
@@ -641,8 +846,10 @@ class PlaceBlockEnv(gymnasium.Env):
         rot_err = _angle(hR, ep.T_held_target[:3, :3])
         base_disp = float(np.linalg.norm(bp - ep.T_base[:3, 3]))
         base_rot = _angle(bR, ep.T_base[:3, :3])
+        peak = max(self._peak_base, self._peak_other)
         success = (
             self._released and pos_err < SUCCESS_POS_TOL and rot_err < SUCCESS_ROT_TOL and base_disp < SUCCESS_BASE_TOL
+            and peak <= self.config.max_peak_force
         )
         return {
             "episode_seed": ep.seed,
@@ -659,6 +866,10 @@ class PlaceBlockEnv(gymnasium.Env):
             "phi_acc": f_acc,
             "cost_intermediate": phi_i,
             "cost_final": phi_f,
+            "wrench": self._wrench.copy(),
+            "peak_force_n": peak,
+            "peak_force_base_n": self._peak_base,
+            "peak_force_table_n": self._peak_other,
         }
 
     def _observe(self) -> np.ndarray:
@@ -666,34 +877,42 @@ class PlaceBlockEnv(gymnasium.Env):
         assert ep is not None
         hp, hR, hv, hw = self._held_s
         bp, bR, bv, bw = self._base_s
-        o = np.concatenate(
-            [
-                np.sin(self._q),
-                np.cos(self._q),
-                self._qd,
-                [1.0 - self._opening / self._stroke, -self._opening_rate / self._stroke],
-                self._tcp_p,
-                rot6(self._tcp_R),
-                self._tcp_v,
-                self._tcp_w,
-                hp,
-                rot6(hR),
-                hv,
-                hw,
-                bp,
-                rot6(bR),
-                bv,
-                bw,
-                ep.T_held_target[:3, 3],
-                rot6(ep.T_held_target[:3, :3]),
-                ep.T_base[:3, 3],
-                rot6(ep.T_base[:3, :3]),
-                [self._t / MAX_STEPS],
-            ]
-        )
+        T_ht, T_bt = ep.T_held_target, ep.T_base
+        draw = self._draw
+        if draw is not None and draw.observation_shifted:
+            # What the controller believes (see skills.placing.uncertainty); the truth stays in _held_s/_base_s.
+            hp, hR, bp, bR, T_ht, T_bt = _believed(draw, hp, hR, bp, bR, T_ht, T_bt)
+        parts = [
+            np.sin(self._q),
+            np.cos(self._q),
+            self._qd,
+            [1.0 - self._opening / self._stroke, -self._opening_rate / self._stroke],
+            self._tcp_p,
+            rot6(self._tcp_R),
+            self._tcp_v,
+            self._tcp_w,
+            hp,
+            rot6(hR),
+            hv,
+            hw,
+            bp,
+            rot6(bR),
+            bv,
+            bw,
+            T_ht[:3, 3],
+            rot6(T_ht[:3, :3]),
+            T_bt[:3, 3],
+            rot6(T_bt[:3, :3]),
+            [self._t / MAX_STEPS],
+        ]
+        if self.config.wrench_obs:
+            parts.append(self._wrench)
+        o = np.concatenate(parts)
+        n = OBS_LAYOUT.slices["held_target_pos"].start
+        if self._noise_std is not None:
+            o[:n] += self._noise_rng.standard_normal(n) * self._noise_std
         if self.config.obs_noise > 0:
             # Sensed quantities only: the targets come from the plan, the time is exact.
-            n = OBS_LAYOUT.slices["held_target_pos"].start
             o[:n] += self.np_random.normal(0.0, self.config.obs_noise, size=n)
         obs = o.astype(np.float32)
         self._last_obs = obs
@@ -710,6 +929,8 @@ class PlaceBlockEnv(gymnasium.Env):
         T_held_target: np.ndarray,
         base_body: int | None = None,
         T_base: np.ndarray | None = None,
+        uncertainty: Uncertainty | UncertaintyDraw | str | Mapping[str, Any] | None = None,
+        seed: int = 0,
     ) -> np.ndarray:
         """Run this env's control, observation and cost on another PyBullet world.
 
@@ -722,8 +943,15 @@ class PlaceBlockEnv(gymnasium.Env):
         *virtual* base block rests at ``T_base`` (observed, never moving).
         The world must step at 240 Hz.  The fingers get this env's dynamics
         (mass, no spinning friction) until :meth:`detach` restores them.
-        Returns the first observation.  Raises ValueError for a world at
-        another time step or a missing ``T_base``.
+        ``uncertainty`` (an :class:`Uncertainty`, a preset name or dict, or a
+        ready :class:`UncertaintyDraw`; default the env's ``uncertainty``)
+        is drawn from ``seed`` (the build's seed for this place) and acts as
+        in an episode: the held block is moved along its up axis in the
+        fingers by the in-hand error (it stays there), the held and base
+        blocks' masses and the blocks' and fingers' friction are scaled
+        until :meth:`detach`, the observation is corrupted and the actions
+        delayed.  Returns the first observation.  Raises
+        ValueError for a world at another time step or a missing ``T_base``.
         """
         if self._attached is not None:
             raise RuntimeError("already attached; call detach() first")
@@ -770,6 +998,20 @@ class PlaceBlockEnv(gymnasium.Env):
         )  # fmt: skip
         self._prev_tcp_vel = (self._tcp_v.copy(), self._tcp_w.copy())
         self._t, self._done = 0, False
+        if isinstance(uncertainty, UncertaintyDraw):
+            draw: UncertaintyDraw | None = uncertainty
+        else:
+            model = self.uncertainty if uncertainty is None else Uncertainty.parse(uncertainty)
+            draw = None if model.is_none else model.draw(seed)
+        if draw is not None and draw.in_hand_dz != 0.0:
+            T_held = T_held @ _pose(np.array([0.0, 0.0, draw.in_hand_dz]), np.eye(3))
+            self._set_block(held_body, T_held)
+            self._read_state()
+        self._attach_restore = self._perturb(draw, held_body, self._base, [])
+        self._begin_sensing(seed, draw)
+        self._sense()  # a first wrist reading, without stepping the world
+        self._end_sensing(1)
+        self._peak_base = self._peak_other = 0.0
         return self._observe()
 
     def detach(self) -> None:
@@ -777,6 +1019,9 @@ class PlaceBlockEnv(gymnasium.Env):
         if self._attached is None:
             return
         client, robot = self._client, self.robot
+        for body, link, old in self._attach_restore:
+            p.changeDynamics(body, link, physicsClientId=client, **old)
+        self._attach_restore = []
         # The fingers keep their last command; a finger in force mode gets a position hold.
         for j, f in zip(self._fingers, self._finger_force):
             if f:
@@ -796,6 +1041,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._virtual_base = None
         self._attached = None
         self._finger_force = [False, False]
+        self._begin_sensing(0, None)
 
     # -- inspection (tests, analysis) -------------------------------------------------
     def set_block_pose(self, which: str, T: np.ndarray) -> None:
@@ -836,6 +1082,78 @@ class PlaceBlockEnv(gymnasium.Env):
         if getattr(self, "_client", None) is not None and p.isConnected(self._client):
             p.disconnect(self._client)
         self._client = None
+
+
+def tool_links(client: int, robot: RobotHandle) -> list[int]:
+    """The links below the flange of ``robot`` (the gripper's base, its fingers, its TCP frame).
+
+    The placing env's wrist reading sums the contact forces on these links
+    (:meth:`PlaceBlockEnv._end_sensing`): what a tared sensor between the
+    flange and the gripper measures in quasi-static contact.  PyBullet's
+    joint force/torque sensor on the mount joint was tried first: at rest
+    it read the held block's weight 11.5 % high (rect and sl alike, at 10 to
+    200 solver iterations) while the block's contacts carried it exactly,
+    so the env does not use it.
+    """
+    n = p.getNumJoints(robot.body, physicsClientId=client)
+    parents = [p.getJointInfo(robot.body, j, physicsClientId=client)[16] for j in range(n)]
+    tool = [robot.flange_link]
+    for j in range(n):
+        if parents[j] in tool:
+            tool.append(j)
+    return tool[1:]
+
+
+def _damping(k: float, mass: float) -> float:
+    """Contact damping (N s/m) of a block of ``mass`` (kg) on a contact of stiffness ``k`` (N/m): critical."""
+    return 2.0 * math.sqrt(k * mass)
+
+
+def _noise_std(u: Uncertainty) -> np.ndarray | None:
+    """Per-entry std of the uncertainty's observation noise over the sensed entries (None: none)."""
+    if u.obs_pos_noise == 0.0 and u.obs_noise == 0.0:
+        return None
+    n = OBS_LAYOUT.slices["held_target_pos"].start
+    std = np.full(n, u.obs_noise)
+    for name in ("tcp_pos", "held_pos", "base_pos"):
+        std[OBS_LAYOUT.slices[name]] = u.obs_pos_noise
+    return std
+
+
+def _believed(
+    draw: UncertaintyDraw,
+    hp: np.ndarray,
+    hR: np.ndarray,
+    bp: np.ndarray,
+    bR: np.ndarray,
+    T_ht: np.ndarray,
+    T_bt: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The held and base block poses and the two targets as the controller believes them.
+
+    The held block where the planned grasp puts it (``in_hand_dz`` back
+    along its up axis), the base block and targets shifted by minus the
+    table's height error, then each block's pose-estimate bias (the
+    targets follow the base block's: they are placed relative to it,
+    turned about the base target's vertical).
+    """
+    hp = hp - draw.in_hand_dz * hR[:, 2]
+    dz = np.array([0.0, 0.0, draw.table_dz])
+    bp = bp - dz
+    T_ht, T_bt = T_ht.copy(), T_bt.copy()
+    T_ht[:3, 3] -= dz
+    T_bt[:3, 3] -= dz
+    bx, by, byaw = draw.bias_base
+    if bx or by or byaw:
+        Rz, shift, pivot = _rot_z(byaw), np.array([bx, by, 0.0]), T_bt[:3, 3].copy()
+        bp, bR = pivot + Rz @ (bp - pivot) + shift, Rz @ bR
+        for T in (T_ht, T_bt):
+            T[:3, 3] = pivot + Rz @ (T[:3, 3] - pivot) + shift
+            T[:3, :3] = Rz @ T[:3, :3]
+    hx, hy, hyaw = draw.bias_held
+    if hx or hy or hyaw:
+        hp, hR = hp + np.array([hx, hy, 0.0]), _rot_z(hyaw) @ hR
+    return hp, hR, bp, bR, T_ht, T_bt
 
 
 def _tune_fingers(client: int, robot: RobotHandle) -> None:

@@ -39,7 +39,7 @@ import numpy as np
 from robots.models import RH_P12_RN, UR10
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
-from skills.placing.spaces import OBS_LAYOUT, PlaceObs
+from skills.placing.spaces import PlaceObs, layout_for
 from skills.placing.targets import GRASPS, block_type
 from skills.placing.task import MAX_STEPS
 
@@ -209,11 +209,12 @@ class ScriptedPlacer:
 
     # -- policy interface ----------------------------------------------------------
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Action(s) for one observation (shape (84,)) or a batch (N, 84)."""
+        """Action(s) for one observation (shape (84,) or (90,) with the wrench) or a batch (N, 84|90)."""
         o = np.asarray(obs)
+        layout = layout_for(o.shape[-1])
         if o.ndim == 2:
-            return np.stack([self._act(OBS_LAYOUT.decode(row)) for row in o])
-        return self._act(OBS_LAYOUT.decode(o))
+            return np.stack([self._act(layout.decode(row)) for row in o])
+        return self._act(layout.decode(o))
 
     def predict(
         self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True

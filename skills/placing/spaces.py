@@ -51,6 +51,8 @@ class PlaceObs:
     base_target_pos: np.ndarray
     base_target_rot: np.ndarray
     time: float
+    wrench: np.ndarray | None = None
+    """Wrist force (N) and torque (N m) at the flange, world axes (layouts with ``wrench`` only)."""
 
     def pose(self, name: str) -> np.ndarray:
         """4x4 pose of ``tcp``, ``held``, ``base``, ``held_target`` or ``base_target``."""
@@ -69,6 +71,12 @@ class ObsLayout:
     rot 6, vel 3, angvel 3; held_target_pos 3, held_target_rot 6,
     base_target_pos 3, base_target_rot 6; time 1 (t / T).  Block positions are
     the centres of their bounding boxes; velocities are of those points.
+
+    ``ObsLayout(wrench=True)`` (:data:`OBS_LAYOUT_WRENCH`, the env's
+    ``wrench_obs=True``) appends ``wrench`` 6: the wrist's force (N) and
+    torque (N m, about the flange origin) in world axes, as
+    :class:`skills.placing.env.PlaceBlockEnv` reports it in ``info["wrench"]``;
+    every other field keeps its place.
     """
 
     FIELDS: tuple[tuple[str, int], ...] = (
@@ -95,10 +103,12 @@ class ObsLayout:
         ("time", 1),
     )
 
-    def __init__(self) -> None:
+    def __init__(self, *, wrench: bool = False) -> None:
+        self.wrench = wrench
+        self.fields = self.FIELDS + ((("wrench", 6),) if wrench else ())
         self.slices: dict[str, slice] = {}
         i = 0
-        for name, n in self.FIELDS:
+        for name, n in self.fields:
             self.slices[name] = slice(i, i + n)
             i += n
         self.size = i
@@ -119,6 +129,7 @@ class ObsLayout:
             "gripper_closure": float(g[0]),
             "gripper_rate": float(g[1]),
             "time": float(o[s["time"]][0]),
+            "wrench": o[s["wrench"]] if self.wrench else None,
         }
         for name in ("tcp", "held", "base", "held_target", "base_target"):
             kw[f"{name}_pos"] = o[s[f"{name}_pos"]]
@@ -130,5 +141,18 @@ class ObsLayout:
 
 
 OBS_LAYOUT = ObsLayout()
-"""The layout of :class:`PlaceBlockEnv`'s observations."""
+"""The layout of :class:`PlaceBlockEnv`'s observations (the default, ``wrench_obs=False``; 84 entries)."""
+
+OBS_LAYOUT_WRENCH = ObsLayout(wrench=True)
+"""The layout with the wrist wrench appended (``wrench_obs=True``; 90 entries)."""
+
+
+def layout_for(size: int) -> ObsLayout:
+    """The layout of an observation of ``size`` entries (84 or 90); ValueError otherwise."""
+    for layout in (OBS_LAYOUT, OBS_LAYOUT_WRENCH):
+        if layout.size == size:
+            return layout
+    raise ValueError(
+        f"observation must have {OBS_LAYOUT.size} entries (or {OBS_LAYOUT_WRENCH.size} with the wrench), got {size}"
+    )
 

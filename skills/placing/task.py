@@ -42,6 +42,9 @@ SUCCESS_POS_TOL = 0.005
 SUCCESS_ROT_TOL = math.radians(3.0)
 SUCCESS_BASE_TOL = 0.002
 """Success: released, centre within 5 mm and 3 deg of the target, base block moved < 2 mm."""
+MAX_PEAK_FORCE = 30.0
+"""Success also needs the peak normal force (N) the held block (or the gripper) put on the base
+block and on the table no greater than this (``max_peak_force`` of the env)."""
 
 TABLE_CENTER = (0.7, 0.0, -0.025)
 TABLE_HALF = (0.6, 0.6, 0.025)
