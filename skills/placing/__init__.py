@@ -11,6 +11,10 @@ module              what lives there
 ``targets``         target configurations and grasps of the placing task
 ``config``          :class:`PlaceEnvConfig` and its JSON file next to a policy
 ``scripted``        the hand-written controller :class:`ScriptedPlacer`
+``guarded``         :class:`GuardedPlacer`: guarded descent on the wrist force,
+                    release latch, gains for one step of latency
+``uncertainty``     :class:`Uncertainty`: what a real cell gets wrong (presets
+                    ``none``, ``cell``, ``cell_camera``), drawn per episode
 ``env``             :class:`PlaceBlockEnv`, the gymnasium environment
 ``structure``       placing among placed blocks: support block, controller
                     options, residual gate, release opening
@@ -29,8 +33,10 @@ from skills.placing.config import PlaceEnvConfig, env_kwargs_path, load_env_kwar
 from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
 from skills.placing.cost import CostParams, bbox_sq_error, delta_log, phi_acc, phi_pose, phi_vel
 from skills.placing.env import PlaceBlockEnv
+from skills.placing.guarded import GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import OBS_LAYOUT, ObsLayout, PlaceObs, rot6, rot_from6
+from skills.placing.spaces import OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, PlaceObs, layout_for, rot6, rot_from6
+from skills.placing.uncertainty import PRESETS, Uncertainty, UncertaintyDraw
 from skills.placing.task import (
     CONTROL_HZ,
     DT,
@@ -44,9 +50,9 @@ from skills.placing.task import (
 )
 
 __all__ = [
-    "CONTROL_HZ", "DT", "MAX_STEPS", "OBS_LAYOUT", "SUBSTEPS", "SUCCESS_BASE_TOL", "SUCCESS_POS_TOL",
-    "SUCCESS_ROT_TOL", "TEST_SEED_START", "CostParams", "ObsLayout", "PlaceBlockEnv", "PlaceEnvConfig",
+    "CONTROL_HZ", "DT", "MAX_STEPS", "OBS_LAYOUT", "OBS_LAYOUT_WRENCH", "PRESETS", "SUBSTEPS", "SUCCESS_BASE_TOL", "SUCCESS_POS_TOL",
+    "SUCCESS_ROT_TOL", "TEST_SEED_START", "CostParams", "GuardedPlacer", "ObsLayout", "PlaceBlockEnv", "PlaceEnvConfig",
     "PlaceObs", "ScriptedPlacer", "bbox_sq_error", "delta_log", "env_kwargs_path", "held_out_seeds",
     "load_env_kwargs", "phi_acc", "phi_pose", "phi_vel", "rot6", "rot_from6", "save_env_kwargs",
-    "tcp_jacobian", "twist_to_joint_velocity",
+    "tcp_jacobian", "twist_to_joint_velocity", "Uncertainty", "UncertaintyDraw", "layout_for",
 ]  # fmt: skip

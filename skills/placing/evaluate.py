@@ -3,6 +3,13 @@
     python -m skills.evaluate_place --policy scripted --block rect --episodes 1000 --json out.json
     python -m skills.evaluate_place --policy td3 --block sl          # skills/policies/place_sl.zip
     python -m skills.evaluate_place --policy runs/x/best.zip --residual
+    python -m skills.evaluate_place --policy guarded --block sl --uncertainty cell --episodes 1000 --json out.json
+
+``--policy``: ``scripted`` (:class:`skills.placing.scripted.ScriptedPlacer`),
+``guarded`` (:class:`skills.placing.guarded.GuardedPlacer`; its env gets
+``wrench_obs=True``), ``td3`` (the shipped policy) or the path of an SB3 zip.
+``--uncertainty``: a preset of :mod:`skills.placing.uncertainty` (``none``,
+``cell``, ``cell_camera``), for any policy; scoring uses the true poses.
 
 The episodes are ``seed, seed + 1, ...`` (default from
 :data:`skills.placing.TEST_SEED_START`: configurations never drawn in
@@ -38,6 +45,9 @@ from skills.placing import (
     PlaceEnvConfig,
     load_env_kwargs,
 )
+from skills.placing.guarded import GuardedPlacer
+from skills.placing.scripted import ScriptedPlacer
+from skills.placing.uncertainty import PRESETS, Uncertainty
 from tamp.errors import TampError
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -77,7 +87,9 @@ def evaluate(
     Returns a JSON-able dict: ``episodes``, ``block``, ``mean_pos_err_mm``,
     ``median_pos_err_mm``, ``p95_pos_err_mm``, ``mean_rot_err_deg``,
     ``mean_base_disp_mm``, ``success_rate`` (released, within 5 mm and 3 deg,
-    base moved < 2 mm), ``release_rate``, ``mean_return``,
+    base moved < 2 mm, peak contact force <= ``max_peak_force``), ``release_rate``, ``mean_return``,
+    ``uncertainty`` (the env's), ``peak_force_n_mean`` and ``peak_force_n_p95`` (the peak normal
+    force, N, on the base block and the table per episode: mean and 95th percentile),
     ``mean_episode_steps``, ``per_target``, per-episode lists (``returns``,
     ``pos_errs_mm``, ``rot_errs_deg``, ``base_disps_mm``, ``successes``), the
     ``env_kwargs`` used and ``policy`` (``policy_name``, default the policy's
@@ -122,7 +134,7 @@ def evaluate(
     summary = _summary(rows, block=block, env_config=env.config, seed=seed, wall=wall, steps=steps)
     summary["policy"] = policy_name or type(policy).__name__
     if per_episode:  # for training curves (percentile bands)
-        keys = ("episode_seed", "target", "pos_err", "rot_err", "base_disp", "is_success", "return")
+        keys = ("episode_seed", "target", "pos_err", "rot_err", "base_disp", "peak_force_n", "is_success", "return")
         summary["per_episode"] = [{k: r[k] for k in keys} for r in rows]
     return summary
 
@@ -133,6 +145,7 @@ def _summary(
     pos = np.array([r["pos_err"] for r in rows]) * 1000.0
     rot = np.degrees([r["rot_err"] for r in rows])
     base = np.array([r["base_disp"] for r in rows]) * 1000.0
+    peak = np.array([r["peak_force_n"] for r in rows])
     per_target: dict[str, dict[str, float]] = {}
     for name in sorted({r["target"] for r in rows}):
         sel = [r for r in rows if r["target"] == name]
@@ -154,6 +167,9 @@ def _summary(
         "p95_rot_err_deg": float(np.percentile(rot, 95)),
         "mean_base_disp_mm": float(base.mean()),
         "p95_base_disp_mm": float(np.percentile(base, 95)),
+        "uncertainty": env_config.uncertainty,
+        "peak_force_n_mean": float(peak.mean()),
+        "peak_force_n_p95": float(np.percentile(peak, 95)),
         "success_rate": float(np.mean([r["is_success"] for r in rows])),
         "release_rate": float(np.mean([r["released"] for r in rows])),
         "mean_return": float(np.mean([r["return"] for r in rows])),
@@ -162,6 +178,7 @@ def _summary(
             "pos_err_mm": SUCCESS_POS_TOL * 1000.0,
             "rot_err_deg": math.degrees(SUCCESS_ROT_TOL),
             "base_disp_mm": SUCCESS_BASE_TOL * 1000.0,
+            "peak_force_n": env_config.max_peak_force,
             "released": True,
         },
         "per_target": per_target,
@@ -169,6 +186,7 @@ def _summary(
         "pos_errs_mm": [float(v) for v in pos],
         "rot_errs_deg": [float(v) for v in rot],
         "base_disps_mm": [float(v) for v in base],
+        "peak_forces_n": [float(v) for v in peak],
         "successes": [bool(r["is_success"]) for r in rows],
         "env_kwargs": env_config.to_dict(),
         "wall_time_s": wall,
@@ -193,7 +211,7 @@ def _policy_zip(choice: str, block: str) -> Path:
         return path
     path = Path(choice)
     if not path.is_file():
-        raise _UsageError(f"policy file {path} not found (use scripted, td3 or the path of an SB3 zip)")
+        raise _UsageError(f"policy file {path} not found (use scripted, guarded, td3 or the path of an SB3 zip)")
     return path
 
 
@@ -203,12 +221,17 @@ def _env_kwargs(args: argparse.Namespace, saved: Mapping[str, Any] | None, sourc
         "action_space": args.action_space,
         "residual": True if args.residual else None,
         "obs_noise": args.obs_noise,
+        "uncertainty": args.uncertainty,
+        "wrench_force_noise": args.wrench_force_noise,
+        "contact_stiffness": args.contact_stiffness,
     }
+    # Evaluation conditions a policy may be tested under whatever it was trained with.
+    free = ("obs_noise", "uncertainty", "wrench_force_noise", "contact_stiffness")
     kw: dict[str, Any] = dict(saved or {})
     for key, value in cli.items():
         if value is None:
             continue
-        if saved is not None and key in saved and saved[key] != value and key != "obs_noise":
+        if saved is not None and key in saved and saved[key] != value and key not in free:
             raise _UsageError(
                 f"the policy was trained with {key}={saved[key]!r} ({source}); drop the option or pass that value"
             )
@@ -231,9 +254,19 @@ def _load_sb3(path: Path) -> Any:
         raise _UsageError(f"cannot load {path} as an SB3 TD3 policy: {exc}") from None
 
 
+def _preset(name: str) -> str:
+    try:
+        Uncertainty.from_name(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
+
+
 def _build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m skills.evaluate_place", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--policy", default="scripted", help="scripted, td3 (the shipped policy) or the path of an SB3 zip")
+    ap.add_argument(
+        "--policy", default="scripted", help="scripted, guarded, td3 (the shipped policy) or the path of an SB3 zip"
+    )
     ap.add_argument(
         "--block", choices=("rect", "sl"), default=None, help="block type (default: the policy's, else rect)"
     )
@@ -247,6 +280,12 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--obs-noise", type=float, default=None, help="std of observation noise (obs units)")
     ap.add_argument("--no-residual-gate", action="store_true",
                     help="diagnostic: run a gated residual policy with its residual acting up to the target")
+    ap.add_argument("--uncertainty", type=_preset, default=None,
+                    help=f"the cell's errors, a preset: {', '.join(PRESETS)} (default none)")
+    ap.add_argument("--wrench-force-noise", type=float, default=None,
+                    help="std (N) of the wrist force noise (default 1; a CB3-like sensor: 3.6)")
+    ap.add_argument("--contact-stiffness", type=float, default=None,
+                    help="contact stiffness (N/m) of the blocks and the table (default: PyBullet's)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -260,15 +299,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"warning: seed {args.seed} < {TEST_SEED_START}: these episodes may have been seen in training",
                 file=sys.stderr,
             )
-        if args.policy == "scripted":
+        if args.policy in ("scripted", "guarded"):
             if args.residual:
                 raise _UsageError(
-                    "--residual needs a learned policy; the scripted controller alone is --policy scripted"
+                    f"--residual needs a learned policy; the {args.policy} controller alone is --policy {args.policy}"
                 )
             kw = _env_kwargs(args, None, "")
-            from skills.placing.scripted import ScriptedPlacer
-
-            policy: Any = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
+            if args.policy == "guarded":
+                kw["wrench_obs"] = True
+                policy: Any = GuardedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
+            else:
+                policy = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
         else:
             block_hint = args.block or "rect"
             zip_path = _policy_zip(args.policy, block_hint)

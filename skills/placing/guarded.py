@@ -1,0 +1,149 @@
+"""A hand-written placing controller for an uncertain cell: :class:`GuardedPlacer` (policy ``guarded``).
+
+It is :class:`skills.placing.scripted.ScriptedPlacer` with three changes
+(issue 12), for a cell whose table height, grasp and observations are off
+(:mod:`skills.placing.uncertainty`):
+
+- **guarded descent**: once aligned over the target, the block sinks at
+  ``guard_speed`` from ``guard_height`` above its believed target to at most
+  ``guard_depth`` below it, and the gripper lets go when the wrist says
+  contact: the wrench's z force (:data:`skills.placing.spaces.OBS_LAYOUT_WRENCH`)
+  rises more than ``contact_force`` above its free-air value (a running
+  mean taken during the carry, like zeroing the sensor before the place).
+  The believed height never decides the release (it is off by the table's
+  error), so the block is neither pushed into the structure nor dropped;
+  at ``guard_depth`` without contact it is let go all the same;
+- **release latch**: once the decision to let go is taken it stays taken
+  for the episode (the scripted controller re-decides every step from the
+  noisy pose and re-grasps a block it had begun to let go, shifted);
+- **gains for one step of latency**: with an action executed one control
+  step late, a proportional gain ``k`` settles without ringing for
+  ``k * DT <= 0.25``; the defaults are ``gain`` 4 /s and ``rot_gain`` 3 /s
+  (the script's 8 and 6 give ``k * DT`` 0.4 and 0.3).
+
+It needs the wrench in its observation: build the env with
+``wrench_obs=True`` (``python -m skills.evaluate_place --policy guarded``
+does).  It keeps state (the latch, the free-air force), reset by
+:meth:`reset` and whenever an observation's time is 0 (a new episode).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from skills.placing.config import PlaceEnvConfig
+from skills.placing.scripted import ScriptedPlacer
+from skills.placing.spaces import PlaceObs, layout_for
+from skills.placing.task import MAX_STEPS
+
+
+class GuardedPlacer(ScriptedPlacer):
+    """Guarded descent, release latch, latency-tuned gains; see the module docstring.
+
+    Options beyond :class:`ScriptedPlacer`'s (whose defaults change to
+    ``gain=4``, ``rot_gain=3``): ``guard_height`` (m) above the believed
+    target where the guarded descent starts, ``guard_depth`` (m) how far
+    below the believed target it goes at most, ``guard_speed`` (m/s) its
+    sinking speed, ``contact_force`` (N) the rise of the wrist's z force
+    over its free-air value that means contact, ``contact_steps`` how many
+    consecutive control steps must show it, ``baseline_rate`` (0..1) the
+    weight of a new reading in the free-air running mean.  ``near_height``
+    defaults to ``guard_height`` + 4 mm and ``near_speed`` to
+    ``guard_speed``: the block brakes to the guarded speed before it can
+    touch (the table may be 3 mm higher than believed).
+    """
+
+    def __init__(
+        self,
+        *,
+        gain: float = 4.0,
+        rot_gain: float = 3.0,
+        guard_height: float = 0.006,
+        guard_depth: float = 0.005,
+        guard_speed: float = 0.012,
+        contact_force: float = 3.0,
+        contact_steps: int = 1,
+        baseline_rate: float = 0.3,
+        **options: Any,
+    ) -> None:
+        options.setdefault("near_height", guard_height + 0.004)
+        options.setdefault("near_speed", guard_speed)
+        super().__init__(
+            gain=gain,
+            rot_gain=rot_gain,
+            press=guard_depth,
+            landing_height=guard_height,
+            landing_speed=guard_speed,
+            **options,
+        )
+        if not (guard_height > 0 and guard_depth > 0 and guard_speed > 0 and contact_force > 0):
+            raise ValueError("guard_height, guard_depth, guard_speed and contact_force must be positive")
+        self.guard_height = guard_height
+        self.guard_depth = guard_depth
+        self.guard_speed = guard_speed
+        self.contact_force = contact_force
+        self.contact_steps = int(contact_steps)
+        self.baseline_rate = baseline_rate
+        self.reset()
+
+    @classmethod
+    def for_config(cls, config: PlaceEnvConfig, **options: Any) -> GuardedPlacer:
+        """A placer matching an env's options; the env must have ``wrench_obs=True``."""
+        if not config.wrench_obs:
+            raise ValueError("the guarded placer reads the wrist wrench: make the env with wrench_obs=True")
+        return super().for_config(config, **options)  # type: ignore[return-value]
+
+    def reset(self) -> None:
+        """Forget the episode: release latch off, no free-air force yet."""
+        self._latched = False
+        self._baseline: float | None = None
+        self._over = 0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The action for one observation (90 entries: with the wrench); stateful, so no batches."""
+        o = np.asarray(obs)
+        if o.ndim != 1:
+            raise ValueError("GuardedPlacer keeps per-episode state: give one observation at a time")
+        layout = layout_for(o.shape[0])
+        if not layout.wrench:
+            raise ValueError("GuardedPlacer needs the wrench in the observation (env option wrench_obs=True)")
+        return self._act(layout.decode(o))
+
+    def _act(self, o: PlaceObs) -> np.ndarray:
+        if o.time <= 0.0:
+            self.reset()
+        assert o.wrench is not None
+        fz = float(o.wrench[2])
+        T_held, T_goal = o.pose("held"), o.pose("held_target")
+        e_p = T_goal[:3, 3] - T_held[:3, 3]
+        s = float(e_p @ self.approach)  # still to go along the approach (believed)
+        opening = (1.0 - o.gripper_closure) * self.stroke
+        if not self._latched:
+            guarding = s < self.guard_height
+            if not guarding or self._baseline is None:
+                b = self._baseline
+                self._baseline = fz if b is None else (1.0 - self.baseline_rate) * b + self.baseline_rate * fz
+                self._over = 0
+            else:
+                self._over = self._over + 1 if fz - self._baseline > self.contact_force else 0
+            if (
+                self._over >= self.contact_steps
+                or s < -self.guard_depth + 1e-4
+                or (self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS)
+            ):
+                self._latched = True
+        if not self._latched:
+            return super()._act(o)
+        # Released (latched): hold still while the fingers open, then leave straight up.
+        v = np.zeros(3)
+        if opening > self.width + self._released:
+            slow = float(o.tcp_pos[2] - T_held[2, 3]) < self.retreat_clear
+            v[2] = self.slow_retreat_speed if slow else self.retreat_speed
+        return self._to_action(o, v, np.zeros(3), self._release_closure)
+
+    def _placed(self, e_p: np.ndarray, e_r: np.ndarray) -> bool:
+        # The believed pose never lets go (the wrist or the depth limit does; see _act).
+        return False
+
