@@ -1,0 +1,264 @@
+"""The placing env's uncertainty model (issue 12): presets, parsing, the per-episode draw, each
+knob changing what it names and nothing else, ``none`` equal to the env before the model,
+scoring on the true poses, and :meth:`PlaceBlockEnv.attach` taking a draw."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pybullet as p
+import pytest
+
+import skills  # noqa: F401  (registers tamp/PlaceBlock-v0)
+from robots.assembly import load_robot
+from skills.placing import OBS_LAYOUT, PRESETS, PlaceBlockEnv, PlaceEnvConfig, ScriptedPlacer, Uncertainty
+from skills.placing.targets import GRASPS
+from skills.placing.uncertainty import CELL, NONE
+from tamp.blocks import BUILTIN_TYPES
+from tamp.geometry import quat_xyzw_from_matrix
+
+DATA = Path(__file__).resolve().parent / "data" / "place_rollouts_none.npz"
+SEED = 1_000_003
+HOLD = np.array([0.0] * 6 + [1.0], dtype=np.float32)
+
+
+@pytest.fixture(scope="module")
+def none_obs() -> tuple[np.ndarray, dict]:
+    env = PlaceBlockEnv(block="rect")
+    obs, info = env.reset(seed=SEED)
+    env.close()
+    return obs, info
+
+
+def _reset(**unc) -> tuple[PlaceBlockEnv, np.ndarray, dict]:
+    env = PlaceBlockEnv(block="rect", uncertainty=unc)
+    obs, info = env.reset(seed=SEED)
+    return env, obs, info
+
+
+def _differs(a: np.ndarray, b: np.ndarray) -> set[str]:
+    """The observation fields in which a and b differ."""
+    return {name for name, sl in OBS_LAYOUT.slices.items() if not np.array_equal(a[sl], b[sl])}
+
+
+# -- presets and parsing -------------------------------------------------------------------
+
+
+def test_presets_are_the_issues():
+    assert set(PRESETS) == {"none", "cell", "cell_camera"}
+    assert PRESETS["none"].is_none
+    c = PRESETS["cell"]
+    assert (c.table_height, c.in_hand, c.obs_pos_noise, c.latency_steps) == (0.003, 0.003, 0.001, 1)
+    assert c.friction_scale == (0.5, 1.5) and c.mass_scale == (0.5, 2.0)
+    assert c.pose_bias_xy == 0.0 and c.pose_bias_yaw == 0.0
+    cc = PRESETS["cell_camera"]
+    assert dataclasses.replace(cc, pose_bias_xy=0.0, pose_bias_yaw=0.0) == c
+    assert cc.pose_bias_xy == 0.001 and cc.pose_bias_yaw == pytest.approx(math.radians(1.0))
+
+
+def test_parse_names_a_bad_preset_or_field():
+    with pytest.raises(ValueError, match=r"unknown uncertainty preset 'cel'.*did you mean 'cell'"):
+        Uncertainty.from_name("cel")
+    with pytest.raises(ValueError, match="did you mean 'latency_steps'"):
+        Uncertainty.parse({"latency_step": 1})
+    with pytest.raises(ValueError, match="latency_steps"):
+        Uncertainty(latency_steps=-1)
+    u = Uncertainty.parse({"preset": "cell", "latency_steps": 2})
+    assert u.latency_steps == 2 and u.table_height == 0.003
+    assert Uncertainty.parse(None) == NONE and Uncertainty.parse("cell") == CELL
+
+
+def test_config_keeps_the_uncertainty_json_able():
+    assert PlaceEnvConfig().uncertainty == "none"
+    cfg = PlaceEnvConfig(uncertainty=CELL)
+    assert cfg.uncertainty == "cell"
+    cfg = PlaceEnvConfig(uncertainty={"latency_steps": 1})
+    d = json.loads(json.dumps(cfg.to_dict()))
+    assert PlaceEnvConfig.from_dict(d) == cfg and cfg.uncertainty_model == Uncertainty(latency_steps=1)
+    with pytest.raises(ValueError, match="cell"):
+        PlaceEnvConfig(uncertainty="cel")
+
+
+def test_gymnasium_make_takes_the_option():
+    env = gymnasium.make("tamp/PlaceBlock-v0", uncertainty="cell")
+    obs, _ = env.reset(seed=SEED)
+    assert env.unwrapped.uncertainty == CELL and obs.shape == (OBS_LAYOUT.size,)
+    env.close()
+
+
+def test_draw_depends_on_the_seed_alone_and_knobs_do_not_share_draws():
+    a, b = CELL.draw(5), CELL.draw(5)
+    assert a == b and CELL.draw(6) != a
+    assert abs(a.table_dz) <= 0.003 and abs(a.in_hand_dz) <= 0.003 and 0.5 <= a.friction <= 1.5
+    alone = Uncertainty(table_height=0.003).draw(5)
+    assert alone.table_dz == a.table_dz and alone.in_hand_dz == 0.0 and alone.friction == 1.0
+
+
+# -- none is today's env ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("block", ["rect", "sl"])
+def test_none_rollouts_equal_the_ones_recorded_before_the_model(block):
+    """Recorded with the env before issue 12 (tests/skills/data, exact_reset, scripted, 3 seeds)."""
+    ref = np.load(DATA)
+    for unc in (None, "none"):
+        kw = {} if unc is None else {"uncertainty": unc}
+        env = PlaceBlockEnv(block=block, exact_reset=True, **kw)
+        pol = ScriptedPlacer.for_env(env)
+        for seed in (1000000, 1000001, 7):
+            obs, _ = env.reset(seed=seed)
+            got, done = [obs], False
+            while not done:
+                obs, _, done, _, _ = env.step(pol(obs))
+                got.append(obs)
+            np.testing.assert_array_equal(np.array(got), ref[f"{block}_{seed}_obs"])
+        env.close()
+
+
+# -- each knob changes what it names -----------------------------------------------------------
+
+
+def test_table_height_shifts_the_observed_base_and_targets_only(none_obs):
+    env, obs, info = _reset(table_height=0.003)
+    dz = env._draw.table_dz
+    assert abs(dz) > 1e-4
+    assert _differs(obs, none_obs[0]) == {"base_pos", "held_target_pos", "base_target_pos"}
+    for name in ("base_pos", "held_target_pos", "base_target_pos"):
+        d = obs[OBS_LAYOUT[name]] - none_obs[0][OBS_LAYOUT[name]]
+        assert d[:2] == pytest.approx([0.0, 0.0], abs=1e-6) and d[2] == pytest.approx(-dz, abs=1e-6)
+    # Scoring on the true poses: the block at its true target costs nothing whatever is observed.
+    env.set_block_pose("held", env.episode.T_held_target)
+    assert env.pose_cost()["d2_held"] == pytest.approx(0.0, abs=1e-12)
+    assert info["pos_err"] == none_obs[1]["pos_err"]
+    env.close()
+
+
+def test_in_hand_error_moves_the_true_block_not_its_observation(none_obs):
+    env, obs, info = _reset(in_hand=0.003)
+    dz = env._draw.in_hand_dz
+    assert abs(dz) > 1e-4
+    assert _differs(obs, none_obs[0]) <= {"held_pos", "held_rot", "held_vel", "held_angvel", "joint_sin",
+                                          "joint_cos", "joint_vel", "tcp_pos", "tcp_rot", "tcp_vel",
+                                          "tcp_angvel", "gripper"}  # fmt: skip
+    # What the controller sees barely moves (the settle differs a little); the truth moved by dz.
+    assert np.allclose(obs[OBS_LAYOUT["held_pos"]], none_obs[0][OBS_LAYOUT["held_pos"]], atol=3e-4)
+    held_true = env._held_s[0]
+    up = env._held_s[1][:, 2]
+    none_env = PlaceBlockEnv(block="rect")
+    none_env.reset(seed=SEED)
+    assert float((held_true - none_env._held_s[0]) @ up) == pytest.approx(dz, abs=3e-4)
+    none_env.close()
+    env.close()
+
+
+def test_position_noise_touches_observed_positions_only(none_obs):
+    env, obs, _ = _reset(obs_pos_noise=0.001)
+    assert _differs(obs, none_obs[0]) == {"tcp_pos", "held_pos", "base_pos"}
+    d = np.concatenate([obs[OBS_LAYOUT[n]] - none_obs[0][OBS_LAYOUT[n]] for n in ("tcp_pos", "held_pos", "base_pos")])
+    assert 1e-4 < float(np.abs(d).max()) < 0.005
+    env.close()
+
+
+def test_other_noise_touches_the_other_sensed_entries_only(none_obs):
+    env, obs, _ = _reset(obs_noise=0.001)
+    changed = _differs(obs, none_obs[0])
+    assert not changed & {"tcp_pos", "held_pos", "base_pos", "held_target_pos", "held_target_rot",
+                          "base_target_pos", "base_target_rot", "time"}  # fmt: skip
+    assert {"joint_sin", "joint_vel", "gripper", "held_rot", "base_vel"} <= changed
+    env.close()
+
+
+def test_pose_bias_moves_the_observed_blocks_and_targets_only(none_obs):
+    env, obs, _ = _reset(pose_bias_xy=0.001, pose_bias_yaw=math.radians(1.0))
+    assert _differs(obs, none_obs[0]) == {"held_pos", "held_rot", "base_pos", "base_rot", "held_target_pos",
+                                          "held_target_rot", "base_target_pos", "base_target_rot"}  # fmt: skip
+    for name in ("held_pos", "base_target_pos"):
+        d = obs[OBS_LAYOUT[name]] - none_obs[0][OBS_LAYOUT[name]]
+        assert abs(d[2]) < 1e-6 and 1e-5 < float(np.linalg.norm(d[:2])) < 0.006  # horizontal only
+    env.close()
+
+
+def test_latency_delays_the_action_by_one_step():
+    lat = PlaceBlockEnv(block="rect", uncertainty={"latency_steps": 1})
+    ref = PlaceBlockEnv(block="rect")
+    o_lat, _ = lat.reset(seed=SEED)
+    o_ref, _ = ref.reset(seed=SEED)
+    np.testing.assert_array_equal(o_lat, o_ref)
+    pol = ScriptedPlacer.for_env(ref)
+    a1 = pol(o_ref)
+    # The delayed env runs "hold" first, then the first action.
+    o_lat, *_ = lat.step(a1)
+    o_ref, *_ = ref.step(HOLD)
+    np.testing.assert_array_equal(o_lat, o_ref)
+    o_lat, *_ = lat.step(HOLD)
+    o_ref, *_ = ref.step(a1)
+    np.testing.assert_array_equal(o_lat, o_ref)
+    lat.close()
+    ref.close()
+
+
+def test_friction_and_mass_scale_the_blocks_dynamics_and_nothing_observed(none_obs):
+    env, obs, _ = _reset(friction_scale=(0.5, 1.5), mass_scale=(0.5, 2.0))
+    d, c = env._draw, env._client
+    assert d.friction != 1.0 and d.mass_held != 1.0 and d.mass_base != 1.0
+    m = env.block_type.mass
+    assert p.getDynamicsInfo(env._held, -1, physicsClientId=c)[0] == pytest.approx(m * d.mass_held)
+    assert p.getDynamicsInfo(env._base, -1, physicsClientId=c)[0] == pytest.approx(m * d.mass_base)
+    fk = math.sqrt(d.friction)
+    assert p.getDynamicsInfo(env._held, -1, physicsClientId=c)[1] == pytest.approx(0.6 * fk)
+    assert p.getDynamicsInfo(env._table, -1, physicsClientId=c)[1] == pytest.approx(0.6 * fk)
+    # Targets and base are where they were; the held block settles in the grip a little differently.
+    assert not _differs(obs, none_obs[0]) & {"base_pos", "base_rot", "held_target_pos", "base_target_pos", "time"}
+    assert np.allclose(obs[OBS_LAYOUT["held_pos"]], none_obs[0][OBS_LAYOUT["held_pos"]], atol=3e-4)
+    # The next episode without the knob gets the table's friction back.
+    env2 = env
+    env2.uncertainty = NONE
+    env2.reset(seed=SEED)
+    assert p.getDynamicsInfo(env2._table, -1, physicsClientId=c)[1] == pytest.approx(0.6)
+    env.close()
+
+
+# -- attach takes a draw ------------------------------------------------------------------------
+
+
+def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks():
+    ref = PlaceBlockEnv(block="sl")
+    ref.reset(seed=SEED)
+    ep, bt = ref.episode, BUILTIN_TYPES["sl"]
+    ref.close()
+    c = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(1 / 240, physicsClientId=c)
+        p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c), physicsClientId=c)
+        robot = load_robot(c)
+        bodies = [bt.create_body(c, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3])) for T in (ep.T_base, ep.T_spawn)]
+        robot.set_arm(ep.q0)
+        robot.set_opening(GRASPS["sl"].width)
+        mass0 = p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0]
+        env = PlaceBlockEnv(block="sl")
+        draw = CELL.draw(42)
+        obs = env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
+                         base_body=bodies[0], uncertainty="cell", seed=42)  # fmt: skip
+        assert env._draw == draw
+        assert p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0] == pytest.approx(mass0 * draw.mass_held)
+        # The held block truly moved in the grip; what is observed is the planned grasp.
+        o = OBS_LAYOUT.decode(obs)
+        assert np.allclose(o.held_pos, ep.T_spawn[:3, 3], atol=3e-3)
+        obs, _, _, _, info = env.step(HOLD)
+        assert "wrench" in info and info["peak_force_n"] >= 0.0
+        env.detach()
+        assert p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0] == pytest.approx(mass0)
+        # The old signature still works (the env's uncertainty, here none).
+        env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
+                   base_body=bodies[0])  # fmt: skip
+        assert env._draw is None
+        env.detach()
+        env.close()
+    finally:
+        p.disconnect(c)
