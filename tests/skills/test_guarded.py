@@ -1,0 +1,160 @@
+"""The wrist wrench, the peak contact forces and the guarded placer (issue 12): the wrist reads
+the held block's weight at rest and rises on contact; ``guarded`` survives a table 3 mm off
+where ``scripted`` does not; the release latch holds; the evaluation CLI writes the new keys."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from skills.placing import OBS_LAYOUT, OBS_LAYOUT_WRENCH, GuardedPlacer, PlaceBlockEnv, ScriptedPlacer, Uncertainty
+from skills.placing import evaluate as evaluate_place
+from skills.placing.env import GRAVITY
+
+HOLD = np.array([0.0] * 6 + [1.0], dtype=np.float32)
+TABLE = Uncertainty(table_height=0.003)
+# Training seeds whose table draw is near +3 mm (the table higher than believed) / -3 mm.
+TABLE_UP = [s for s in range(200) if TABLE.draw(s).table_dz > 0.0027][:3]
+TABLE_DOWN = [s for s in range(200) if TABLE.draw(s).table_dz < -0.0027][:3]
+
+
+def _episode(env: PlaceBlockEnv, policy, seed: int) -> tuple[list[dict], list[np.ndarray]]:
+    obs, info = env.reset(seed=seed)
+    infos, actions, done = [info], [], False
+    while not done:
+        a = policy(obs)
+        actions.append(a)
+        obs, _, done, _, info = env.step(a)
+        infos.append(info)
+    return infos, actions
+
+
+# -- the wrist --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("block", ["rect", "sl"])
+def test_wrist_reads_the_held_blocks_weight_at_rest(block):
+    """Sensor noise off; the tool's own weight is tared (see PlaceBlockEnv._end_sensing)."""
+    env = PlaceBlockEnv(block=block, wrench_force_noise=0.0, wrench_torque_noise=0.0)
+    env.reset(seed=1_000_002)
+    for _ in range(5):
+        _, _, _, _, info = env.step(HOLD)
+    weight = env.block_type.mass * GRAVITY
+    f = info["wrench"][:3]
+    assert float(np.linalg.norm(f)) == pytest.approx(weight, rel=0.10)
+    assert f[2] < 0  # the load pulls the flange down
+    env.close()
+
+
+def test_wrist_reading_scales_with_the_drawn_mass_and_carries_the_set_noise():
+    env = PlaceBlockEnv(block="rect", uncertainty={"mass_scale": (0.5, 2.0)}, wrench_force_noise=0.0)
+    env.reset(seed=1_000_002)
+    for _ in range(5):
+        _, _, _, _, info = env.step(HOLD)
+    weight = env.block_type.mass * env._draw.mass_held * GRAVITY
+    assert float(np.linalg.norm(info["wrench"][:3])) == pytest.approx(weight, rel=0.10)
+    env.close()
+    quiet = PlaceBlockEnv(block="rect", wrench_force_noise=0.0, wrench_torque_noise=0.0)
+    noisy = PlaceBlockEnv(block="rect", wrench_force_noise=3.6)
+    quiet.reset(seed=9)
+    noisy.reset(seed=9)
+    d = []
+    for _ in range(30):
+        o_q, _, _, _, i_q = quiet.step(HOLD)
+        o_n, _, _, _, i_n = noisy.step(HOLD)
+        np.testing.assert_array_equal(o_q, o_n)  # the noise is in the wrench only
+        d.append(i_n["wrench"][:3] - i_q["wrench"][:3])
+    assert float(np.std(d)) == pytest.approx(3.6, rel=0.25)
+    quiet.close()
+    noisy.close()
+
+
+def test_wrist_force_rises_on_contact_and_the_peak_is_recorded():
+    env = PlaceBlockEnv(block="rect", wrench_obs=True, wrench_force_noise=0.0, wrench_torque_noise=0.0)
+    infos, _ = _episode(env, GuardedPlacer.for_env(env), 1_000_004)
+    rest = infos[3]["wrench"][2]
+    assert rest == pytest.approx(-env.block_type.mass * GRAVITY, rel=0.10)
+    touching = [i for i in infos if i["peak_force_base_n"] > 0.0 and not i["released"]]
+    assert touching, "the block never touched the base while held"
+    assert max(i["wrench"][2] for i in touching) > rest + 2.0
+    last = infos[-1]
+    assert last["peak_force_n"] == max(last["peak_force_base_n"], last["peak_force_table_n"]) > 2.0
+    assert last["is_success"]
+    env.close()
+
+
+def test_success_requires_the_peak_force_under_the_limit():
+    kw = {"block": "rect", "wrench_obs": True}
+    ok, _ = _episode(PlaceBlockEnv(**kw), ScriptedPlacer(block="rect"), 1_000_004)
+    strict, _ = _episode(PlaceBlockEnv(max_peak_force=1.0, **kw), ScriptedPlacer(block="rect"), 1_000_004)
+    assert ok[-1]["is_success"] and ok[-1]["peak_force_n"] > 1.0
+    assert strict[-1]["pos_err"] == ok[-1]["pos_err"] and not strict[-1]["is_success"]
+
+
+def test_wrench_observation_is_opt_in_and_appended():
+    assert OBS_LAYOUT.size == 84 and OBS_LAYOUT_WRENCH.size == 90
+    assert all(OBS_LAYOUT_WRENCH[n] == s for n, s in OBS_LAYOUT.slices.items())
+    env = PlaceBlockEnv(block="rect", wrench_obs=True)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (90,) and env.observation_space.shape == (90,)
+    np.testing.assert_allclose(obs[OBS_LAYOUT_WRENCH["wrench"]], info["wrench"], rtol=1e-6, atol=1e-6)
+    plain = PlaceBlockEnv(block="rect")
+    o2, _ = plain.reset(seed=3)
+    np.testing.assert_array_equal(obs[:84], o2)
+    with pytest.raises(ValueError, match="wrench_obs"):
+        GuardedPlacer.for_env(plain)
+    with pytest.raises(ValueError, match="wrench"):
+        GuardedPlacer(block="rect")(o2)
+    env.close()
+    plain.close()
+
+
+# -- the guarded placer ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("direction", ["up", "down"])
+def test_guarded_survives_a_table_3mm_off_where_scripted_does_not(direction):
+    """SL blocks, the table's height error alone, near +3 mm (higher than believed) and -3 mm.
+
+    Measured: up, the script pushes the block 3 mm into the structure (peak 26-36 N, base
+    moved up to 3.7 mm) and fails; down, it lets go 3 mm high and the block drops flat (it
+    succeeds: only the pushing direction breaks the script without other errors).  The
+    guarded placer lets go on contact in both directions.
+    """
+    seeds = TABLE_UP if direction == "up" else TABLE_DOWN
+    env = PlaceBlockEnv(block="sl", uncertainty=TABLE, wrench_obs=True)
+    guarded = [_episode(env, GuardedPlacer.for_env(env), s)[0][-1] for s in seeds]
+    assert all(i["is_success"] for i in guarded), [(i["pos_err"], i["peak_force_n"]) for i in guarded]
+    assert max(i["peak_force_n"] for i in guarded) < 20.0
+    if direction == "up":
+        scripted = [_episode(env, ScriptedPlacer.for_env(env), s)[0][-1] for s in seeds]
+        assert sum(i["is_success"] for i in scripted) < len(seeds)
+        assert max(i["peak_force_n"] for i in scripted) > 25.0
+    env.close()
+
+
+def test_release_latch_never_closes_the_gripper_again():
+    env = PlaceBlockEnv(block="sl", uncertainty="cell", wrench_obs=True)
+    pol = GuardedPlacer.for_env(env)
+    for seed in (11, 12, 13):
+        _, actions = _episode(env, pol, seed)
+        closure = [float(a[6]) for a in actions]
+        first_open = next(k for k, c in enumerate(closure) if c < 1.0)
+        assert all(c < 1.0 for c in closure[first_open:])
+    env.close()
+
+
+def test_cli_guarded_under_cell_writes_the_new_keys(tmp_path, capsys):
+    out = tmp_path / "g.json"
+    rc = evaluate_place.main(["--policy", "guarded", "--block", "rect", "--uncertainty", "cell", "--episodes", "2",
+                              "--seed", "1000000", "--json", str(out), "--no-progress"])  # fmt: skip
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert d["uncertainty"] == "cell" and d["policy"] == "guarded" and d["episodes"] == 2
+    assert d["peak_force_n_p95"] >= d["peak_force_n_mean"] * 0.5 > 0.0
+    assert d["env_kwargs"]["wrench_obs"] is True and len(d["peak_forces_n"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        evaluate_place.main(["--policy", "scripted", "--uncertainty", "cel", "--episodes", "1"])
+    assert exc.value.code == 2 and "did you mean 'cell'" in capsys.readouterr().err
