@@ -1,6 +1,7 @@
 """Steps per second of the placing environment on one CPU core; prints JSON.
 
     python benchmarks/place_env_speed.py [--episodes 30] [--repeats 3] [--blocks rect sl]
+                                         [--env-kwargs '{"uncertainty": "cell", "wrench_obs": true}']
 
 Three numbers per block type, each the best of ``--repeats`` runs (wall
 clock; the machine may be shared) and counting resets:
@@ -53,9 +54,9 @@ def _timed(fn: Callable[[], int], repeats: int) -> tuple[float, int]:
     return best, steps
 
 
-def bench(block: str, episodes: int, repeats: int) -> dict[str, float]:
-    """Measure one block type (see the module docstring)."""
-    env = PlaceBlockEnv(block=block)
+def bench(block: str, episodes: int, repeats: int, env_kwargs: dict | None = None) -> dict[str, float]:
+    """Measure one block type (see the module docstring); ``env_kwargs``: further env options."""
+    env = PlaceBlockEnv(block=block, **(env_kwargs or {}))
     pol = ScriptedPlacer.for_env(env)
     seeds = range(TEST_SEED_START, TEST_SEED_START + episodes)
     recorded: list[list[np.ndarray]] = []
@@ -121,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--blocks", nargs="+", choices=("rect", "sl"), default=["rect", "sl"])
+    ap.add_argument("--env-kwargs", type=json.loads, default={}, help="further env options, as JSON")
     args = ap.parse_args(argv)
     cpu = _pin()
     result = {
@@ -131,7 +133,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "episodes": args.episodes,
         "repeats": args.repeats,
         "physics": {"control_hz": 20, "physics_hz": 240, "substeps": 12},
-        "blocks": {b: bench(b, args.episodes, args.repeats) for b in args.blocks},
+        "env_kwargs": args.env_kwargs,
+        "blocks": {b: bench(b, args.episodes, args.repeats, args.env_kwargs) for b in args.blocks},
     }
     print(json.dumps(result, indent=2))
     return 0
