@@ -52,6 +52,39 @@ with ``OBS_LAYOUT.decode(obs)``); orientations are the first two columns of
 the rotation matrix, joint angles their sine and cosine.  ``obs_noise`` adds
 Gaussian noise to the sensed entries (not to the targets nor the time).
 
+Uncertainty (issue 12): ``uncertainty`` (a preset name ``none`` |
+``cell`` | ``cell_camera``, a dict of fields, or an
+:class:`skills.placing.uncertainty.Uncertainty`; default ``none``) is drawn
+per episode from the episode seed: it corrupts what the controller
+observes (table height, in-hand error, pose-estimate bias, noise), delays
+the actions by its latency and scales the blocks' friction and masses.
+Cost, ``pos_err`` and success always use the true poses.  With ``none``
+nothing is drawn and every rollout is bit for bit the env's before the
+option existed.
+
+Wrist wrench: every step ``info["wrench"]`` holds the force (N) and torque
+(N m, about the flange origin) the tool's load puts on the flange, world
+axes, averaged over the control step's physics steps, the tool's own weight
+tared (at rest: the held block's weight, z < 0; a contact from below makes
+z rise), plus white noise of std ``wrench_force_noise`` (N, default 1; 3.6
+for a CB3-like sensor) and ``wrench_torque_noise`` (N m, default 0.05)
+from the episode seed's own stream.  It is computed from the contacts'
+normal forces and the held block's weight and inertia (see
+:meth:`PlaceBlockEnv._end_sensing` and :func:`tool_links` for why not
+PyBullet's joint sensor).  ``wrench_obs=True`` appends it to the
+observation (:data:`skills.placing.spaces.OBS_LAYOUT_WRENCH`, 90 entries);
+the default layout (84) is unchanged, so policies trained without it keep
+working.
+
+Contact forces: every episode records the peak (over physics steps) summed
+normal force that the held block and the robot put on the base block
+(``info["peak_force_base_n"]``) and on anything else, the table
+(``info["peak_force_table_n"]``), and their maximum ``info["peak_force_n"]``;
+success also needs it no greater than ``max_peak_force`` (N, default 30).
+``contact_stiffness`` (N/m; default None: PyBullet's contacts, as before)
+makes the blocks' and the table's contacts that stiff, critically damped
+for a block's mass.
+
 Reward = -cost (III-B): ``-phi_i / T`` every step (``T`` = 60) and
 ``-phi_f`` at the final step; see :class:`CostParams` and the ``phi_*``
 functions.  ``info`` carries every cost term and the placement errors
@@ -136,7 +169,11 @@ class PlaceBlockEnv(gymnasium.Env):
     ``train_structures`` (how many distinct episodes ``reset()`` draws from;
     the paper trained on 10,000), ``solver_iterations`` (PyBullet; default
     :data:`SOLVER_ITERATIONS`), ``exact_reset`` (rebuild the simulation at
-    every reset), ``cost`` (:class:`CostParams` or a dict of its fields).
+    every reset), ``cost`` (:class:`CostParams` or a dict of its fields),
+    ``uncertainty`` (preset name, dict or :class:`Uncertainty`),
+    ``wrench_obs`` (append the wrist wrench to the observation),
+    ``wrench_force_noise`` (N) and ``wrench_torque_noise`` (N m),
+    ``contact_stiffness`` (N/m or None), ``max_peak_force`` (N).
     ``render_mode="rgb_array"`` renders with PyBullet's software renderer.
     Raises ValueError (KeyError for the block type) naming a bad option.
 
@@ -148,7 +185,10 @@ class PlaceBlockEnv(gymnasium.Env):
     5 mm and 3 deg, base moved < 2 mm; meaningful at the end); the cost
     terms ``phi_pose``, ``phi_rel``, ``phi_acc``, ``cost_intermediate``
     (phi_i), ``cost_final`` (phi_f, non-zero at the last step only); and why
-    the episode ended, ``too_far`` or ``time_limit``.
+    the episode ended, ``too_far`` or ``time_limit``; ``wrench`` (6,: N,
+    N m, world axes, see the module docstring), ``peak_force_n``,
+    ``peak_force_base_n``, ``peak_force_table_n`` (N, peaks so far).
+    ``is_success`` also needs ``peak_force_n <= max_peak_force``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
@@ -1087,13 +1127,13 @@ class PlaceBlockEnv(gymnasium.Env):
 def tool_links(client: int, robot: RobotHandle) -> list[int]:
     """The links below the flange of ``robot`` (the gripper's base, its fingers, its TCP frame).
 
-    The placing env's wrist reading sums the contact forces on these links
-    (:meth:`PlaceBlockEnv._end_sensing`): what a tared sensor between the
-    flange and the gripper measures in quasi-static contact.  PyBullet's
-    joint force/torque sensor on the mount joint was tried first: at rest
-    it read the held block's weight 11.5 % high (rect and sl alike, at 10 to
-    200 solver iterations) while the block's contacts carried it exactly,
-    so the env does not use it.
+    The placing env's wrist reading (:meth:`PlaceBlockEnv._end_sensing`)
+    counts the contacts on these links as loading the wrist.  PyBullet's
+    joint force/torque sensor on the mount joint (flange to gripper) was
+    tried first: at rest it read the held block's weight 11.5 % high (rect
+    and sl alike, from 10 to 200 solver iterations) while the block's
+    contacts carried the weight exactly, so the env does not use it; a
+    backend that does should check it against the held weight.
     """
     n = p.getNumJoints(robot.body, physicsClientId=client)
     parents = [p.getJointInfo(robot.body, j, physicsClientId=client)[16] for j in range(n)]
