@@ -22,8 +22,10 @@ RESULTS = Path(__file__).resolve().parent / "results"
 def table(results: Path = RESULTS) -> str:
     """The markdown table of every ``place_<ctrl>_<preset>_<block>.json`` in ``results``."""
     lines = [
-        "| controller | uncertainty | block | episodes | success | error mean / p95 (mm) "
-        "| base moved mean (mm) | peak force mean / p95 (N) |",
+        (
+            "| controller | uncertainty | block | episodes | success | error mean / p95 (mm) "
+            "| base moved mean (mm) | peak force mean / p95 (N) |"
+        ),
         "|---|---|---|---|---|---|---|---|",
     ]
     for ctrl in ("scripted", "guarded"):

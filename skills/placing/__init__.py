@@ -36,7 +36,6 @@ from skills.placing.env import PlaceBlockEnv
 from skills.placing.guarded import GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, PlaceObs, layout_for, rot6, rot_from6
-from skills.placing.uncertainty import PRESETS, Uncertainty, UncertaintyDraw
 from skills.placing.task import (
     CONTROL_HZ,
     DT,
@@ -48,11 +47,41 @@ from skills.placing.task import (
     TEST_SEED_START,
     held_out_seeds,
 )
+from skills.placing.uncertainty import PRESETS, Uncertainty, UncertaintyDraw
 
 __all__ = [
-    "CONTROL_HZ", "DT", "MAX_STEPS", "OBS_LAYOUT", "OBS_LAYOUT_WRENCH", "PRESETS", "SUBSTEPS", "SUCCESS_BASE_TOL", "SUCCESS_POS_TOL",
-    "SUCCESS_ROT_TOL", "TEST_SEED_START", "CostParams", "GuardedPlacer", "ObsLayout", "PlaceBlockEnv", "PlaceEnvConfig",
-    "PlaceObs", "ScriptedPlacer", "bbox_sq_error", "delta_log", "env_kwargs_path", "held_out_seeds",
-    "load_env_kwargs", "phi_acc", "phi_pose", "phi_vel", "rot6", "rot_from6", "save_env_kwargs",
-    "tcp_jacobian", "twist_to_joint_velocity", "Uncertainty", "UncertaintyDraw", "layout_for",
+    "CONTROL_HZ",
+    "DT",
+    "MAX_STEPS",
+    "OBS_LAYOUT",
+    "OBS_LAYOUT_WRENCH",
+    "PRESETS",
+    "SUBSTEPS",
+    "SUCCESS_BASE_TOL",
+    "SUCCESS_POS_TOL",
+    "SUCCESS_ROT_TOL",
+    "TEST_SEED_START",
+    "CostParams",
+    "GuardedPlacer",
+    "ObsLayout",
+    "PlaceBlockEnv",
+    "PlaceEnvConfig",
+    "PlaceObs",
+    "ScriptedPlacer",
+    "Uncertainty",
+    "UncertaintyDraw",
+    "bbox_sq_error",
+    "delta_log",
+    "env_kwargs_path",
+    "held_out_seeds",
+    "layout_for",
+    "load_env_kwargs",
+    "phi_acc",
+    "phi_pose",
+    "phi_vel",
+    "rot6",
+    "rot_from6",
+    "save_env_kwargs",
+    "tcp_jacobian",
+    "twist_to_joint_velocity",
 ]  # fmt: skip

@@ -15,7 +15,6 @@ from skills.placing.task import MAX_PEAK_FORCE, TEST_SEED_START
 from skills.placing.uncertainty import Uncertainty
 from tamp.errors import did_you_mean
 
-
 ACTION_SPACES = ("joint", "cartesian")
 
 

@@ -130,9 +130,39 @@ from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
 from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, rot6
-from skills.placing.uncertainty import NONE, Uncertainty, UncertaintyDraw
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
-from skills.placing.task import (AREA_CENTER, AREA_SIZE, ARM_POSITION_GAIN, BLOCK_FRICTION, CONTROL_HZ, DT, FINGER_CONTACT, FINGER_MASS, FLOOR_CENTER, FLOOR_HALF, MAX_GRIPPER_DISTANCE, MAX_STEPS, MAX_TRACKING_LAG, PARK_SWEEPS, PHYSICS_HZ, Q_REF, RELEASE_DISTANCE, SETTLE_SUBSTEPS, SOLVER_ITERATIONS, SPAWN_CUBE, SPAWN_HEIGHT, SPAWN_TILT, SUBSTEPS, SUCCESS_BASE_TOL, SUCCESS_POS_TOL, SUCCESS_ROT_TOL, TABLE_CENTER, TABLE_HALF, TEST_SEED_START)
+from skills.placing.task import (
+    AREA_CENTER,
+    AREA_SIZE,
+    ARM_POSITION_GAIN,
+    BLOCK_FRICTION,
+    CONTROL_HZ,
+    DT,
+    FINGER_CONTACT,
+    FINGER_MASS,
+    FLOOR_CENTER,
+    FLOOR_HALF,
+    MAX_GRIPPER_DISTANCE,
+    MAX_STEPS,
+    MAX_TRACKING_LAG,
+    PARK_SWEEPS,
+    PHYSICS_HZ,
+    Q_REF,
+    RELEASE_DISTANCE,
+    SETTLE_SUBSTEPS,
+    SOLVER_ITERATIONS,
+    SPAWN_CUBE,
+    SPAWN_HEIGHT,
+    SPAWN_TILT,
+    SUBSTEPS,
+    SUCCESS_BASE_TOL,
+    SUCCESS_POS_TOL,
+    SUCCESS_ROT_TOL,
+    TABLE_CENTER,
+    TABLE_HALF,
+    TEST_SEED_START,
+)
+from skills.placing.uncertainty import Uncertainty, UncertaintyDraw
 from tamp.blocks import BlockType
 from tamp.errors import PlanningError, did_you_mean
 from tamp.geometry import quat_xyzw_from_matrix
@@ -303,7 +333,6 @@ class PlaceBlockEnv(gymnasium.Env):
             k = cfg.contact_stiffness
             p.changeDynamics(self._table, -1, contactStiffness=k, contactDamping=_damping(k, self.block_type.mass),
                              physicsClientId=c)  # fmt: skip
-        self._friction_scaled = False
         self.robot: RobotHandle = load_robot(c)
         r = self.robot
         # A multibody that moves little for 2 s falls asleep in Bullet, and its
@@ -361,7 +390,6 @@ class PlaceBlockEnv(gymnasium.Env):
         self._tcp_offset = r.gripper.tcp_offset
         self._T_flange_tcp = r.gripper.T_flange_tcp
         self._tool_set = frozenset(tool_links(self._client, r))
-        self._finger_friction = [p.getDynamicsInfo(r.body, j, physicsClientId=self._client)[1] for j in self._fingers]
 
     def _make_blocks(self, T_base: np.ndarray, T_held: np.ndarray) -> None:
         """Replace both block bodies by new ones at the given block-frame poses.
@@ -635,10 +663,8 @@ class PlaceBlockEnv(gymnasium.Env):
         acc[4] += my
         acc[5] += mz
         self._ft_gripped += gripped
-        if on_base > self._peak_base:
-            self._peak_base = on_base
-        if on_other > self._peak_other:
-            self._peak_other = on_other
+        self._peak_base = max(self._peak_base, on_base)
+        self._peak_other = max(self._peak_other, on_other)
 
     def _end_sensing(self, n: int) -> None:
         """The control step's wrist wrench from ``n`` summed physics steps.

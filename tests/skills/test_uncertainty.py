@@ -139,7 +139,7 @@ def test_table_height_shifts_the_observed_base_and_targets_only(none_obs):
 
 
 def test_in_hand_error_moves_the_true_block_not_its_observation(none_obs):
-    env, obs, info = _reset(in_hand=0.003)
+    env, obs, _info = _reset(in_hand=0.003)
     dz = env._draw.in_hand_dz
     assert abs(dz) > 1e-4
     assert _differs(obs, none_obs[0]) <= {"held_pos", "held_rot", "held_vel", "held_angvel", "joint_sin",
