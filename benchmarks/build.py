@@ -46,13 +46,14 @@ from tamp.plan import plan_structure  # noqa: E402
 from tamp.sim_scene import build_sim_scene  # noqa: E402
 
 
-def build_spec(name: str, *, place_policy: str, seed: int, max_attempts: int) -> dict[str, Any]:
+def build_spec(name: str, *, place_policy: str, seed: int, max_attempts: int, uncertainty: str = "none") -> dict[str, Any]:
     """Plan and build one spec in simulation; its benchmark record."""
     t0 = time.perf_counter()
     outcome = plan_structure(resolve_spec(name))
     order_s = time.perf_counter() - t0
     structure = outcome.structure
-    opts = BuildOptions(max_attempts=max_attempts, place_policy=place_policy, seed=seed, progress=False)
+    opts = BuildOptions(max_attempts=max_attempts, place_policy=place_policy, seed=seed, progress=False,
+                        uncertainty=uncertainty)  # fmt: skip
     with SimBackend(scene_builder=lambda client: build_sim_scene(client, structure)) as backend:
         report = build(structure, backend, order=outcome.order.order, options=opts)
     wall = time.perf_counter() - t0
@@ -103,19 +104,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, required=True, metavar="PATH", help="write the JSON summary here")
     ap.add_argument("--specs", nargs="+", metavar="NAME", help="specs to build (default: every shipped spec)")
     ap.add_argument("--place-policy", default="scripted", metavar="POLICY",
-                    help="'scripted' (default), 'td3' (the shipped policies) or a path to an SB3 zip")  # fmt: skip
+                    help="'scripted' (default), 'guarded', 'td3' (the shipped policies) or a path to an SB3 zip")  # fmt: skip
+    ap.add_argument("--uncertainty", default="none", choices=("none", "cell", "cell_camera"),
+                    help="the simulated cell's errors (default: none)")  # fmt: skip
+    ap.add_argument("--seeds", type=int, default=1, metavar="N",
+                    help="build each spec with seeds SEED..SEED+N-1 (under uncertainty each seed is another cell)")
     ap.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
     ap.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     args = ap.parse_args(argv)
     names = args.specs or sorted(Path(n).stem for n in shipped_specs())
     rows = []
     for name in names:
-        rows.append(build_spec(name, place_policy=args.place_policy, seed=args.seed, max_attempts=args.max_attempts))
-        print(f"{rows[-1]['spec']}: {'ok' if rows[-1]['success'] else 'FAILED'} {rows[-1]['blocks']}", flush=True)
+        for seed in range(args.seed, args.seed + args.seeds):
+            rows.append(build_spec(name, place_policy=args.place_policy, seed=seed, max_attempts=args.max_attempts,
+                                   uncertainty=args.uncertainty))  # fmt: skip
+            rows[-1]["seed"] = seed
+            print(f"{rows[-1]['spec']} seed {seed}: {'ok' if rows[-1]['success'] else 'FAILED'} {rows[-1]['blocks']}",
+                  flush=True)  # fmt: skip
     summary = {
         "benchmark": "build",
         "place_policy": args.place_policy,
+        "uncertainty": args.uncertainty,
         "seed": args.seed,
+        "seeds": args.seeds,
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
         "all_success": all(r["success"] for r in rows),
         "specs": rows,

@@ -71,6 +71,7 @@ the rest at ``FREE_MARGIN``, nothing held.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -85,6 +86,7 @@ from skills.grasp import Grasp
 from skills.motion import time_parameterize
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.env import PlaceBlockEnv
+from skills.placing.guarded import GuardedPlacer
 from skills.placing.policies import POLICY_DIR, PolicyMissing, load_policy, shipped_policy
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.structure import (
@@ -97,6 +99,7 @@ from skills.placing.structure import (
     support_block,
 )
 from skills.placing.task import CONTROL_HZ, SUBSTEPS
+from skills.placing.uncertainty import Uncertainty, UncertaintyDraw
 from tamp.backends.base import Backend, Contact, GuardedMotion, SensesWrench, SteppedPhysics
 from tamp.errors import NotSupported
 from tamp.world import Attachment, BuildState, PlanningWorld
@@ -136,21 +139,39 @@ class _Placement:
     min_closure: float
     world: PlanningWorld
     open_loop: tuple[np.ndarray, np.ndarray, np.ndarray, Attachment | None] | str
+    draw: UncertaintyDraw
 
 
 class PlaceSkill(Skill):
     """Place the held block with a policy; see the module docstring.
 
-    ``policy``: "td3", "scripted" or a path; ``fallback``: None or "scripted";
-    ``retreat`` (m): straight-up retreat after release.
+    ``policy``: "td3", "scripted", "guarded" or a path; ``fallback``: None or
+    "scripted"; ``retreat`` (m): straight-up retreat after release.
+    ``uncertainty`` (a preset name, e.g. ``"cell"``, or an
+    :class:`~skills.placing.uncertainty.Uncertainty`): on a simulation backend,
+    what the placing controller is told and the physics of the placement are
+    off the way a real cell's are (:meth:`skills.placing.env.PlaceBlockEnv.attach`):
+    the table height and the friction are drawn once from ``seed`` (one cell),
+    the in-hand error, the masses, the noise and the pose-estimate bias per
+    block; the build scores against the true poses.
     """
 
     name = "place"
 
-    def __init__(self, *, policy: str = "td3", fallback: str | None = None, retreat: float = RETREAT) -> None:
+    def __init__(
+        self,
+        *,
+        policy: str = "td3",
+        fallback: str | None = None,
+        retreat: float = RETREAT,
+        uncertainty: Uncertainty | str | None = None,
+        seed: int = 0,
+    ) -> None:
         self.policy = policy
         self.fallback = fallback
         self.retreat = retreat
+        self.uncertainty = Uncertainty.parse(uncertainty)
+        self.seed = int(seed)
 
     def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
         """Work out the placement of ``block_id`` among ``state.placed`` (observed poses), held with ``grasp``.
@@ -181,15 +202,16 @@ class PlaceSkill(Skill):
         # episode it knows.
         cfg = PlaceEnvConfig.from_dict(env_kwargs)
         episodes: list[tuple[Any, Any]]
-        if name == "scripted" or cfg.residual:
+        placer = GuardedPlacer if name == "guarded" else ScriptedPlacer
+        if name in ("scripted", "guarded") or cfg.residual:
             # Each further episode doubles the alignment tolerances: a block that will not
             # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
             last = SCRIPTED_EPISODES - 1
             scripts = [
-                ScriptedPlacer.for_config(cfg, release_at_time_limit=k == last, **relaxed(options, 2.0**k))
+                placer.for_config(cfg, release_at_time_limit=k == last, **relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)
             ]
-            episodes = [(script, None) if name == "scripted" else (predictor, script) for script in scripts]
+            episodes = [(script, None) if name in ("scripted", "guarded") else (predictor, script) for script in scripts]
         else:
             episodes = [(predictor, None)]
         if cfg.residual and cfg.residual_gate is not None:
@@ -201,9 +223,18 @@ class PlaceSkill(Skill):
         # Planned for every backend; only one that cannot place closed-loop needs it (a reason otherwise).
         open_loop = _open_loop_plan(world, np.asarray(state.q, dtype=float), block_id, T_target, grasp)
         placement = _Placement(block_id, bt, T_target, grasp, base_id, T_base, options, name, tuple(episodes),
-                               env_kwargs, bool(cfg.residual), min_closure, world, open_loop)  # fmt: skip
+                               env_kwargs, bool(cfg.residual), min_closure, world, open_loop,
+                               self._draw(structure.ids.index(block_id)))  # fmt: skip
         return SkillResult.ok(self.name, [], stats={"plan_s": time.perf_counter() - t0}, placement=placement,
                               controller=name, base=base_id or "virtual")  # fmt: skip
+
+    def _draw(self, index: int) -> UncertaintyDraw:
+        """The errors of placing the ``index``-th block of the structure: the cell's (table height, friction)
+        drawn once from the skill's seed, the block's own (in hand, masses, noise, bias) from the seed and
+        ``index``."""
+        cell = self.uncertainty.draw(self.seed)
+        own = self.uncertainty.draw(self.seed * 100_003 + index + 1)
+        return dataclasses.replace(own, table_dz=cell.table_dz, friction=cell.friction)
 
     def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Place as planned: closed-loop on a :class:`SteppedPhysics` backend, open-loop on any other.
@@ -225,9 +256,11 @@ class PlaceSkill(Skill):
         info: dict[str, Any] = {}
         steps = 0
         backend.set_block_anchored(pl.block_id, False)  # as in the env: no anchored finger contacts
-        for controller, base in pl.episodes:
+        for k, (controller, base) in enumerate(pl.episodes):
             if base is not None:
                 env.residual_base = base
+            # The block slipped in the fingers once, at the grasp; later episodes keep it where it is.
+            draw = pl.draw if k == 0 else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
             try:
                 obs = env.attach(
                     client=backend.physics_client,
@@ -237,6 +270,7 @@ class PlaceSkill(Skill):
                     T_held_target=pl.T_target,
                     base_body=backend.block_body(pl.base_id) if pl.base_id else None,
                     T_base=pl.T_base,
+                    uncertainty=draw,
                 )
                 done = False
                 while not done:
@@ -260,7 +294,7 @@ class PlaceSkill(Skill):
         data = {
             "pos_err": info.get("pos_err"), "rot_err": info.get("rot_err"), "base_disp": info.get("base_disp"),
             "released": info.get("released"), "steps": steps, "controller": pl.controller,
-            "base": pl.base_id or "virtual",
+            "base": pl.base_id or "virtual", "peak_force_n": info.get("peak_force_n"),
         }  # fmt: skip
         stats = {"total_s": time.perf_counter() - t0}
         if not info.get("released", False):

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
+from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
 from tamp.backends.ur10_config import add_ur10_arguments
 from tamp.errors import SpecError, TampError, did_you_mean
@@ -86,9 +87,17 @@ def make_parser() -> argparse.ArgumentParser:
         "--place-policy",
         default="scripted",
         metavar="POLICY",
-        help="placing controller: 'scripted' (the structure-aware scripted controller, the default: the shipped "
-        "TD3 policies do not improve on it, see README), 'td3' (the shipped residual TD3 policy on top of that "
-        "controller), or a path to an SB3 zip (default: scripted)",
+        help="placing controller: 'scripted' (the structure-aware scripted controller, the default), 'guarded' "
+        "(the same, force-guarded: it descends until the wrist feels contact, for an uncertain cell), 'td3' (the "
+        "shipped residual TD3 policy on top of the scripted controller), or a path to an SB3 zip",
+    )
+    parser.add_argument(
+        "--uncertainty",
+        default="none",
+        choices=tuple(PRESETS),
+        help="sim backend: place as in a real cell whose table height, grasp and sensing are off ('cell'; "
+        "'cell_camera' adds a camera's pose-estimate bias); errors are still measured against the true poses "
+        "(default: none, the exact simulated cell)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
@@ -156,8 +165,11 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     """Build the planned structure on the chosen backend; exit 0 only if every block is placed."""
     if args.max_attempts < 1:
         raise SpecError(f"--max-attempts must be at least 1, got {args.max_attempts}")
+    if args.uncertainty != "none" and args.backend != "sim":
+        raise SpecError(f"--uncertainty {args.uncertainty} models a real cell in simulation; the {args.backend} "
+                        "backend is one: drop --uncertainty")  # fmt: skip
     opts = BuildOptions(
-        max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed,
+        max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed, uncertainty=args.uncertainty,
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
     )  # fmt: skip

@@ -60,6 +60,7 @@ class BuildOptions:
     gif_every_s: float = 0.25
     on_step: Callable[[str, str], None] | None = None  # (block id, skill name) before each skill
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
+    uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -93,8 +94,9 @@ def build(
     t_wall = time.perf_counter()
     steps = order if order is not None else construction_order(structure)
     ids = [s.block_id for s in steps]
-    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids, errors_measured=observe)
-    place = PlaceSkill(policy=opt.place_policy)
+    report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids, errors_measured=observe,
+                         place_policy=opt.place_policy, uncertainty=opt.uncertainty)  # fmt: skip
+    place = PlaceSkill(policy=opt.place_policy, uncertainty=opt.uncertainty, seed=opt.seed)
     renderer = _Renderer(backend, opt) if opt.render_dir else None
     state = BuildState(q=tuple(backend.joint_positions()))
     bar = _progress(ids, opt.progress)

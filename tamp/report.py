@@ -4,7 +4,9 @@ The JSON report (``python -m tamp.build --report PATH``), format version
 :data:`REPORT_VERSION`:
 
 Top level
-    ``report_version`` (int), ``spec``, ``backend``, ``order`` (block ids),
+    ``report_version`` (int), ``spec``, ``backend``, ``place_policy`` (the
+    placing controller asked for), ``uncertainty`` (the preset of the simulated
+    cell's errors, ``none`` for an exact cell), ``order`` (block ids),
     ``success`` (every block placed within tolerance and none disturbed by
     more than :data:`DISTURBED_MM` after its placement, the build not
     stopped), ``message`` (why it stopped, empty otherwise),
@@ -104,6 +106,8 @@ class BuildReport:
     exec_time_s: float = 0.0
     wall_s: float = 0.0
     report_version: int = REPORT_VERSION
+    place_policy: str = "scripted"
+    uncertainty: str = "none"
 
     def finish(self) -> None:
         """Fill the summary fields from the blocks; ``success`` is false for any failed or disturbed block."""
@@ -148,6 +152,8 @@ class BuildReport:
             )
         rows.append("-" * len(head))
         status = "success" if self.success else "FAILED"
+        if self.uncertainty != "none":
+            status += f" (uncertainty {self.uncertainty})"
         placed = sum(b.success for b in self.blocks)
         rows.append(
             f"{status}: {placed}/{len(self.order)} blocks, plan {self.plan_time_s:.1f} s, "

@@ -1,6 +1,7 @@
 """Placing policies by name: the scripted controller, the shipped TD3 policies, or a user's SB3 file.
 
-``"scripted"`` is :class:`skills.placing.scripted.ScriptedPlacer`; ``"td3"``
+``"scripted"`` is :class:`skills.placing.scripted.ScriptedPlacer`, ``"guarded"``
+:class:`skills.placing.guarded.GuardedPlacer` (force-guarded, for an uncertain cell); ``"td3"``
 loads the shipped ``skills/policies/place_<block>.zip`` with the environment
 options it was trained with (the ``.env.json`` next to it); any other string
 is a path to a stable-baselines3 TD3 zip.
@@ -13,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from skills.placing.config import PlaceEnvConfig, load_env_kwargs
+from skills.placing.guarded import GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from tamp.errors import TampError
 
@@ -42,8 +44,11 @@ def _load_sb3(path: str) -> Any:
 def load_policy(policy: str, block: str, *, fallback: str | None = None) -> tuple[Any, dict[str, Any], str]:
     """(predictor with ``predict(obs, deterministic=True)``, env kwargs, name) for a policy choice."""
     if policy == "scripted":
-        kw = {"block": block}
+        kw: dict[str, Any] = {"block": block}
         return ScriptedPlacer.for_config(PlaceEnvConfig(block=block)), kw, "scripted"
+    if policy == "guarded":  # it feels for contact: its env reports the wrist wrench in the observation
+        kw = {"block": block, "wrench_obs": True}
+        return GuardedPlacer.for_config(PlaceEnvConfig(**kw)), kw, "guarded"
     path = shipped_policy(block) if policy == "td3" else Path(policy)
     if not path.is_file():
         if fallback == "scripted":
