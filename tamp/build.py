@@ -12,7 +12,12 @@ current directory.  A ``TampError`` becomes one line on stderr starting with
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import signal
 import sys
+import tempfile
+import threading
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -20,9 +25,10 @@ from pathlib import Path
 from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
 from tamp.backends.ur10_config import add_ur10_arguments
-from tamp.errors import SpecError, TampError, did_you_mean
+from tamp.errors import BuildStopped, Interrupted, SpecError, TampError, did_you_mean
 from tamp.pipeline import BuildOptions, build
 from tamp.plan import PlanOutcome, plan_structure, write_outputs
+from tamp.report import BuildReport
 
 DEFAULT_SPEC = "sl_tower.yaml"
 
@@ -116,6 +122,7 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="simulated seconds each intermediate structure must stand still (default: 1.0)",
     )
+    parser.add_argument("--force", action="store_true", help="overwrite an existing --report file or --render folder")
     parser.add_argument("-q", "--quiet", action="store_true", help="print only the order, one block id a line")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     add_ur10_arguments(parser)
@@ -148,10 +155,51 @@ def _print_plan(outcome: PlanOutcome, paths: dict[str, Path], *, quiet: bool) ->
     )
 
 
+def _writable_dir(path: Path, flag: str) -> None:
+    """Raise ``SpecError`` unless ``path`` is (or can be made) a folder we can write into."""
+    if path.exists() and not path.is_dir():
+        raise SpecError(f"{flag} {path}: exists and is not a folder")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise SpecError(f"{flag} {path}: {probe} is not a folder")
+    try:  # os.access says yes to root on a read-only file system: try it
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".tamp-probe-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise SpecError(f"{flag} {path}: cannot write in {probe} ({exc.strerror}); choose another path") from None
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """Check every output path before any work (right kind, writable, not another run's unless ``--force``)."""
+    if args.report is not None:
+        r = Path(args.report)
+        if r.is_dir():
+            raise SpecError(f"--report {r}: is a folder; give a file name such as {r / 'report.json'}")
+        if r.exists() and not args.force:
+            raise SpecError(f"--report {r}: exists (another run's?); pass --force to overwrite it or choose another")
+        _writable_dir(r.parent if str(r.parent) else Path("."), "--report")
+    if args.render is not None:
+        d = Path(args.render)
+        _writable_dir(d, "--render")
+        if d.is_dir() and any(d.glob("step_*.png")) and not args.force:
+            raise SpecError(f"--render {d}: holds another run's pictures; pass --force to overwrite or choose another")
+    _writable_dir(Path(args.out) if args.out is not None else Path("out"), "--out")
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    if not (math.isfinite(args.settle_s) and 0 < args.settle_s <= 600):
+        raise SpecError(f"--settle-s must be a number of seconds in (0, 600], got {args.settle_s}")
+    if args.max_attempts < 1 or args.max_attempts > 100:
+        raise SpecError(f"--max-attempts must be between 1 and 100, got {args.max_attempts}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Plan the spec; then, unless ``--plan-only``, build it on the chosen backend."""
-    if not args.settle_s > 0:
-        raise SpecError(f"--settle-s must be positive, got {args.settle_s}")
+    _check_numbers(args)
+    check_outputs(args)
     outcome = plan_structure(resolve_spec(args.spec), settle_s=args.settle_s)
     out_dir = args.out if args.out is not None else Path("out") / outcome.structure.name
     paths = write_outputs(outcome, out_dir)
@@ -163,8 +211,6 @@ def run(args: argparse.Namespace) -> int:
 
 def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     """Build the planned structure on the chosen backend; exit 0 only if every block is placed."""
-    if args.max_attempts < 1:
-        raise SpecError(f"--max-attempts must be at least 1, got {args.max_attempts}")
     if args.uncertainty != "none" and args.backend != "sim":
         raise SpecError(f"--uncertainty {args.uncertainty} models a real cell in simulation; the {args.backend} "
                         "backend is one: drop --uncertainty")  # fmt: skip
@@ -173,27 +219,67 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
     )  # fmt: skip
-    with open_backend(args.backend, outcome.structure, args) as backend:
-        report = build(outcome.structure, backend, order=outcome.order.order, options=opts)
+    try:
+        with open_backend(args.backend, outcome.structure, args) as backend:
+            report = build(outcome.structure, backend, order=outcome.order.order, options=opts)
+    except BuildStopped as exc:
+        # The arm is stopped; keep the record and say in one line what stopped where.
+        partial: BuildReport = exc.report  # type: ignore[assignment]
+        print(partial.table())
+        _write_report(partial, args.report)
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return exc.exit_status
     print(report.table())
-    if args.report is not None:
-        report.write(args.report)
-        print(f"wrote {args.report}")
+    _write_report(report, args.report)
     if args.render is not None:
         print(f"wrote {args.render}/step_*.png and {args.render}/build.gif")
     return 0 if report.success else 1
 
 
+def _write_report(report: BuildReport, path: Path | None) -> None:
+    """Write the report where asked; when that fails, next to the system's temporary files (and say where)."""
+    if path is None:
+        return
+    try:
+        report.write(Path(path))
+        print(f"wrote {path}")
+    except OSError as exc:
+        fd, fallback = tempfile.mkstemp(prefix="tamp-report-", suffix=".json")
+        os.close(fd)
+        report.write(Path(fallback))
+        print(f"error: could not write {path} ({exc.strerror}); the report is in {fallback}", file=sys.stderr)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Interrupted("terminated (SIGTERM)", exit_status=143)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status (0 ok, 2 for a TampError)."""
+    """Entry point; returns the exit status.
+
+    0: built (or planned) and every block placed within tolerance, none disturbed;
+    1: the build ran to its end but a block failed or was disturbed;
+    2: a user error, or a fault of the robot/backend that stopped the build (one line on stderr);
+    130: Ctrl-C; 143: SIGTERM (the arm stopped, the partial report written).
+    """
     args = make_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() else None
     try:
         return run(args)
+    except KeyboardInterrupt:
+        print("error: interrupted (Ctrl-C)", file=sys.stderr)
+        return 130
+    except Interrupted as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_status
     except TampError as exc:
         if args.debug:
             raise
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

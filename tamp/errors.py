@@ -42,6 +42,32 @@ class TrajectoryRejected(BackendError):
     """A trajectory failed validation before anything was sent to the robot."""
 
 
+class BuildStopped(TampError):
+    """A build stopped before its end by a fault or the operator; ``report`` is the partial report.
+
+    ``block`` and ``skill`` say what was running, ``fault`` what stopped it,
+    ``exit_status`` what the CLI exits with (2 for a fault, 130 for Ctrl-C,
+    143 for SIGTERM).
+    """
+
+    def __init__(self, message: str, *, report: object, block: str | None, skill: str | None, fault: str,
+                 exit_status: int = 2) -> None:  # fmt: skip
+        super().__init__(message)
+        self.report = report
+        self.block = block
+        self.skill = skill
+        self.fault = fault
+        self.exit_status = exit_status
+
+
+class Interrupted(TampError):
+    """The operator stopped the program (Ctrl-C, SIGTERM); ``exit_status`` 130 or 143."""
+
+    def __init__(self, message: str, exit_status: int = 130) -> None:
+        super().__init__(message)
+        self.exit_status = exit_status
+
+
 class NotSupported(BackendError):
     """The backend lacks a feature that the caller asked for."""
 

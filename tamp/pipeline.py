@@ -13,6 +13,7 @@ Frames: world = robot base frame.  Units: metres, radians, seconds.
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from skills.place import PlaceSkill
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
 from tamp.backends.base import Backend, ObservesBlocks, Renders, ValidatesTrajectories, require
-from tamp.errors import BackendError, TampError
+from tamp.errors import BackendError, BuildStopped, Interrupted, TampError
 from tamp.graph import AddBlock
 from tamp.order import construction_order
 from tamp.report import DISTURBED_MM, BlockOutcome, BuildReport, SkillOutcome
@@ -82,8 +83,13 @@ def build(
 
     ``order`` is a list of ``AddBlock`` steps (default: the construction
     order).  Returns the :class:`BuildReport`; never raises for a failed
-    skill (the report says what failed), but lets a :class:`BackendError`
-    through after stopping the arm.  Blocks are observed after each
+    skill (the report says what failed).  A fault of the backend
+    (:class:`BackendError`: protective or emergency stop, lost connection,
+    stopped script), Ctrl-C (``KeyboardInterrupt``) or
+    :class:`tamp.errors.Interrupted` (SIGTERM, see :mod:`tamp.build`) in any
+    phase stops the arm and raises :class:`tamp.errors.BuildStopped`
+    carrying the partial report (completed blocks, the block and skill that
+    was interrupted, the fault, the arm's joints where they can be read).  Blocks are observed after each
     placement where the backend can (:class:`tamp.backends.base.ObservesBlocks`)
     unless ``options.observe_blocks`` is False; a backend that validates
     trajectories (:class:`tamp.backends.base.ValidatesTrajectories`) is given
@@ -104,6 +110,7 @@ def build(
     at_place: dict[str, np.ndarray] = {}  # observed pose of each placed block right after its placement
     if isinstance(backend, ValidatesTrajectories):
         backend.use_planning_world(world)  # the ur10 backend validates every trajectory against it
+    stopped: BuildStopped | None = None
     try:
         for i, bid in enumerate(ids):
             out = BlockOutcome(bid)
@@ -120,18 +127,41 @@ def build(
             report.message = ""
         if observe and isinstance(backend, ObservesBlocks):
             _final_errors(structure, backend, report, at_place)
-    except BackendError as exc:
+    except (BackendError, KeyboardInterrupt, Interrupted) as exc:
+        # Whatever stopped it, the arm stops and the partial report says where and why.
         _stop(backend)
-        report.message = f"stopped: {exc}"
-        raise
+        stopped = _stopped(report, backend, bar, exc)
     finally:
         world.close()
-        bar.close()
+        bar.close(completed=stopped is None)
         if renderer:
             renderer.finish()
         report.finish()
         report.wall_s = round(time.perf_counter() - t_wall, 2)
+    if stopped is not None:
+        raise stopped
     return report
+
+
+def _stopped(report: BuildReport, backend: Backend, bar: _progress, exc: BaseException) -> BuildStopped:
+    """Record in ``report`` the block and skill that ``exc`` interrupted; the error the build raises."""
+    block, skill = bar.current, bar.skill
+    if isinstance(exc, KeyboardInterrupt):
+        fault, status = "interrupted by the operator (Ctrl-C)", 130
+    elif isinstance(exc, Interrupted):
+        fault, status = str(exc), exc.exit_status
+    else:
+        fault, status = " ".join(str(exc).split()), 2
+    where = f"block {block!r} during {skill}" if block is not None else "before the first block"
+    report.message = f"stopped at {where}: {fault}"
+    q: list[float] | None
+    try:
+        q = [round(float(x), 5) for x in backend.joint_positions()]
+    except (TampError, OSError, RuntimeError):
+        q = None
+    report.stopped = {"block": block, "skill": skill, "fault": fault, "fault_type": type(exc).__name__,
+                      "q": q, "exit_status": status}  # fmt: skip
+    return BuildStopped(report.message, report=report, block=block, skill=skill, fault=fault, exit_status=status)
 
 
 def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
@@ -292,19 +322,22 @@ class _progress:  # noqa: N801 - a tiny wrapper used like a function
     def __init__(self, ids: list[str], enabled: bool) -> None:
         self.bar: tqdm[Any] | None = tqdm(total=len(ids), unit="block", desc="build", leave=True) if enabled else None
         self.current: str | None = None
+        self.skill: str | None = None
 
     def set(self, bid: str, skill: str) -> None:
-        if self.bar is None:
-            return
-        if self.current is not None and self.current != bid:
+        if self.bar is not None and self.current is not None and self.current != bid:
             self.bar.update(1)
-        self.current = bid
-        self.bar.set_postfix_str(f"{bid}: {skill}")
-
-    def close(self) -> None:
+        self.current, self.skill = bid, skill
         if self.bar is not None:
-            if self.current is not None:
+            self.bar.set_postfix_str(f"{bid}: {skill}")
+
+    def close(self, *, completed: bool = True) -> None:
+        """Close the bar; the block in progress counts only when ``completed`` (not when the build was stopped)."""
+        if self.bar is not None:
+            if self.current is not None and completed:
                 self.bar.update(1)
+            elif not completed:
+                self.bar.set_postfix_str(f"stopped at {self.current}: {self.skill}")
             self.bar.close()
 
 
@@ -318,7 +351,8 @@ class _Renderer:
         self.backend.start_recording(opt.gif_every_s)
 
     def step_png(self, i: int, bid: str) -> None:
-        Image.fromarray(self.backend.render(width=640, height=480)).save(self.dir / f"step_{i + 1:02d}_{bid}.png")
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", bid)[:64]  # ids are checked by the spec loader; be safe anyway
+        Image.fromarray(self.backend.render(width=640, height=480)).save(self.dir / f"step_{i + 1:02d}_{safe}.png")
 
     def finish(self) -> None:
         frames = [Image.fromarray(f) for f in self.backend.stop_recording()]

@@ -18,7 +18,10 @@ Top level
     ``max_disturbance_mm`` (the largest movement of any placed block after its
     own placement; no block is left out), ``errors_measured`` (false where the
     backend cannot observe blocks: every error field is then null),
-    ``plan_time_s``, ``exec_time_s`` (simulated or robot time), ``wall_s``.
+    ``plan_time_s``, ``exec_time_s`` (simulated or robot time), ``wall_s``,
+    ``stopped`` (null, or where a fault or the operator stopped the build:
+    ``block``, ``skill``, ``fault``, ``fault_type``, ``q`` the arm's joints in
+    rad, ``exit_status``).
 
 Per block (``blocks``)
     ``id``, ``success``, ``attempts``, ``reason``; ``pos_err_mm_at_place`` /
@@ -108,6 +111,9 @@ class BuildReport:
     report_version: int = REPORT_VERSION
     place_policy: str = "scripted"
     uncertainty: str = "none"
+    stopped: dict[str, Any] | None = None
+    """Where a build stopped early: ``block``, ``skill``, ``fault``, ``fault_type``, ``q`` (rad or null),
+    ``exit_status``; None for a build that ran to its end."""
 
     def finish(self) -> None:
         """Fill the summary fields from the blocks; ``success`` is false for any failed or disturbed block."""

@@ -60,7 +60,8 @@ MAX_BLOCKS = 500
 MAX_COORD = 100.0  # m; anything larger is a typo (millimetres for metres)
 MAX_VOXELS = 4096
 MIN_PITCH = 0.02  # m, pocket grid spacing
-_ID_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+MAX_ID = 64  # characters of a block id, type or structure name (they become file names)
+_ID_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,%d}" % (MAX_ID - 1))  # used with fullmatch: no trailing newline
 
 Path_ = tuple[str | int, ...]
 
@@ -327,8 +328,8 @@ def _name(ctx: _Ctx, top: dict[str, Any]) -> str:
         stem = Path(ctx.source).stem if not ctx.source.startswith("<") else "structure"
         return stem or "structure"
     name = ctx.text(top["name"], ("name",)).strip()
-    if not name or not _ID_RE.match(name):
-        ctx.fail(("name",), f"{_short(name)} is not a usable name; use letters, digits, '_', '-' or '.'")
+    if not name or not _ID_RE.fullmatch(name):
+        ctx.fail(("name",), f"{_short(name)} is not a usable name; use at most 64 letters, digits, '_', '-' or '.'")
     return name
 
 
@@ -338,8 +339,8 @@ def _block_types(ctx: _Ctx, value: Any) -> list[BlockType]:
         ctx.fail(path, f"expected a mapping of type name to shape, got {_kind(value)}")
     out = []
     for name, spec in value.items():
-        if not isinstance(name, str) or not _ID_RE.match(name):
-            ctx.fail(path, f"type name {_short(name)} is not usable; use letters, digits, '_', '-' or '.'")
+        if not isinstance(name, str) or not _ID_RE.fullmatch(name):
+            ctx.fail(path, f"type name {_short(name)} is not usable; use at most 64 letters, digits, '_', '-' or '.'")
         if name in BUILTIN_TYPES:
             ctx.fail(path + (name,), f"{name!r} is a built-in type; give your type another name")
         out.append(_block_type(ctx, name, spec, path + (name,)))
@@ -404,8 +405,8 @@ def _blocks(ctx: _Ctx, raw: list[Any], types: dict[str, BlockType]) -> tuple[Blo
         path: Path_ = ("blocks", i)
         f = ctx.mapping(item, path, required=("id", "type", "position"), optional=_BLOCK_FIELDS[3:], what=" (a block)")
         bid = ctx.text(f["id"], path + ("id",))
-        if not _ID_RE.match(bid):
-            ctx.fail(path + ("id",), f"id {_short(bid)} is not usable; use letters, digits, '_', '-' or '.'")
+        if not _ID_RE.fullmatch(bid):
+            ctx.fail(path + ("id",), f"id {_short(bid)} is not usable; use at most 64 letters, digits, '_', '-' or '.'")
         if bid in seen:
             ctx.fail(path + ("id",), f"duplicate id {bid!r} (also blocks[{seen[bid]}]); ids must be unique")
         seen[bid] = i
