@@ -260,7 +260,9 @@ class PlaceSkill(Skill):
             if base is not None:
                 env.residual_base = base
             # The block slipped in the fingers once, at the grasp; later episodes keep it where it is.
-            draw = pl.draw if k == 0 else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
+            draw: UncertaintyDraw | None = None  # the exact cell: nothing drawn, nothing changed
+            if not self.uncertainty.is_none:
+                draw = pl.draw if k == 0 else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
             try:
                 obs = env.attach(
                     client=backend.physics_client,
