@@ -52,6 +52,7 @@ from pybullet_planning.motion_planners.smoothing import smooth_path
 
 from robots.kinematics import fk, ik_tcp
 from skills.base import Failure
+from tamp.geometry import Vector, Vectors
 
 if TYPE_CHECKING:  # pragma: no cover
     from tamp.world import Attachment
@@ -157,17 +158,17 @@ def certified(margin: float, step: float) -> float:
 # --------------------------------------------------------------------------- primitives
 
 
-def path_length(path: Sequence[Sequence[float]]) -> float:
+def path_length(path: Vectors) -> float:
     """Length (rad) of a piecewise-linear joint path: sum of Euclidean segment lengths."""
     return float(sum(math.dist(a, b) for a, b in itertools.pairwise(path)))
 
 
-def distance_fn(q1: Sequence[float], q2: Sequence[float]) -> float:
+def distance_fn(q1: Vector, q2: Vector) -> float:
     """Euclidean joint-space distance (rad): the planner's metric and the smoother's cost."""
     return math.dist(q1, q2)
 
 
-def make_sample_fn(lower: Sequence[float], upper: Sequence[float], rng: np.random.Generator) -> Callable[[], Config]:
+def make_sample_fn(lower: Vector, upper: Vector, rng: np.random.Generator) -> Callable[[], Config]:
     """Uniform samples (rad) in the box ``[lower, upper]`` from ``rng``."""
     lo = np.asarray(lower, dtype=float)
     span = np.asarray(upper, dtype=float) - lo
@@ -178,16 +179,16 @@ def make_sample_fn(lower: Sequence[float], upper: Sequence[float], rng: np.rando
     return sample
 
 
-def sweep(q1: Sequence[float], q2: Sequence[float], weights: Sequence[float]) -> float:
+def sweep(q1: Vector, q2: Vector, weights: Vector) -> float:
     """Bound (m) on how far any robot point moves along the straight segment ``q1 -> q2``."""
     return float(sum(w * abs(b - a) for w, a, b in zip(weights, q1, q2)))
 
 
-def make_extend_fn(weights: Sequence[float], step: float) -> Callable[[Sequence[float], Sequence[float]], list[Config]]:
+def make_extend_fn(weights: Vector, step: float) -> Callable[[Vector, Vector], list[Config]]:
     """``extend(q1, q2)``: configurations from ``q1`` (excluded) to ``q2`` (included), ``step`` (m) of sweep apart."""
     w = np.asarray(weights, dtype=float)
 
-    def extend(q1: Sequence[float], q2: Sequence[float]) -> list[Config]:
+    def extend(q1: Vector, q2: Vector) -> list[Config]:
         a = np.asarray(q1, dtype=float)
         d = np.asarray(q2, dtype=float) - a
         n = max(1, math.ceil(float(w @ np.abs(d)) / step))
@@ -198,7 +199,7 @@ def make_extend_fn(weights: Sequence[float], step: float) -> Callable[[Sequence[
     return extend
 
 
-def waypoints(path: Sequence[Sequence[float]], *, tol: float = 1e-9) -> list[Config]:
+def waypoints(path: Vectors, *, tol: float = 1e-9) -> list[Config]:
     """The corners of a piecewise-linear path: drops repeated and collinear configurations."""
     pts = np.asarray(path, dtype=float)
     if len(pts) <= 2:
@@ -230,7 +231,7 @@ def _bisect_order(n: int) -> Iterator[int]:
 
 
 def first_collision(
-    path: Sequence[Sequence[float]], collision_fn: CollisionFn, *, weights: Sequence[float], step: float
+    path: Vectors, collision_fn: CollisionFn, *, weights: Vector, step: float
 ) -> tuple[int, Config] | None:
     """Check a piecewise-linear path at ``step`` (m of sweep); ``(segment, q)`` of a collision, or ``None``.
 
@@ -248,10 +249,10 @@ def first_collision(
 
 
 def certify_path(
-    path: Sequence[Sequence[float]],
+    path: Vectors,
     clearance_fn: Callable[..., float],
     *,
-    weights: Sequence[float],
+    weights: Vector,
     d_min: float,
     fine_step: float,
 ) -> tuple[int, Config] | None:
@@ -305,7 +306,7 @@ class _Counter:
         self.fn = fn
         self.n = 0
 
-    def __call__(self, q: Sequence[float], **_: object) -> bool:
+    def __call__(self, q: Vector, **_: object) -> bool:
         self.n += 1
         return self.fn(q)
 
@@ -371,7 +372,7 @@ class PathResult:
 
 
 def sampling_bounds(
-    q_start: Sequence[float], q_goal: Sequence[float], lower: Sequence[float], upper: Sequence[float], pad: float
+    q_start: Vector, q_goal: Vector, lower: Vector, upper: Vector, pad: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The box (rad) RRT-connect samples in: the joint limits cut to the start-goal span plus ``pad``."""
     qs, qg = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
@@ -380,7 +381,7 @@ def sampling_bounds(
     return lo, hi
 
 
-def _limits_problem(q: Sequence[float], lower: Sequence[float], upper: Sequence[float]) -> str:
+def _limits_problem(q: Vector, lower: Vector, upper: Vector) -> str:
     for j, (x, lo, hi) in enumerate(zip(q, lower, upper)):
         if not lo - 1e-9 <= x <= hi + 1e-9:
             return f"joint {j} at {x:.3f} rad is outside [{lo:.3f}, {hi:.3f}]"
@@ -388,17 +389,17 @@ def _limits_problem(q: Sequence[float], lower: Sequence[float], upper: Sequence[
 
 
 def plan_joint_path(
-    q_start: Sequence[float],
-    q_goal: Sequence[float],
+    q_start: Vector,
+    q_goal: Vector,
     collision_fn: CollisionFn,
     *,
-    lower: Sequence[float],
-    upper: Sequence[float],
-    weights: Sequence[float],
+    lower: Vector,
+    upper: Vector,
+    weights: Vector,
     settings: PlannerSettings = DEFAULT_SETTINGS,
     seed: int = 0,
-    describe: Callable[[Sequence[float]], str] | None = None,
-    via: Sequence[Sequence[Sequence[float]]] = (),
+    describe: Callable[[Vector], str] | None = None,
+    via: Sequence[Vectors] = (),
 ) -> PathResult:
     """A collision-free joint path from ``q_start`` to ``q_goal`` (rad), unsmoothed.
 
@@ -495,7 +496,7 @@ def smooth_and_check(
     collision_fn: CollisionFn,
     check_fn: CollisionFn,
     *,
-    weights: Sequence[float],
+    weights: Vector,
     settings: PlannerSettings = DEFAULT_SETTINGS,
     seed: int = 0,
     clearance_fn: Callable[..., float] | None = None,
@@ -581,20 +582,20 @@ class MotionResult:
 
 
 def plan_motion(
-    q_start: Sequence[float],
-    q_goal: Sequence[float],
+    q_start: Vector,
+    q_goal: Vector,
     collision_fn: CollisionFn,
     check_fn: CollisionFn,
     *,
-    lower: Sequence[float],
-    upper: Sequence[float],
-    weights: Sequence[float],
+    lower: Vector,
+    upper: Vector,
+    weights: Vector,
     settings: PlannerSettings = DEFAULT_SETTINGS,
     seed: int = 0,
-    describe: Callable[[Sequence[float]], str] | None = None,
+    describe: Callable[[Vector], str] | None = None,
     clearance_fn: Callable[..., float] | None = None,
     d_min: float | None = None,
-    via: Sequence[Sequence[Sequence[float]]] = (),
+    via: Sequence[Vectors] = (),
 ) -> MotionResult:
     """Plan (:func:`plan_joint_path`), smooth and re-check (:func:`smooth_and_check`).
 
@@ -654,7 +655,7 @@ def plan_motion(
 
 def reduce_vertices(
     path: Sequence[Config],
-    extend: Callable[[Sequence[float], Sequence[float]], list[Config]],
+    extend: Callable[[Vector, Vector], list[Config]],
     collision_fn: CollisionFn,
 ) -> list[Config]:
     """Greedy shortcut through waypoints: from each kept waypoint, straight to the farthest one that is free.
@@ -676,11 +677,11 @@ def reduce_vertices(
     return out
 
 
-def _memoized(extend: Callable[[Sequence[float], Sequence[float]], list[Config]]) -> Callable[..., list[Config]]:
+def _memoized(extend: Callable[[Vector, Vector], list[Config]]) -> Callable[..., list[Config]]:
     """``extend`` with a cache: the smoother re-extends every unchanged segment on each iteration."""
     cache: dict[tuple[Config, Config], list[Config]] = {}
 
-    def cached(q1: Sequence[float], q2: Sequence[float]) -> list[Config]:
+    def cached(q1: Vector, q2: Vector) -> list[Config]:
         key = (tuple(q1), tuple(q2))
         out = cache.get(key)
         if out is None:
@@ -690,7 +691,7 @@ def _memoized(extend: Callable[[Sequence[float], Sequence[float]], list[Config]]
     return cached
 
 
-def _segment_cost(per_segment: float) -> Callable[[Sequence[float], Sequence[float]], float]:
+def _segment_cost(per_segment: float) -> Callable[[Vector, Vector], float]:
     """Smoother cost of a segment: its length (rad) plus ``per_segment`` (rad).
 
     The timed motion stops at every waypoint, so a shortcut that saves a
@@ -698,7 +699,7 @@ def _segment_cost(per_segment: float) -> Callable[[Sequence[float], Sequence[flo
     charges each corner.
     """
 
-    def cost(q1: Sequence[float], q2: Sequence[float]) -> float:
+    def cost(q1: Vector, q2: Vector) -> float:
         return math.dist(q1, q2) + per_segment
 
     return cost
@@ -721,7 +722,7 @@ def _add(acc: dict[str, Any], new: dict[str, Any]) -> None:
 
 
 def raised(
-    q: Sequence[float], dz: float, T_flange_tcp: np.ndarray, *, max_joint_step: float = 1.0
+    q: Vector, dz: float, T_flange_tcp: np.ndarray, *, max_joint_step: float = 1.0
 ) -> np.ndarray | None:
     """The configuration (rad) with the TCP ``dz`` (m) higher in the world, same orientation,
     on the IK branch nearest ``q``; ``None`` if out of reach or only on a far branch.
@@ -739,7 +740,7 @@ def raised(
 
 
 def via_candidates(
-    q_start: Sequence[float], q_goal: Sequence[float], dz: float, T_flange_tcp: np.ndarray
+    q_start: Vector, q_goal: Vector, dz: float, T_flange_tcp: np.ndarray
 ) -> list[list[np.ndarray]]:
     """Via-point lists to try before RRT-connect: up from the start, up over the goal, both."""
     a = raised(q_start, dz, T_flange_tcp)
@@ -758,12 +759,12 @@ def via_candidates(
 
 
 def time_parameterize(
-    path: Sequence[Sequence[float]],
-    vel_max: Sequence[float],
-    acc_max: Sequence[float],
+    path: Vectors,
+    vel_max: Vector,
+    acc_max: Vector,
     *,
     dt: float = 0.008,
-    jerk_max: Sequence[float] | None = None,
+    jerk_max: Vector | None = None,
 ) -> Trajectory:
     """Time a piecewise-linear joint path within velocity and acceleration limits.
 

@@ -16,10 +16,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 
 Vec3 = tuple[float, float, float]
+
+Vector: TypeAlias = "Sequence[float] | np.ndarray"
+"""A vector of floats (a joint configuration, a point): a sequence or a NumPy array."""
+
+Vectors: TypeAlias = "Sequence[Vector] | np.ndarray"
+"""A sequence of vectors (a path): a sequence of vectors or a 2-D NumPy array."""
 
 OVERLAP_TOL = 2.5e-4
 """Penetration (m) above which two parts count as overlapping."""
@@ -33,7 +40,7 @@ MIN_CONTACT_AREA = 1e-6
 _AXIS_EPS = 1e-9
 
 
-def rotation_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
+def rotation_from_rpy_deg(rpy_deg: Vector) -> np.ndarray:
     """Rotation matrix of roll, pitch, yaw in degrees, extrinsic x-y-z.
 
     Extrinsic x-y-z means: rotate about the fixed x axis by roll, then the
@@ -49,7 +56,7 @@ def rotation_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
     return Rz @ Ry @ Rx
 
 
-def pose_matrix(position: Sequence[float], rpy_deg: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def pose_matrix(position: Vector, rpy_deg: Vector = (0.0, 0.0, 0.0)) -> np.ndarray:
     """4x4 pose from a position (m) and roll, pitch, yaw (degrees, extrinsic x-y-z)."""
     T = np.eye(4)
     T[:3, :3] = rotation_from_rpy_deg(rpy_deg)
@@ -80,7 +87,7 @@ def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
-def matrix_from_quat_xyzw(q: Sequence[float]) -> np.ndarray:
+def matrix_from_quat_xyzw(q: Vector) -> np.ndarray:
     """3x3 rotation matrix of a quaternion (x, y, z, w); need not be normalised."""
     x, y, z, w = (float(v) for v in q)
     n = math.sqrt(x * x + y * y + z * z + w * w)
@@ -165,7 +172,7 @@ class Convex:
     edges: np.ndarray
 
     @staticmethod
-    def box(center: Sequence[float], half_extents: Sequence[float]) -> Convex:
+    def box(center: Vector, half_extents: Vector) -> Convex:
         """Axis-aligned box with the given centre and half extents (m)."""
         c = np.asarray(center, dtype=float)
         h = np.asarray(half_extents, dtype=float)
@@ -194,7 +201,7 @@ class Convex:
         R, t = T[:3, :3], T[:3, 3]
         return Convex(self.vertices @ R.T + t, self.normals @ R.T, self.edges @ R.T)
 
-    def swept(self, v: Sequence[float]) -> Convex:
+    def swept(self, v: Vector) -> Convex:
         """Volume covered when the part moves straight by the vector ``v`` (m).
 
         The Minkowski sum of a convex polyhedron and a segment is convex; its

@@ -56,7 +56,7 @@ import pybullet as p
 from robots.assembly import RobotHandle
 from robots.models import GRIPPERS, UR10, data_path
 from tamp.blocks import BlockType
-from tamp.geometry import matrix_from_quat_xyzw, quat_xyzw_from_matrix
+from tamp.geometry import Vector, matrix_from_quat_xyzw, quat_xyzw_from_matrix
 
 HOME_Q: tuple[float, ...] = (3 * math.pi / 4, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 """Default arm configuration (rad): TCP pointing down about 0.49 m above the
@@ -94,17 +94,17 @@ class BuildState:
         if self.T_tcp_held is not None:
             object.__setattr__(self, "T_tcp_held", np.array(self.T_tcp_held, dtype=float).reshape(4, 4))
 
-    def with_placed(self, block_id: str, T_world_block: np.ndarray, *, q: Sequence[float] | None = None) -> BuildState:
+    def with_placed(self, block_id: str, T_world_block: np.ndarray, *, q: Vector | None = None) -> BuildState:
         """A new state with ``block_id`` placed at ``T_world_block`` and nothing held."""
         placed = dict(self.placed)
         placed[block_id] = np.asarray(T_world_block, dtype=float)
         return BuildState(placed, None, self.q if q is None else tuple(q), None)
 
-    def with_held(self, block_id: str, T_tcp_block: np.ndarray, *, q: Sequence[float] | None = None) -> BuildState:
+    def with_held(self, block_id: str, T_tcp_block: np.ndarray, *, q: Vector | None = None) -> BuildState:
         """A new state with ``block_id`` in the gripper at ``T_tcp_block``."""
         return BuildState(self.placed, block_id, self.q if q is None else tuple(q), T_tcp_block)
 
-    def with_q(self, q: Sequence[float]) -> BuildState:
+    def with_q(self, q: Vector) -> BuildState:
         """A new state with the arm at ``q`` (rad)."""
         return BuildState(self.placed, self.held, tuple(q), self.T_tcp_held)
 
@@ -233,7 +233,7 @@ def _block_shapes(bt: BlockType, T_world_block: np.ndarray) -> tuple[Shape, ...]
     return tuple(("box", tuple(float(x) for x in R @ np.asarray(c) + t), tuple(h), quat) for c, h in bt.boxes)
 
 
-def _box(centre: Sequence[float], half: Sequence[float], quat: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Shape:
+def _box(centre: Vector, half: Vector, quat: Vector = (0.0, 0.0, 0.0, 1.0)) -> Shape:
     return ("box", tuple(float(x) for x in centre), tuple(float(x) for x in half), tuple(float(x) for x in quat))  # type: ignore[return-value]
 
 
@@ -516,7 +516,7 @@ class PlanningWorld:
             self.attachment = None
 
     # -- configuration ---------------------------------------------------------------
-    def set_q(self, q: Sequence[float]) -> None:
+    def set_q(self, q: Vector) -> None:
         """Put the arm at ``q`` (rad); a no-op when it is there already."""
         qt = tuple(q)
         if qt != self._q:
@@ -534,7 +534,7 @@ class PlanningWorld:
         """Finger opening (m) the collision checks use."""
         return self._opening
 
-    def tcp_pose(self, q: Sequence[float] | None = None) -> np.ndarray:
+    def tcp_pose(self, q: Vector | None = None) -> np.ndarray:
         """World pose (4x4) of the TCP at ``q`` (default: the current configuration)."""
         if q is not None:
             self.set_q(q)
@@ -717,7 +717,7 @@ class PlanningWorld:
     # -- collision ---------------------------------------------------------------------
     def in_collision(
         self,
-        q: Sequence[float],
+        q: Vector,
         *,
         margin: float,
         held: Attachment | None = None,
@@ -765,7 +765,7 @@ class PlanningWorld:
 
     def clearance(
         self,
-        q: Sequence[float],
+        q: Vector,
         *,
         cap: float,
         held: Attachment | None = None,
@@ -829,7 +829,7 @@ class PlanningWorld:
             raise ValueError(f"margin {margin} m exceeds the world's max_margin {self.max_margin} m")
         check = self.in_collision
 
-        def collision(q: Sequence[float], **_: object) -> bool:
+        def collision(q: Vector, **_: object) -> bool:
             return check(q, margin=margin, held=held, ignore_fixture=ignore_fixture)
 
         return collision
@@ -844,14 +844,14 @@ class PlanningWorld:
         """A ``clearance_fn(q, stop_below=-inf) -> float`` (m, at most ``cap``) for certified re-checks."""
         measure = self.clearance
 
-        def clearance(q: Sequence[float], stop_below: float = -math.inf) -> float:
+        def clearance(q: Vector, stop_below: float = -math.inf) -> float:
             return measure(q, cap=cap, held=held, ignore_fixture=ignore_fixture, stop_below=stop_below)
 
         return clearance
 
     def collisions(
         self,
-        q: Sequence[float],
+        q: Vector,
         *,
         margin: float,
         held: Attachment | None = None,
@@ -888,7 +888,7 @@ class PlanningWorld:
                     add(name, self._link_names.get(pt[4], str(pt[4])), pt[8])
         return sorted(((a, o, d) for (a, o), d in out.items()), key=lambda x: x[2])
 
-    def _obstacle_at(self, point: Sequence[float], with_robot: bool) -> str:
+    def _obstacle_at(self, point: Vector, with_robot: bool) -> str:
         """Name of the obstacle whose shape lies nearest a contact point on it."""
         x = np.asarray(point, dtype=float)
         best, best_d = "obstacle", math.inf
@@ -906,7 +906,7 @@ class PlanningWorld:
 
     def describe_collisions(
         self,
-        q: Sequence[float],
+        q: Vector,
         *,
         margin: float,
         held: Attachment | None = None,
