@@ -14,11 +14,16 @@ by multiples of 2*pi to the equivalent nearest the seed inside the joint limits.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeAlias, cast
 
 import numpy as np
 
 from robots.models import UR10, RobotModel
+
+Vector: TypeAlias = "Sequence[float] | np.ndarray"
+"""A vector of floats (joints, a pose): a sequence or a NumPy array."""
 
 _EPS = 1e-10
 
@@ -167,7 +172,7 @@ def ik(
     return IKResult(out, "" if out else why)
 
 
-def ik_tcp(T_tcp: np.ndarray, T_flange_tcp: np.ndarray, model: RobotModel = UR10, **kw) -> IKResult:
+def ik_tcp(T_tcp: np.ndarray, T_flange_tcp: np.ndarray, model: RobotModel = UR10, **kw: Any) -> IKResult:
     """IK for a TCP pose, given the TCP in the flange frame."""
     return ik(np.asarray(T_tcp) @ np.linalg.inv(T_flange_tcp), model, **kw)
 
@@ -179,7 +184,7 @@ def _nearest_equivalent(q: np.ndarray, seed: np.ndarray, lo: np.ndarray, hi: np.
         cand = q[i] + 2 * math.pi * k
         if lo[i] <= cand <= hi[i]:
             out[i] = cand
-    return out
+    return cast(np.ndarray, out)
 
 
 def pose_error(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:

@@ -703,6 +703,7 @@ class GraspSkill(Skill):
                 f"approach to the grasp: {m2.reason}",
                 stats={"stage1": m1.stats, "stage2": m2.stats},
             )
+        assert m1.path is not None and m2.path is not None  # both succeeded
         vel = np.asarray(model.vel_max)
         acc = np.asarray(model.acc_max)
         try:

@@ -43,7 +43,7 @@ import random
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from pybullet_planning.motion_planners.meta import direct_path
@@ -116,12 +116,12 @@ class Trajectory:
     @property
     def start(self) -> np.ndarray:
         """First configuration (rad)."""
-        return self.q[0]
+        return cast(np.ndarray, self.q[0])
 
     @property
     def end(self) -> np.ndarray:
         """Last configuration (rad)."""
-        return self.q[-1]
+        return cast(np.ndarray, self.q[-1])
 
     def sample(self, t: float) -> np.ndarray:
         """Joint positions (rad) at time ``t`` (s), clamped to [0, duration].

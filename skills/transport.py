@@ -29,7 +29,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -102,7 +102,7 @@ class TransportSkill(Skill):
         """TCP pose (4x4, world) at pre-place: the block at its target pose moved by ``preplace_offset``."""
         T_block = np.asarray(world.structure.world_pose(block_id), dtype=float).copy()
         T_block[:3, 3] += np.asarray(self.preplace_offset)
-        return T_block @ grasp.T_block_tcp
+        return cast(np.ndarray, T_block @ grasp.T_block_tcp)
 
     def plan(
         self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | SkillResult | None = None
@@ -122,7 +122,7 @@ class TransportSkill(Skill):
         if isinstance(grasp, SkillResult):
             if not grasp.success:
                 return SkillResult.fail(self.name, Failure.BAD_REQUEST, f"the grasp failed: {grasp.reason}")
-            grasp = grasp.data["grasp"]
+            grasp = cast(Grasp, grasp.data["grasp"])
         try:
             world.block_type(block_id)
         except KeyError as exc:
@@ -221,7 +221,7 @@ class TransportSkill(Skill):
                 d_min=self.d_min,
                 via=via_candidates(q_up, q_goal, self.via_height, Tf) if self.via_height else (),
             )
-            if m.success:
+            if m.path is not None:  # m.success
                 vel, acc = np.asarray(model.vel_max), np.asarray(model.acc_max)
                 try:
                     # Each carries the clearance it is certified to keep everywhere (the check's

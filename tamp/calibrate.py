@@ -133,7 +133,7 @@ def corner_position(center: Sequence[float], corner: str, size: Sequence[float],
     return np.array([center[0] + c * dx - s * dy, center[1] + s * dx + c * dy, center[2]])
 
 
-def nominal_tables(scene) -> dict[str, tuple[tuple[float, float, float], tuple[float, float], float]]:
+def nominal_tables(scene: Scene) -> dict[str, tuple[tuple[float, float, float], tuple[float, float], float]]:
     """(centre, size, yaw) of each table of a :class:`tamp.scene.Scene`, in the world frame."""
     yaw = math.radians(scene.place_rotation_deg[2])
     return {
@@ -220,7 +220,7 @@ def load_calibration(path: str | os.PathLike) -> dict[str, TableCalibration]:
     return out
 
 
-def apply_calibration(scene, tables: Mapping[str, TableCalibration]):
+def apply_calibration(scene: Scene, tables: Mapping[str, TableCalibration]) -> Scene:
     """A copy of ``scene`` with its tables moved to their calibrated centres.
 
     The place table's centre becomes the place frame's origin (so the
@@ -238,7 +238,7 @@ def apply_calibration(scene, tables: Mapping[str, TableCalibration]):
 
 
 def measure_table(
-    backend,
+    backend: UR10Backend,
     name: str,
     *,
     corner: str,
@@ -299,7 +299,7 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _scene(spec: str | None):
+def _scene(spec: str | None) -> Scene:
     if spec is None:
         return Scene()
     return load_spec(resolve_spec(spec)).scene

@@ -11,12 +11,15 @@ Frames: world = robot base frame.  Units: metres.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pybullet as p
 
 from robots.assembly import pose_to_matrix
 from tamp.blocks import get_block_pose
 from tamp.geometry import quat_xyzw_from_matrix
+from tamp.structure import Structure
 
 BLOCK_FRICTION = 0.6
 """Lateral friction of blocks and tables (the placing environment's value)."""
@@ -26,7 +29,13 @@ RIM_WIDTH = 0.012
 """Width (m) of a pocket's rim."""
 
 
-def _static_box(client: int, centre, half, quat=(0, 0, 0, 1), rgba=(0.55, 0.55, 0.6, 1.0)) -> int:
+def _static_box(
+    client: int,
+    centre: Sequence[float],
+    half: Sequence[float],
+    quat: Sequence[float] = (0, 0, 0, 1),
+    rgba: Sequence[float] = (0.55, 0.55, 0.6, 1.0),
+) -> int:
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=client)
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=client)
     body = p.createMultiBody(0.0, col, vis, list(centre), list(quat), physicsClientId=client)
@@ -34,7 +43,7 @@ def _static_box(client: int, centre, half, quat=(0, 0, 0, 1), rgba=(0.55, 0.55, 
     return body
 
 
-def build_sim_scene(client: int, structure) -> dict[str, int]:  # noqa: ANN001 - tamp.spec.Structure
+def build_sim_scene(client: int, structure: Structure) -> dict[str, int]:
     """Tables, pockets and every block of ``structure`` waiting in its pocket.
 
     Returns block id -> PyBullet body.

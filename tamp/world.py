@@ -57,6 +57,7 @@ from robots.assembly import RobotHandle
 from robots.models import GRIPPERS, UR10, data_path
 from tamp.blocks import BlockType
 from tamp.geometry import Vector, matrix_from_quat_xyzw, quat_xyzw_from_matrix
+from tamp.structure import Structure
 
 HOME_Q: tuple[float, ...] = (3 * math.pi / 4, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 """Default arm configuration (rad): TCP pointing down about 0.49 m above the
@@ -337,7 +338,7 @@ class PlanningWorld:
 
     def __init__(
         self,
-        structure,
+        structure: Structure,
         *,
         gripper: str = "rh_p12_rn",
         floor_z: float | None = 0.0,

@@ -17,10 +17,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
-from robots.kinematics import fk, ik
+from robots.kinematics import Vector, fk, ik
 from robots.models import UR10, RobotModel
 
 _EPS = 1e-9
@@ -31,15 +32,15 @@ _EPS = 1e-9
 # --------------------------------------------------------------------------
 
 
-def rotvec_to_matrix(r: Sequence[float]) -> np.ndarray:
+def rotvec_to_matrix(r: Vector) -> np.ndarray:
     """Rotation matrix of rotation vector ``r`` (radians)."""
-    r = np.asarray(r, dtype=float)
-    th = float(np.linalg.norm(r))
+    rv = np.asarray(r, dtype=float)
+    th = float(np.linalg.norm(rv))
     if th < 1e-12:
         return np.eye(3)
-    k = r / th
+    k = rv / th
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+    return cast(np.ndarray, np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K))
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
@@ -87,7 +88,7 @@ def matrix_to_pose(T: np.ndarray) -> list[float]:
     return [float(v) for v in (*T[:3, 3], *matrix_to_rotvec(T[:3, :3]))]
 
 
-def tcp_pose(q: Sequence[float], tcp_offset: Sequence[float], model: RobotModel = UR10) -> list[float]:
+def tcp_pose(q: Vector, tcp_offset: Sequence[float], model: RobotModel = UR10) -> list[float]:
     """TCP pose in the base frame for joints ``q`` and TCP offset (flange frame)."""
     return matrix_to_pose(fk(np.asarray(q, dtype=float), model) @ pose_to_matrix(tcp_offset))
 
@@ -204,7 +205,7 @@ class JointMove(Motion):
     name = "movej"
     scaled = True
 
-    def __init__(self, q_goal: Sequence[float], v: float, a: float):
+    def __init__(self, q_goal: Vector, v: float, a: float):
         self.q_goal = np.asarray(q_goal, dtype=float)
         self.v = float(v)
         self.a = float(a)

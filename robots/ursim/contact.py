@@ -111,7 +111,7 @@ class ContactModel:
         self.bias = self.external.copy()
 
     # -- per tick --------------------------------------------------------------
-    def update(self, tcp_position: Sequence[float]) -> None:
+    def update(self, tcp_position: Sequence[float] | np.ndarray) -> None:
         """Recompute the wrench with the TCP at ``tcp_position`` (base frame, m)."""
         p = np.asarray(tcp_position, dtype=float)[:3]
         lo, hi = p + self.tool_min, p + self.tool_max

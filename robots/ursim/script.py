@@ -31,7 +31,7 @@ from __future__ import annotations
 import ast
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -409,7 +409,7 @@ class RtdeControlProgram(Program):
         rd_f, rd_i = self.rd_f, self.rd_i
         args: dict[str, Any] = {}
         if cmd in (1, 4):  # MOVEJ, MOVEL_FK
-            q = self.q_from(0)
+            q: Sequence[float] | np.ndarray | None = self.q_from(0)
             args = {"q": q, "v": rd_f(6), "a": rd_f(7), "async": rd_i(1)}
             core.record_command(cmd, args)
             if not self._check_q(q, "movej" if cmd == 1 else "movel"):

@@ -44,7 +44,7 @@ from robots.assembly import RobotHandle
 from tamp.errors import NotSupported
 
 if TYPE_CHECKING:  # the planning world is only a type here (tamp.world imports PyBullet scenes)
-    from tamp.world import PlanningWorld
+    from tamp.world import Attachment, PlanningWorld
 
 
 class TimedTrajectory(Protocol):
@@ -60,10 +60,10 @@ class Backend(ABC):
 
     name: str = "backend"
 
-    def __enter__(self) -> "Backend":
+    def __enter__(self) -> Backend:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- state -----------------------------------------------------------------
@@ -169,7 +169,7 @@ class GuardedMotion(Protocol):
     """A backend that can descend in a straight line until the wrist senses contact."""
 
     def descend_until_contact(
-        self, q_start: np.ndarray, q_contact: np.ndarray, *, held=None, margin: float = 0.0,
+        self, q_start: np.ndarray, q_contact: np.ndarray, *, held: Attachment | None = None, margin: float = 0.0,
         force_threshold: float | None = None, max_push: float | None = None, speed: float | None = None,
     ) -> Contact:
         """From ``q_start`` (rad; the arm stands there) straight towards ``q_contact`` (the expected contact)

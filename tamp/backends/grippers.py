@@ -30,7 +30,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 from robots.models import RH_P12_RN, SCHUNK_EGH, GripperModel
 from tamp.errors import BackendError, ConnectionFailed, TampError
@@ -152,7 +152,7 @@ class PymodbusTransport:
                 "Schunk server runs on the control box and gripper.host/gripper.port in the robot config"
             )
 
-    def _request(self, method: str, address: int, *args, **kwargs):
+    def _request(self, method: str, address: int, *args: Any, **kwargs: Any) -> Any:
         fn = getattr(self._client, method)
         try:
             try:  # pymodbus >= 3.10 names the unit ``device_id``, older 3.x ``slave``

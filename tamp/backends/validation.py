@@ -14,11 +14,15 @@ Units: radians, rad/s, seconds.  The collision callable is usually
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robots.models import UR10, RobotModel
 from tamp.errors import TrajectoryRejected
+
+if TYPE_CHECKING:
+    from tamp.backends.base import TimedTrajectory
 
 InCollision = Callable[..., bool]
 """``in_collision(q, *, margin) -> bool``: q (6,) rad, margin in metres."""
@@ -34,7 +38,7 @@ def _sample(traj_t: np.ndarray, i: int) -> str:
     return f"sample {i} (t={traj_t[i]:.3f} s)"
 
 
-def _arrays(traj, model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _arrays(traj: TimedTrajectory, model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The trajectory's t (N,), q (N, dof), qd (N, dof) as float arrays, shape-checked."""
     try:
         t = np.asarray(traj.t, dtype=float)
@@ -160,7 +164,7 @@ def _check_collisions(
 
 
 def validate_trajectory(
-    traj,
+    traj: TimedTrajectory,
     q_actual: np.ndarray,
     *,
     model: RobotModel = UR10,

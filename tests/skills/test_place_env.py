@@ -13,8 +13,6 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import skills
-from skills.placing import evaluate as evaluate_place
-from skills.placing.evaluate import evaluate
 from skills.placing import (
     MAX_STEPS,
     OBS_LAYOUT,
@@ -34,8 +32,10 @@ from skills.placing import (
     save_env_kwargs,
     tcp_jacobian,
 )
-from skills.placing.targets import GRASPS, check_target, finger_boxes_tcp, target_configs
+from skills.placing import evaluate as evaluate_place
+from skills.placing.evaluate import evaluate
 from skills.placing.scripted import ScriptedPlacer
+from skills.placing.targets import GRASPS, check_target, finger_boxes_tcp, target_configs
 from tamp.blocks import BUILTIN_TYPES
 
 

@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from skills.placing.evaluate import evaluate
 from skills.place import PolicyMissing, load_policy, shipped_policy
+from skills.placing.evaluate import evaluate
 from skills.placing.structure import STRUCTURE_GATE_MARGIN, residual_gate_for, support_block
 
 BLOCKS = ["rect", "sl"]
@@ -64,8 +64,8 @@ def test_missing_policy_is_a_clear_error(tmp_path):
 
 
 def test_support_block_takes_the_block_below_or_a_virtual_one():
-    from tamp.spec import load_spec
     from tamp.build import resolve_spec
+    from tamp.spec import load_spec
 
     s = load_spec(resolve_spec("rect_stack_2"))
     base, T = support_block(s, "base", {})

@@ -9,6 +9,7 @@ import math
 import socket
 import struct
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -125,7 +126,7 @@ def probe_controller(host: str, *, timeout: float, hint: str) -> None:
         ) from None
 
 
-def set_speed_slider(io, config: UR10Config) -> None:
+def set_speed_slider(io: Any, config: UR10Config) -> None:
     """Set the speed slider to ``config.speed_scaling`` through ``io``, then disconnect ``io``.
 
     The I/O interface lives only for this call: ur_rtde's ``RTDEIOInterface``
@@ -172,7 +173,7 @@ def connect_rtde(config: UR10Config) -> RtdeInterfaces:
     return made
 
 
-def pose_vector_to_matrix(pose) -> np.ndarray:
+def pose_vector_to_matrix(pose: Sequence[float] | np.ndarray) -> np.ndarray:
     """4x4 transform of a UR pose ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad)."""
     pose = np.asarray(pose, dtype=float)
     T = np.eye(4)
