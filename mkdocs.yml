@@ -19,6 +19,7 @@ nav:
   - The real cell: real_cell.md
   - Results: results.md
   - API reference: api.md
+  - Contributing: contributing.md
 
 markdown_extensions:
   - admonition
