@@ -20,7 +20,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -137,7 +137,7 @@ class BlockType:
             # PyBullet would take the inertia of the compound's bounding box.
             diag = [self.inertia[i][i] for i in range(3)]
             pb.changeDynamics(body, -1, localInertiaDiagonal=diag, physicsClientId=client)
-        return body
+        return cast("int", body)
 
 
 @contextlib.contextmanager

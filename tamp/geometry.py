@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TypeAlias
+from typing import TypeAlias, cast
 
 import numpy as np
 
@@ -53,7 +53,7 @@ def rotation_from_rpy_deg(rpy_deg: Vector) -> np.ndarray:
     Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    return Rz @ Ry @ Rx
+    return cast("np.ndarray", Rz @ Ry @ Rx)
 
 
 def pose_matrix(position: Vector, rpy_deg: Vector = (0.0, 0.0, 0.0)) -> np.ndarray:
@@ -113,7 +113,7 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     n = np.linalg.norm(v, axis=1)
     keep = n > _AXIS_EPS
-    return v[keep] / n[keep, None]
+    return cast("np.ndarray", v[keep] / n[keep, None])
 
 
 def _dedupe_directions(v: np.ndarray, tol: float = 1e-9) -> np.ndarray:
@@ -307,7 +307,7 @@ def _clip(subject: np.ndarray, clipper: np.ndarray) -> np.ndarray:
         edge = b - a
 
         def inside(p: tuple[float, float], a: np.ndarray = a, edge: np.ndarray = edge) -> bool:
-            return edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0]) >= -1e-15
+            return cast("bool", edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0]) >= -1e-15)
 
         def cut(p: tuple[float, float], q: tuple[float, float], a: np.ndarray = a, edge: np.ndarray = edge) -> tuple:
             dp = (q[0] - p[0], q[1] - p[1])

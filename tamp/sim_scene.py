@@ -12,6 +12,7 @@ Frames: world = robot base frame.  Units: metres.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import pybullet as p
@@ -40,7 +41,7 @@ def _static_box(
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=client)
     body = p.createMultiBody(0.0, col, vis, list(centre), list(quat), physicsClientId=client)
     p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, physicsClientId=client)
-    return body
+    return cast("int", body)
 
 
 def build_sim_scene(client: int, structure: Structure) -> dict[str, int]:

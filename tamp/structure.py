@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import cast
 
 import numpy as np
 
@@ -95,7 +96,7 @@ class Structure:
 
     def world_pose(self, block_id: str) -> np.ndarray:
         """Target pose (4x4) of a block in the world (robot base) frame."""
-        return self.scene.T_world_place @ self.block(block_id).T_place_block
+        return cast("np.ndarray", self.scene.T_world_place @ self.block(block_id).T_place_block)
 
     def pocket_pose(self, key: str | int) -> np.ndarray:
         """Pose (4x4, world) where a block (by id or spec index) waits in its pickup pocket.

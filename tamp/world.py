@@ -49,6 +49,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import cast
 
 import numpy as np
 import pybullet as p
@@ -496,7 +497,7 @@ class PlanningWorld:
             collisionFrameOrientations=[list(q) for _, _, _, q in shapes],
             physicsClientId=self.client,
         )
-        return p.createMultiBody(0.0, shape, -1, [0, 0, 0], [0, 0, 0, 1], physicsClientId=self.client)
+        return cast("int", p.createMultiBody(0.0, shape, -1, [0, 0, 0], [0, 0, 0, 1], physicsClientId=self.client))
 
     def sync(self, state: BuildState) -> None:
         """Make the world show ``state``: obstacles, arm configuration, held block.
@@ -560,7 +561,7 @@ class PlanningWorld:
         key = None if held is None else (held.block_id, tuple(np.round(np.asarray(held.T_tcp_block), 9).ravel()))
         cached = self._radii_cache.get(key)
         if cached is not None:
-            return cached.copy()
+            return cast("np.ndarray", cached.copy())
         c, b = self.client, self._body
         q_saved, w_saved = self._q, self._opening
         self.set_opening(self.robot.gripper.stroke)
@@ -624,7 +625,7 @@ class PlanningWorld:
             self._q = None
             self.set_q(q_saved)
         self._radii_cache[key] = radii
-        return radii.copy()
+        return cast("np.ndarray", radii.copy())
 
     # -- held block --------------------------------------------------------------------
     def _held_body(self, att: Attachment) -> tuple[int, list[float], list[float]]:

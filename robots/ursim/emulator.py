@@ -23,7 +23,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -303,13 +303,13 @@ class URControllerEmulator:
     def actual_q(self) -> np.ndarray:
         """Joint angles now (rad)."""
         with self.core.lock:
-            return self.core.arm.q.copy()
+            return cast("np.ndarray", self.core.arm.q.copy())
 
     @property
     def actual_qd(self) -> np.ndarray:
         """Joint velocities now (rad/s)."""
         with self.core.lock:
-            return self.core.arm.qd.copy()
+            return cast("np.ndarray", self.core.arm.qd.copy())
 
     @property
     def tcp_pose(self) -> list[float]:

@@ -31,7 +31,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -204,7 +204,7 @@ class EmulatorProcess:
     # queries (same names and types as URControllerEmulator)
     def state(self) -> dict[str, Any]:
         """Everything at once: see :func:`_state`."""
-        return self.call("state")
+        return cast("dict[str, Any]", self.call("state"))
 
     @property
     def actual_q(self) -> np.ndarray:
@@ -216,7 +216,7 @@ class EmulatorProcess:
 
     @property
     def tcp_pose(self) -> list[float]:
-        return self.state()["tcp_pose"]
+        return cast("list[float]", self.state()["tcp_pose"])
 
     @property
     def time(self) -> float:
@@ -339,7 +339,7 @@ class EmulatorProcess:
 
     def contact_state(self) -> dict[str, Any]:
         """``force``/``peak_force`` (N), ``penetration`` (m), ``reading`` (actual_TCP_force), ... (see the emulator)."""
-        return self.call("contact_state")
+        return cast("dict[str, Any]", self.call("contact_state"))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

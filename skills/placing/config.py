@@ -7,7 +7,7 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from skills.placing.cost import CostParams
 from skills.placing.targets import block_type, target_configs
@@ -138,4 +138,4 @@ def load_env_kwargs(policy_zip: str | Path) -> dict[str, Any] | None:
     path = env_kwargs_path(policy_zip)
     if not path.is_file():
         return None
-    return json.loads(path.read_text())
+    return cast("dict[str, Any] | None", json.loads(path.read_text()))

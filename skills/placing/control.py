@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from robots.kinematics import fk_all
@@ -33,5 +35,5 @@ def twist_to_joint_velocity(J: np.ndarray, twist: np.ndarray, limits: np.ndarray
     JJt = J @ J.T + damping**2 * np.eye(6)
     qd = J.T @ np.linalg.solve(JJt, twist)
     over = float(np.max(np.abs(qd) / limits))
-    return qd / over if over > 1.0 else qd
+    return cast("np.ndarray", qd / over if over > 1.0 else qd)
 

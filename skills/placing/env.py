@@ -116,7 +116,7 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import gymnasium
 import numpy as np
@@ -707,7 +707,7 @@ class PlaceBlockEnv(gymnasium.Env):
     def _joint_velocity(self, a: np.ndarray) -> np.ndarray:
         cfg = self.config
         if cfg.action_space == "joint":
-            return np.clip(a[:6], -1.0, 1.0) * cfg.max_joint_velocity
+            return cast("np.ndarray", np.clip(a[:6], -1.0, 1.0) * cfg.max_joint_velocity)
         twist = np.concatenate([a[:3] * cfg.max_tcp_speed, a[3:6] * cfg.max_tcp_rate])
         J = tcp_jacobian(self._q, self._tcp_offset)
         return twist_to_joint_velocity(J, twist, self._vel_cap)

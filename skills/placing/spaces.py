@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 
 def rot6(R: np.ndarray) -> np.ndarray:
     """The first two columns of a rotation matrix, stacked (6,)."""
-    return R.T[:2].ravel()
+    return cast("np.ndarray", R.T[:2].ravel())
 
 
 def rot_from6(v: np.ndarray) -> np.ndarray:

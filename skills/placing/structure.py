@@ -11,7 +11,7 @@ units: metres, radians.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -101,7 +101,7 @@ def approach_direction(structure: Structure, block_id: str) -> np.ndarray:
     """Unit direction (world) of the last motion of ``block_id`` into its target (the spec's ``approach``)."""
     a = np.asarray(structure.block(block_id).approach, dtype=float)
     a = np.asarray(structure.scene.T_world_place, dtype=float)[:3, :3] @ a
-    return a / float(np.linalg.norm(a))
+    return cast("np.ndarray", a / float(np.linalg.norm(a)))
 
 
 def placed_parts(structure: Structure, placed: dict[str, np.ndarray]) -> list[tuple[str, Any]]:

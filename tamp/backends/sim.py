@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import pybullet as p
@@ -82,7 +83,7 @@ class SimBackend(Backend):
     @property
     def physics_client(self) -> int:
         """The PyBullet client this backend simulates in."""
-        return self.client
+        return cast("int", self.client)
 
     # -- state -----------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:

@@ -44,7 +44,7 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 
@@ -425,7 +425,7 @@ def _read_file(path: Path) -> UR10Config:
         for name in SAFE_RANGES:
             if name in data:
                 _check_safe(name, getattr(cfg, name), where((name,)), f"'allow_unsafe: true' in {path}")
-    return dataclasses.replace(cfg, source=str(path))
+    return cast("UR10Config", dataclasses.replace(cfg, source=str(path)))
 
 
 def load_ur10_config(

@@ -74,7 +74,7 @@ import os
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -324,7 +324,7 @@ class UR10Backend(Backend):
 
     def tcp_pose_at(self, q: np.ndarray) -> np.ndarray:
         """TCP pose (4x4, base frame, m) at joints ``q`` (rad), with the configured gripper's TCP offset."""
-        return fk(np.asarray(q, dtype=float), UR10) @ self._T_flange_tcp
+        return cast("np.ndarray", fk(np.asarray(q, dtype=float), UR10) @ self._T_flange_tcp)
 
     def still_joint_positions(self, *, samples: int = 10, timeout: float = 2.0, tol: float = 1e-3) -> np.ndarray:
         """Mean of the next ``samples`` fresh RTDE joint readings (rad), for measuring with the arm at rest.
@@ -353,7 +353,7 @@ class UR10Backend(Backend):
             raise RobotStopped(
                 f"UR10 at {self.host}: the arm moved while measuring (joint {j} by {spread[j]:.4f} rad); hold it still"
             )
-        return q.mean(axis=0)
+        return cast("np.ndarray", q.mean(axis=0))
 
     def controller_tcp_pose(self) -> np.ndarray:
         """TCP pose (4x4, base frame) as the controller reports it (``getActualTCPPose``, pendant TCP)."""
@@ -479,7 +479,7 @@ class UR10Backend(Backend):
     def _default_preview(self) -> Preview:
         w = self.planning_world
         if w is not None and hasattr(w, "preview"):
-            return w.preview
+            return cast("Callable[[TimedTrajectory], None]", w.preview)
         if not isinstance(self._preview, SimPreview):
             g = self.gripper
             self._preview = SimPreview(g.model.name if isinstance(g, FakeGripper) else self.config.gripper.driver)
