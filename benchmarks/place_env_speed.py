@@ -71,7 +71,7 @@ def bench(block: str, episodes: int, repeats: int, env_kwargs: dict | None = Non
 
     def replay() -> int:
         n = 0
-        for s, acts in zip(seeds, recorded):
+        for s, acts in zip(seeds, recorded, strict=False):
             env.reset(seed=s)
             for a in acts:
                 env.step(a)

@@ -40,7 +40,7 @@ def table(results: Path = RESULTS) -> str:
                 c = d["success_criteria"]
                 pose_ok = [
                     pe < c["pos_err_mm"] and re < c["rot_err_deg"] and bd < c["base_disp_mm"]
-                    for pe, re, bd in zip(d["pos_errs_mm"], d["rot_errs_deg"], d["base_disps_mm"])
+                    for pe, re, bd in zip(d["pos_errs_mm"], d["rot_errs_deg"], d["base_disps_mm"], strict=False)
                 ]
                 lines.append(
                     f"| {ctrl} | {preset} | {block} | {d['episodes']} | {100 * d['success_rate']:.1f} % "

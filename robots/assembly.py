@@ -48,7 +48,7 @@ class RobotHandle:
     def set_arm(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
         """Reset the arm joints to ``q`` (radians) without simulating."""
         qd = np.zeros(6) if qd is None else qd
-        for j, qi, vi in zip(self.arm_joints, q, qd):
+        for j, qi, vi in zip(self.arm_joints, q, qd, strict=False):
             p.resetJointState(self.body, j, float(qi), float(vi), physicsClientId=self.client)
 
     def arm_state(self) -> tuple[np.ndarray, np.ndarray]:

@@ -126,7 +126,7 @@ def arm_links_and_joints(model: RobotModel = UR10) -> list[str]:
     # Joint i's origin in link i-1: the constant part of DH transform i-1
     # (Tz(d) Tx(a) Rx(alpha)); link i's frame is then DH frame i-1 rotated by q_i.
     prev = (0.0, 0.0, 0.0)
-    for i, (jn, ln) in enumerate(zip(model.joint_names, model.link_names)):
+    for i, (jn, ln) in enumerate(zip(model.joint_names, model.link_names, strict=False)):
         if i == 0:
             xyz, rpy = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         else:

@@ -181,7 +181,7 @@ def make_sample_fn(lower: Vector, upper: Vector, rng: np.random.Generator) -> Ca
 
 def sweep(q1: Vector, q2: Vector, weights: Vector) -> float:
     """Bound (m) on how far any robot point moves along the straight segment ``q1 -> q2``."""
-    return float(sum(w * abs(b - a) for w, a, b in zip(weights, q1, q2)))
+    return float(sum(w * abs(b - a) for w, a, b in zip(weights, q1, q2, strict=False)))
 
 
 def make_extend_fn(weights: Vector, step: float) -> Callable[[Vector, Vector], list[Config]]:
@@ -273,7 +273,7 @@ def certify_path(
         s = 0.0
         while True:
             f = min(s / total, 1.0) if total > 0 else 1.0
-            q = tuple(x + f * (y - x) for x, y in zip(a, b))
+            q = tuple(x + f * (y - x) for x, y in zip(a, b, strict=False))
             c = clearance_fn(q, stop_below=d_min)
             if c < d_min:
                 return i, q
@@ -382,7 +382,7 @@ def sampling_bounds(
 
 
 def _limits_problem(q: Vector, lower: Vector, upper: Vector) -> str:
-    for j, (x, lo, hi) in enumerate(zip(q, lower, upper)):
+    for j, (x, lo, hi) in enumerate(zip(q, lower, upper, strict=False)):
         if not lo - 1e-9 <= x <= hi + 1e-9:
             return f"joint {j} at {x:.3f} rad is outside [{lo:.3f}, {hi:.3f}]"
     return ""

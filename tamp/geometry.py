@@ -151,7 +151,7 @@ def _dedupe_directions(v: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         order = np.lexsort((a, b))
         a, b = a[order], b[order]
         starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
-        for lo, hi in zip(starts, np.r_[starts[1:], len(b)]):
+        for lo, hi in zip(starts, np.r_[starts[1:], len(b)], strict=False):
             later = b[lo]
             if keep[a[lo:hi]].any():
                 keep[later] = False

@@ -768,7 +768,7 @@ class URControllerEmulator:
                 rid = len(conn.outputs) + 1
                 conn.outputs.append(P.Recipe(rid, names, types, frequency=freq, next_send=core.time))
             else:
-                core.event(f"RTDE output setup rejected: {[n for n, t in zip(names, types) if t == 'NOT_FOUND']}"
+                core.event(f"RTDE output setup rejected: {[n for n, t in zip(names, types, strict=False) if t == 'NOT_FOUND']}"
                            f" frequency {freq:g}")
             body = ",".join(types).encode()
             self._reply(conn, ptype, (bytes([rid]) + body) if conn.version >= 2 else body)
@@ -791,7 +791,7 @@ class URControllerEmulator:
                     self._input_owner[n] = conn
                     conn.owned.add(n)
             else:
-                core.event(f"RTDE input setup rejected: {list(zip(names, types))}")
+                core.event(f"RTDE input setup rejected: {list(zip(names, types, strict=False))}")
             self._reply(conn, ptype, bytes([rid]) + ",".join(types).encode())
         elif ptype == P.CONTROL_PACKAGE_START:
             conn.started = True

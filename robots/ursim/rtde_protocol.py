@@ -234,7 +234,7 @@ class Recipe:
     def pack(self, values: Sequence[Any]) -> bytes:
         """Pack one value per variable (vectors as sequences)."""
         flat: list[Any] = []
-        for t, v in zip(self.types, values):
+        for t, v in zip(self.types, values, strict=False):
             n = TYPE_CODES[t][1]
             if n == 1:
                 flat.append(v)
@@ -251,7 +251,7 @@ class Recipe:
         """
         out: dict[str, Any] = {}
         off = 0
-        for name, t, size in zip(self.names, self.types, self.sizes):
+        for name, t, size in zip(self.names, self.types, self.sizes, strict=False):
             if off + size > len(data):
                 return out, False
             code, n = TYPE_CODES[t]

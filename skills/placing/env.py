@@ -778,7 +778,7 @@ class PlaceBlockEnv(gymnasium.Env):
         arm, eff, kp, kd = self._arm, self._effort, self._kp, self._kd
         ctrl, mode, step = p.setJointMotorControlArray, p.POSITION_CONTROL, p.stepSimulation
         sense = self._sense
-        for target, tv in zip(q.tolist(), v.tolist()):
+        for target, tv in zip(q.tolist(), v.tolist(), strict=False):
             ctrl(body, arm, mode, targetPositions=target, targetVelocities=tv, forces=eff,
                  positionGains=kp, velocityGains=kd, physicsClientId=c)  # fmt: skip
             squeeze()
@@ -800,11 +800,11 @@ class PlaceBlockEnv(gymnasium.Env):
         """
         c, body = self._client, self.robot.body
         half = (1.0 - closure) * self._stroke / 2
-        force = [d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers)]
+        force = [d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers, strict=False)]
         if closure == self._closure_cmd and force == self._finger_force:
             return
         g = self.robot.gripper
-        for j, f in zip(self._fingers, force):
+        for j, f in zip(self._fingers, force, strict=False):
             if f:
                 p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
             else:
@@ -822,7 +822,7 @@ class PlaceBlockEnv(gymnasium.Env):
         finger that closes faster than ``finger_speed`` (it lost the block)
         gets no force for that physics step.
         """
-        joints = [j for j, f in zip(self._fingers, self._finger_force) if f]
+        joints = [j for j, f in zip(self._fingers, self._finger_force, strict=False) if f]
         if not joints:
             return _nothing
         c, body, force = self._client, self.robot.body, -self.config.grip_force
@@ -1089,7 +1089,7 @@ class PlaceBlockEnv(gymnasium.Env):
             p.changeDynamics(body, link, physicsClientId=client, **old)
         self._attach_restore = []
         # The fingers keep their last command; a finger in force mode gets a position hold.
-        for j, f in zip(self._fingers, self._finger_force):
+        for j, f in zip(self._fingers, self._finger_force, strict=False):
             if f:
                 q = p.getJointState(robot.body, j, physicsClientId=client)[0]
                 p.setJointMotorControl2(
@@ -1100,7 +1100,7 @@ class PlaceBlockEnv(gymnasium.Env):
             own_client, own_robot, self._held, self._base, self._com, self._com_base, self._width,
             self._vertices, self._v_moment_diag, self._ep, self._done, self._t, finger_dyn,
         ) = self._attached  # fmt: skip
-        for j, (mass, spin) in zip(robot.finger_joints, finger_dyn):
+        for j, (mass, spin) in zip(robot.finger_joints, finger_dyn, strict=False):
             p.changeDynamics(robot.body, j, mass=mass, spinningFriction=spin, physicsClientId=client)
         self._client = own_client
         self._bind_robot(own_robot)

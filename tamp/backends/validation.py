@@ -152,7 +152,7 @@ def _check_collisions(
     explain: Callable[..., str] | None,
 ) -> None:
     times, configs = densify(t, q, resolution)
-    for ti, qi in zip(times, configs):
+    for ti, qi in zip(times, configs, strict=False):
         if in_collision(qi, margin=margin):
             k = min(int(np.searchsorted(t, ti - 1e-12)), len(t) - 1)
             where = f"sample {k}" if abs(t[k] - ti) <= 1e-12 else f"between samples {k - 1} and {k}"

@@ -129,7 +129,7 @@ def wait_for(pred, timeout: float = 3.0, poll: float = 0.005) -> bool:
 
 
 def moved(q, dq) -> list[float]:
-    return [a + b for a, b in zip(q, dq)]
+    return [a + b for a, b in zip(q, dq, strict=False)]
 
 
 # --------------------------------------------------------------------------

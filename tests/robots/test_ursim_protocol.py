@@ -225,7 +225,7 @@ def test_split_programs():
 
 @at("127.0.0.65")
 def test_generic_program_on_secondary_port(emu):
-    goal = [q + d for q, d in zip(Q0, [0.2, -0.1, 0, 0, 0, 0])]
+    goal = [q + d for q, d in zip(Q0, [0.2, -0.1, 0, 0, 0, 0], strict=False)]
     prog = ("def my_prog():\n"
             "  textmsg(\"start\")\n"
             f"  movej([{', '.join(map(repr, goal))}], a=2.0, v=1.0)\n"

@@ -186,7 +186,7 @@ def test_planning_is_repeatable(stack):
     a = GraspSkill(seed=3).plan(w, state, "base")
     b = GraspSkill(seed=3).plan(w, state, "base")
     assert a.success and b.success
-    for ta, tb in zip(a.trajectories, b.trajectories):
+    for ta, tb in zip(a.trajectories, b.trajectories, strict=False):
         assert np.array_equal(ta.waypoints, tb.waypoints)
 
 

@@ -393,7 +393,7 @@ def test_finger_geometry_matches_the_loaded_gripper(rect_env):
         p.resetJointState(r.body, j, opening / 2, physicsClientId=rect_env._client)
     T_tcp = r.tcp_pose()
     boxes = finger_boxes_tcp(opening)
-    for link, (centre, half) in zip(r.finger_joints, boxes):
+    for link, (centre, half) in zip(r.finger_joints, boxes, strict=False):
         lo, hi = np.array(p.getAABB(r.body, link, physicsClientId=rect_env._client))
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half + centre
         world = corners @ T_tcp[:3, :3].T + T_tcp[:3, 3]

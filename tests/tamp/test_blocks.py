@@ -77,7 +77,7 @@ def test_merge_voxels_is_exact_cover():
     boxes = merge_voxels(sorted(cells))
     covered = set()
     for lo, hi in boxes:
-        for c in itertools.product(*(range(int(a), int(b)) for a, b in zip(lo, hi))):
+        for c in itertools.product(*(range(int(a), int(b)) for a, b in zip(lo, hi, strict=False))):
             assert c not in covered
             covered.add(c)
     assert covered == cells and len(boxes) < len(cells)
