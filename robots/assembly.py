@@ -8,6 +8,7 @@ frame; poses are 4x4 matrices in the PyBullet world frame, metres.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,7 +17,7 @@ import pybullet as p
 from robots.models import GRIPPERS, UR10, GripperModel, RobotModel, data_path
 
 
-def pose_to_matrix(pos, quat_xyzw) -> np.ndarray:
+def pose_to_matrix(pos: Sequence[float], quat_xyzw: Sequence[float]) -> np.ndarray:
     """4x4 matrix from a PyBullet position and (x, y, z, w) quaternion."""
     T = np.eye(4)
     T[:3, :3] = np.array(p.getMatrixFromQuaternion(quat_xyzw)).reshape(3, 3)
@@ -114,8 +115,8 @@ def load_robot(
     *,
     gripper: str = "rh_p12_rn",
     robot: RobotModel = UR10,
-    base_position=(0.0, 0.0, 0.0),
-    base_orientation=(0.0, 0.0, 0.0, 1.0),
+    base_position: Sequence[float] = (0.0, 0.0, 0.0),
+    base_orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
     self_collision: bool = False,
 ) -> RobotHandle:
     """Load the arm with ``gripper`` mounted on its flange; base fixed.

@@ -12,6 +12,7 @@ enclose the real links; see robots/ur10/README.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from robots.models import GRIPPERS, UR10, GripperModel, RobotModel, data_path
@@ -60,7 +61,7 @@ UR10_GEOMETRY: dict[str, list[Prim]] = {
 }
 
 
-def _origin(xyz, rpy=(0.0, 0.0, 0.0)) -> str:
+def _origin(xyz: Sequence[float], rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> str:
     f = lambda v: " ".join(f"{x:.9g}" for x in v)  # noqa: E731
     return f'<origin xyz="{f(xyz)}" rpy="{f(rpy)}"/>'
 

@@ -141,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _suspend_trigger(emu: URControllerEmulator, at: float, duration: float | None):
+def _suspend_trigger(emu: URControllerEmulator, at: float, duration: float | None) -> Trigger:
     return Trigger("suspend_data", lambda: emu.suspend_data(duration), at_time=at)
 
 

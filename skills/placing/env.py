@@ -114,7 +114,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, cast
 
@@ -486,7 +486,7 @@ class PlaceBlockEnv(gymnasium.Env):
         T_bt = grasp.T_block_tcp(s, h, flip=flip)
         return _Episode(seed, cfg, T_base, T_target, T_spawn, T_bt, q)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``seed`` picks it exactly (see the module docstring).
 
         ``options`` may hold ``"target"``: the name of the configuration to use.
@@ -712,7 +712,7 @@ class PlaceBlockEnv(gymnasium.Env):
         J = tcp_jacobian(self._q, self._tcp_offset)
         return twist_to_joint_velocity(J, twist, self._vel_cap)
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply one 20 Hz action; returns (obs, reward, terminated, truncated, info)."""
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
@@ -815,7 +815,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._closure_cmd = closure
         self._finger_force = force
 
-    def _squeeze(self):
+    def _squeeze(self) -> Callable[..., None]:
         """A per-physics-step callable applying the grip force to fingers in force mode.
 
         Called as ``squeeze()`` (full force) or ``squeeze(fraction)``.  A
@@ -863,7 +863,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._finger_dist = dist
         self._released = max(dist) > RELEASE_DISTANCE
 
-    def _evaluate(self):
+    def _evaluate(self) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         cp = self.config.cost
         ep = self._ep
         assert ep is not None

@@ -92,7 +92,7 @@ from tamp.backends.ur10_config import (  # re-exported (see __all__): the CLI im
 from tamp.backends.validation import validate_trajectory
 
 if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
-    from tamp.world import PlanningWorld
+    from tamp.world import Attachment, PlanningWorld
 from tamp.backends.ur10.connection import (
     ROBOT_MODE_RUNNING,
     ROBOT_MODES,
@@ -151,7 +151,7 @@ class UR10Backend(Backend):
         self,
         config: UR10Config,
         *,
-        planning_world=None,
+        planning_world: PlanningWorld | None = None,
         validator: Validator | None = None,
         gripper: GripperDriver | None = _DEFAULT,
         viewer: Preview | None = None,
@@ -387,7 +387,7 @@ class UR10Backend(Backend):
         traj: TimedTrajectory,
         q_actual: np.ndarray,
         *,
-        held=None,
+        held: Attachment | None = None,
         margin: float | None = None,
         ignore_fixture: bool = False,
         check_collisions: bool = True,
@@ -409,12 +409,12 @@ class UR10Backend(Backend):
             elif held is _NOTHING:
                 held = None
 
-            def in_collision(q, *, margin):
+            def in_collision(q: np.ndarray, *, margin: float) -> bool:
                 return w.in_collision(q, margin=margin, held=held, ignore_fixture=ignore_fixture)
 
             if hasattr(w, "describe_collisions"):
 
-                def explain(q, *, margin):
+                def explain(q: np.ndarray, *, margin: float) -> str:
                     return w.describe_collisions(q, margin=margin, held=held, ignore_fixture=ignore_fixture)
 
         validate_trajectory(
@@ -432,7 +432,7 @@ class UR10Backend(Backend):
         self,
         traj: TimedTrajectory,
         *,
-        held=None,
+        held: Attachment | None = None,
         margin: float | None = None,
         ignore_fixture: bool = False,
         check_collisions: bool = True,
@@ -693,7 +693,7 @@ class UR10Backend(Backend):
         q_start: np.ndarray,
         q_contact: np.ndarray,
         *,
-        held=None,
+        held: Attachment | None = None,
         margin: float = 0.0,
         force_threshold: float | None = None,
         max_push: float | None = None,
@@ -862,7 +862,7 @@ def _segment(q: list[np.ndarray], t: list[float]) -> _Segment:
 def open_ur10_backend(
     args_or_config: argparse.Namespace | UR10Config | None = None,
     *,
-    planning_world=None,
+    planning_world: PlanningWorld | None = None,
     env: Mapping[str, str] = os.environ,
 ) -> UR10Backend:
     """Connect a :class:`UR10Backend` from parsed CLI flags (see :func:`add_ur10_arguments`) or a config.
