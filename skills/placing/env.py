@@ -486,7 +486,9 @@ class PlaceBlockEnv(gymnasium.Env):
         T_bt = grasp.T_block_tcp(s, h, flip=flip)
         return _Episode(seed, cfg, T_base, T_target, T_spawn, T_bt, q)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``seed`` picks it exactly (see the module docstring).
 
         ``options`` may hold ``"target"``: the name of the configuration to use.
