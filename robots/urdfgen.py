@@ -12,6 +12,7 @@ enclose the real links; see robots/ur10/README.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from robots.models import GRIPPERS, UR10, GripperModel, RobotModel, data_path
@@ -60,7 +61,7 @@ UR10_GEOMETRY: dict[str, list[Prim]] = {
 }
 
 
-def _origin(xyz, rpy=(0.0, 0.0, 0.0)) -> str:
+def _origin(xyz: Sequence[float], rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> str:
     f = lambda v: " ".join(f"{x:.9g}" for x in v)  # noqa: E731
     return f'<origin xyz="{f(xyz)}" rpy="{f(rpy)}"/>'
 
@@ -126,7 +127,7 @@ def arm_links_and_joints(model: RobotModel = UR10) -> list[str]:
     # Joint i's origin in link i-1: the constant part of DH transform i-1
     # (Tz(d) Tx(a) Rx(alpha)); link i's frame is then DH frame i-1 rotated by q_i.
     prev = (0.0, 0.0, 0.0)
-    for i, (jn, ln) in enumerate(zip(model.joint_names, model.link_names)):
+    for i, (jn, ln) in enumerate(zip(model.joint_names, model.link_names, strict=False)):
         if i == 0:
             xyz, rpy = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         else:

@@ -16,10 +16,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeAlias, cast
 
 import numpy as np
 
 Vec3 = tuple[float, float, float]
+
+Vector: TypeAlias = "Sequence[float] | np.ndarray"
+"""A vector of floats (a joint configuration, a point): a sequence or a NumPy array."""
+
+Vectors: TypeAlias = "Sequence[Vector] | np.ndarray"
+"""A sequence of vectors (a path): a sequence of vectors or a 2-D NumPy array."""
 
 OVERLAP_TOL = 2.5e-4
 """Penetration (m) above which two parts count as overlapping."""
@@ -33,7 +40,7 @@ MIN_CONTACT_AREA = 1e-6
 _AXIS_EPS = 1e-9
 
 
-def rotation_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
+def rotation_from_rpy_deg(rpy_deg: Vector) -> np.ndarray:
     """Rotation matrix of roll, pitch, yaw in degrees, extrinsic x-y-z.
 
     Extrinsic x-y-z means: rotate about the fixed x axis by roll, then the
@@ -46,10 +53,10 @@ def rotation_from_rpy_deg(rpy_deg: Sequence[float]) -> np.ndarray:
     Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    return Rz @ Ry @ Rx
+    return cast("np.ndarray", Rz @ Ry @ Rx)
 
 
-def pose_matrix(position: Sequence[float], rpy_deg: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def pose_matrix(position: Vector, rpy_deg: Vector = (0.0, 0.0, 0.0)) -> np.ndarray:
     """4x4 pose from a position (m) and roll, pitch, yaw (degrees, extrinsic x-y-z)."""
     T = np.eye(4)
     T[:3, :3] = rotation_from_rpy_deg(rpy_deg)
@@ -80,7 +87,7 @@ def quat_xyzw_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
-def matrix_from_quat_xyzw(q: Sequence[float]) -> np.ndarray:
+def matrix_from_quat_xyzw(q: Vector) -> np.ndarray:
     """3x3 rotation matrix of a quaternion (x, y, z, w); need not be normalised."""
     x, y, z, w = (float(v) for v in q)
     n = math.sqrt(x * x + y * y + z * z + w * w)
@@ -106,7 +113,7 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     n = np.linalg.norm(v, axis=1)
     keep = n > _AXIS_EPS
-    return v[keep] / n[keep, None]
+    return cast("np.ndarray", v[keep] / n[keep, None])
 
 
 def _dedupe_directions(v: np.ndarray, tol: float = 1e-9) -> np.ndarray:
@@ -144,7 +151,7 @@ def _dedupe_directions(v: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         order = np.lexsort((a, b))
         a, b = a[order], b[order]
         starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
-        for lo, hi in zip(starts, np.r_[starts[1:], len(b)]):
+        for lo, hi in zip(starts, np.r_[starts[1:], len(b)], strict=False):
             later = b[lo]
             if keep[a[lo:hi]].any():
                 keep[later] = False
@@ -165,7 +172,7 @@ class Convex:
     edges: np.ndarray
 
     @staticmethod
-    def box(center: Sequence[float], half_extents: Sequence[float]) -> Convex:
+    def box(center: Vector, half_extents: Vector) -> Convex:
         """Axis-aligned box with the given centre and half extents (m)."""
         c = np.asarray(center, dtype=float)
         h = np.asarray(half_extents, dtype=float)
@@ -194,7 +201,7 @@ class Convex:
         R, t = T[:3, :3], T[:3, 3]
         return Convex(self.vertices @ R.T + t, self.normals @ R.T, self.edges @ R.T)
 
-    def swept(self, v: Sequence[float]) -> Convex:
+    def swept(self, v: Vector) -> Convex:
         """Volume covered when the part moves straight by the vector ``v`` (m).
 
         The Minkowski sum of a convex polyhedron and a segment is convex; its
@@ -300,7 +307,7 @@ def _clip(subject: np.ndarray, clipper: np.ndarray) -> np.ndarray:
         edge = b - a
 
         def inside(p: tuple[float, float], a: np.ndarray = a, edge: np.ndarray = edge) -> bool:
-            return edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0]) >= -1e-15
+            return cast("bool", edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0]) >= -1e-15)
 
         def cut(p: tuple[float, float], q: tuple[float, float], a: np.ndarray = a, edge: np.ndarray = edge) -> tuple:
             dp = (q[0] - p[0], q[1] - p[1])

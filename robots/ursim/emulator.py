@@ -23,7 +23,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -303,13 +303,13 @@ class URControllerEmulator:
     def actual_q(self) -> np.ndarray:
         """Joint angles now (rad)."""
         with self.core.lock:
-            return self.core.arm.q.copy()
+            return cast("np.ndarray", self.core.arm.q.copy())
 
     @property
     def actual_qd(self) -> np.ndarray:
         """Joint velocities now (rad/s)."""
         with self.core.lock:
-            return self.core.arm.qd.copy()
+            return cast("np.ndarray", self.core.arm.qd.copy())
 
     @property
     def tcp_pose(self) -> list[float]:
@@ -768,7 +768,7 @@ class URControllerEmulator:
                 rid = len(conn.outputs) + 1
                 conn.outputs.append(P.Recipe(rid, names, types, frequency=freq, next_send=core.time))
             else:
-                core.event(f"RTDE output setup rejected: {[n for n, t in zip(names, types) if t == 'NOT_FOUND']}"
+                core.event(f"RTDE output setup rejected: {[n for n, t in zip(names, types, strict=False) if t == 'NOT_FOUND']}"
                            f" frequency {freq:g}")
             body = ",".join(types).encode()
             self._reply(conn, ptype, (bytes([rid]) + body) if conn.version >= 2 else body)
@@ -791,7 +791,7 @@ class URControllerEmulator:
                     self._input_owner[n] = conn
                     conn.owned.add(n)
             else:
-                core.event(f"RTDE input setup rejected: {list(zip(names, types))}")
+                core.event(f"RTDE input setup rejected: {list(zip(names, types, strict=False))}")
             self._reply(conn, ptype, bytes([rid]) + ",".join(types).encode())
         elif ptype == P.CONTROL_PACKAGE_START:
             conn.started = True

@@ -114,9 +114,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import gymnasium
 import numpy as np
@@ -486,7 +486,9 @@ class PlaceBlockEnv(gymnasium.Env):
         T_bt = grasp.T_block_tcp(s, h, flip=flip)
         return _Episode(seed, cfg, T_base, T_target, T_spawn, T_bt, q)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode; ``seed`` picks it exactly (see the module docstring).
 
         ``options`` may hold ``"target"``: the name of the configuration to use.
@@ -707,12 +709,12 @@ class PlaceBlockEnv(gymnasium.Env):
     def _joint_velocity(self, a: np.ndarray) -> np.ndarray:
         cfg = self.config
         if cfg.action_space == "joint":
-            return np.clip(a[:6], -1.0, 1.0) * cfg.max_joint_velocity
+            return cast("np.ndarray", np.clip(a[:6], -1.0, 1.0) * cfg.max_joint_velocity)
         twist = np.concatenate([a[:3] * cfg.max_tcp_speed, a[3:6] * cfg.max_tcp_rate])
         J = tcp_jacobian(self._q, self._tcp_offset)
         return twist_to_joint_velocity(J, twist, self._vel_cap)
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply one 20 Hz action; returns (obs, reward, terminated, truncated, info)."""
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
@@ -778,7 +780,7 @@ class PlaceBlockEnv(gymnasium.Env):
         arm, eff, kp, kd = self._arm, self._effort, self._kp, self._kd
         ctrl, mode, step = p.setJointMotorControlArray, p.POSITION_CONTROL, p.stepSimulation
         sense = self._sense
-        for target, tv in zip(q.tolist(), v.tolist()):
+        for target, tv in zip(q.tolist(), v.tolist(), strict=False):
             ctrl(body, arm, mode, targetPositions=target, targetVelocities=tv, forces=eff,
                  positionGains=kp, velocityGains=kd, physicsClientId=c)  # fmt: skip
             squeeze()
@@ -800,11 +802,11 @@ class PlaceBlockEnv(gymnasium.Env):
         """
         c, body = self._client, self.robot.body
         half = (1.0 - closure) * self._stroke / 2
-        force = [d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers)]
+        force = [d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers, strict=False)]
         if closure == self._closure_cmd and force == self._finger_force:
             return
         g = self.robot.gripper
-        for j, f in zip(self._fingers, force):
+        for j, f in zip(self._fingers, force, strict=False):
             if f:
                 p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
             else:
@@ -815,14 +817,14 @@ class PlaceBlockEnv(gymnasium.Env):
         self._closure_cmd = closure
         self._finger_force = force
 
-    def _squeeze(self):
+    def _squeeze(self) -> Callable[..., None]:
         """A per-physics-step callable applying the grip force to fingers in force mode.
 
         Called as ``squeeze()`` (full force) or ``squeeze(fraction)``.  A
         finger that closes faster than ``finger_speed`` (it lost the block)
         gets no force for that physics step.
         """
-        joints = [j for j, f in zip(self._fingers, self._finger_force) if f]
+        joints = [j for j, f in zip(self._fingers, self._finger_force, strict=False) if f]
         if not joints:
             return _nothing
         c, body, force = self._client, self.robot.body, -self.config.grip_force
@@ -863,7 +865,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._finger_dist = dist
         self._released = max(dist) > RELEASE_DISTANCE
 
-    def _evaluate(self):
+    def _evaluate(self) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         cp = self.config.cost
         ep = self._ep
         assert ep is not None
@@ -1089,7 +1091,7 @@ class PlaceBlockEnv(gymnasium.Env):
             p.changeDynamics(body, link, physicsClientId=client, **old)
         self._attach_restore = []
         # The fingers keep their last command; a finger in force mode gets a position hold.
-        for j, f in zip(self._fingers, self._finger_force):
+        for j, f in zip(self._fingers, self._finger_force, strict=False):
             if f:
                 q = p.getJointState(robot.body, j, physicsClientId=client)[0]
                 p.setJointMotorControl2(
@@ -1100,7 +1102,7 @@ class PlaceBlockEnv(gymnasium.Env):
             own_client, own_robot, self._held, self._base, self._com, self._com_base, self._width,
             self._vertices, self._v_moment_diag, self._ep, self._done, self._t, finger_dyn,
         ) = self._attached  # fmt: skip
-        for j, (mass, spin) in zip(robot.finger_joints, finger_dyn):
+        for j, (mass, spin) in zip(robot.finger_joints, finger_dyn, strict=False):
             p.changeDynamics(robot.body, j, mass=mass, spinningFriction=spin, physicsClientId=client)
         self._client = own_client
         self._bind_robot(own_robot)

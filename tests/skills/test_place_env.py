@@ -13,8 +13,6 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import skills
-from skills.placing import evaluate as evaluate_place
-from skills.placing.evaluate import evaluate
 from skills.placing import (
     MAX_STEPS,
     OBS_LAYOUT,
@@ -34,8 +32,10 @@ from skills.placing import (
     save_env_kwargs,
     tcp_jacobian,
 )
-from skills.placing.targets import GRASPS, check_target, finger_boxes_tcp, target_configs
+from skills.placing import evaluate as evaluate_place
+from skills.placing.evaluate import evaluate
 from skills.placing.scripted import ScriptedPlacer
+from skills.placing.targets import GRASPS, check_target, finger_boxes_tcp, target_configs
 from tamp.blocks import BUILTIN_TYPES
 
 
@@ -393,7 +393,7 @@ def test_finger_geometry_matches_the_loaded_gripper(rect_env):
         p.resetJointState(r.body, j, opening / 2, physicsClientId=rect_env._client)
     T_tcp = r.tcp_pose()
     boxes = finger_boxes_tcp(opening)
-    for link, (centre, half) in zip(r.finger_joints, boxes):
+    for link, (centre, half) in zip(r.finger_joints, boxes, strict=False):
         lo, hi = np.array(p.getAABB(r.body, link, physicsClientId=rect_env._client))
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half + centre
         world = corners @ T_tcp[:3, :3].T + T_tcp[:3, 3]
