@@ -54,7 +54,7 @@ class SkillOutcome:
     """One skill run: ``name`` in {grasp, transport, place}.
 
     ``controller``: for ``place``, what placed the block ("scripted", the
-    policy file's name such as "place_rect.zip", or "open-loop" on the UR10
+    policy file's name such as "place_rect.pt", or "open-loop" on the UR10
     backend); None otherwise.
     """
 

@@ -50,7 +50,7 @@ def test_shipped_td3_policy_builds_a_structure_unlike_its_training_task(tmp_path
     for b in rep["blocks"]:
         assert b["success"] and b["pos_err_mm"] <= POS_MM and b["rot_err_deg"] <= ROT_DEG, b
         place = [s for s in b["skills"] if s["name"] == "place"][-1]
-        assert place["controller"] == "place_rect.zip", place  # the shipped policy file
+        assert place["controller"] == "place_rect.pt", place  # the shipped policy file (safe format)
 
 
 def test_render_writes_step_pngs_and_gif(tmp_path: Path) -> None:

@@ -121,9 +121,15 @@ class PlaceEnvConfig:
 
 
 def env_kwargs_path(policy_zip: str | Path) -> Path:
-    """Where a trained policy's env kwargs live: ``<zip stem>.env.json`` next to the zip."""
+    """Where a trained policy's env kwargs live: ``<stem>.env.json`` next to the policy.
+
+    The stem drops ``.zip`` (an SB3 zip), ``.pt`` or ``.policy.json`` (the safe format).
+    """
     z = Path(policy_zip)
-    return z.with_name(z.stem + ".env.json") if z.suffix == ".zip" else z.with_name(z.name + ".env.json")
+    for suffix in (".zip", ".pt", ".policy.json"):
+        if z.name.endswith(suffix) and len(z.name) > len(suffix):
+            return z.with_name(z.name[: -len(suffix)] + ".env.json")
+    return z.with_name(z.name + ".env.json")
 
 
 def save_env_kwargs(policy_zip: str | Path, config: PlaceEnvConfig) -> Path:

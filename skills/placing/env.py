@@ -129,7 +129,7 @@ from skills.placing.config import PlaceEnvConfig
 from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
 from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, rot6
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, rot6
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
 from skills.placing.task import (
     AREA_CENTER,
@@ -291,8 +291,9 @@ class PlaceBlockEnv(gymnasium.Env):
         )
 
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_layout.size,), dtype=np.float32)
-        low = np.array([-1.0] * 6 + [0.0], dtype=np.float32)
-        self.action_space = spaces.Box(low, np.ones(7, dtype=np.float32), dtype=np.float32)
+        self.action_space = spaces.Box(
+            np.array(ACTION_LOW, dtype=np.float32), np.array(ACTION_HIGH, dtype=np.float32), dtype=np.float32
+        )
 
         self._client = p.connect(p.DIRECT)
         self._build_world()

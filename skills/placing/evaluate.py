@@ -1,13 +1,16 @@
 """Evaluate a placing policy on the held-out test episodes (paper, section III-E).
 
     python -m skills.evaluate_place --policy scripted --block rect --episodes 1000 --json out.json
-    python -m skills.evaluate_place --policy td3 --block sl          # skills/policies/place_sl.zip
+    python -m skills.evaluate_place --policy td3 --block sl          # skills/policies/place_sl.pt
     python -m skills.evaluate_place --policy runs/x/best.zip --residual
     python -m skills.evaluate_place --policy guarded --block sl --uncertainty cell --episodes 1000 --json out.json
 
 ``--policy``: ``scripted`` (:class:`skills.placing.scripted.ScriptedPlacer`),
 ``guarded`` (:class:`skills.placing.guarded.GuardedPlacer`; its env gets
-``wrench_obs=True``), ``td3`` (the shipped policy) or the path of an SB3 zip.
+``wrench_obs=True``), ``td3`` (the shipped policy) or the path of a policy
+file: an SB3 zip, read without unpickling (one that only unpickling could load
+is refused unless ``--trust-policy``), or the safe format's ``.pt`` /
+``.policy.json`` (:mod:`skills.placing.policy_file`).
 ``--uncertainty``: a preset of :mod:`skills.placing.uncertainty` (``none``,
 ``cell``, ``cell_camera``), for any policy; scoring uses the true poses.
 
@@ -46,12 +49,12 @@ from skills.placing import (
     load_env_kwargs,
 )
 from skills.placing.guarded import GuardedPlacer
-from skills.placing.policies import POLICY_DIR
+from skills.placing.policies import POLICY_DIR, load_learned, shipped_files, shipped_policy
+from skills.placing.policy_file import SUMS_NAME, verify_sha256sums
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.uncertainty import PRESETS, Uncertainty
 from tamp.errors import TampError
 
-"""Where the shipped policies live: ``place_<block>.zip`` (+ ``place_<block>.env.json``)."""
 
 
 class Policy(Protocol):
@@ -201,13 +204,14 @@ class _UsageError(TampError):
     """A command-line mistake; printed as one line, exit status 2."""
 
 
-def _policy_zip(choice: str, block: str) -> Path:
+def _policy_file(choice: str, block: str) -> Path:
     if choice == "td3":
-        path = POLICY_DIR / f"place_{block}.zip"
+        path = shipped_policy(block, POLICY_DIR)
         if not path.is_file():
             raise _UsageError(
                 f"no shipped policy {path} yet; train one (python -m skills.train_place) or pass --policy PATH.zip"
             )
+        verify_sha256sums(POLICY_DIR, shipped_files(block), SUMS_NAME)
         return path
     path = Path(choice)
     if not path.is_file():
@@ -239,19 +243,6 @@ def _env_kwargs(args: argparse.Namespace, saved: Mapping[str, Any] | None, sourc
     kw.setdefault("block", "rect")
     PlaceEnvConfig.from_dict(kw)  # validate early, with a readable message
     return kw
-
-
-def _load_sb3(path: Path) -> Any:
-    try:
-        from stable_baselines3 import TD3
-    except ImportError:  # pragma: no cover - optional dependency
-        raise _UsageError("loading a policy needs stable-baselines3: pip install stable-baselines3") from None
-    import zipfile
-
-    try:
-        return TD3.load(str(path), device="cpu")
-    except (zipfile.BadZipFile, ValueError, KeyError, OSError, RuntimeError, AttributeError) as exc:
-        raise _UsageError(f"cannot load {path} as an SB3 TD3 policy: {exc}") from None
 
 
 def _preset(name: str) -> str:
@@ -286,6 +277,8 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="std (N) of the wrist force noise (default 1; a CB3-like sensor: 3.6)")
     ap.add_argument("--contact-stiffness", type=float, default=None,
                     help="contact stiffness (N/m) of the blocks and the table (default: PyBullet's)")
+    ap.add_argument("--trust-policy", action="store_true",
+                    help="load an SB3 zip that cannot be read safely with TD3.load (this runs any code in the file)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -312,7 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 policy = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
         else:
             block_hint = args.block or "rect"
-            zip_path = _policy_zip(args.policy, block_hint)
+            zip_path = _policy_file(args.policy, block_hint)
             saved = load_env_kwargs(zip_path)
             if saved is None:
                 print(
@@ -324,19 +317,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 kw.pop("residual_gate", None)
             if args.block is None and args.policy == "td3":
                 kw["block"] = block_hint
-            policy = _load_sb3(zip_path)
-            env_probe = PlaceBlockEnv(**kw)
-            try:
-                if policy.observation_space.shape != env_probe.observation_space.shape or (
-                    policy.action_space.shape != env_probe.action_space.shape
-                ):
-                    raise _UsageError(
-                        f"{zip_path} expects observations {policy.observation_space.shape} and actions "
-                        f"{policy.action_space.shape}, the env gives {env_probe.observation_space.shape} and "
-                        f"{env_probe.action_space.shape}"
-                    )
-            finally:
-                env_probe.close()
+            # read without unpickling; checked against the env's observation and action sizes
+            policy = load_learned(zip_path, PlaceEnvConfig.from_dict(kw), trust=args.trust_policy)
         summary = evaluate(
             policy,
             block=kw["block"],

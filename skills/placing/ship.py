@@ -1,10 +1,14 @@
-"""Copy a trained placing policy into the package with its record (maintainers).
+"""Ship a trained placing policy into the package with its record (maintainers).
 
     python -m skills.ship_policy runs/rect --which best --episodes 1000
 
-Copies ``RUN/{best,place_<block>}.zip`` to ``skills/policies/place_<block>.zip``
-with its ``.env.json``, evaluates it on ``--episodes`` held-out episodes and
-writes ``place_<block>.train.json``: the training command, seed, steps, wall
+Converts ``RUN/{best,place_<block>}.zip`` into the safe format
+(:mod:`skills.placing.policy_file`: ``skills/policies/place_<block>.pt``, the
+actor's weights, and ``place_<block>.policy.json``), reading the zip without
+unpickling it; writes its ``.env.json`` and records the SHA-256 of the three
+files in ``skills/policies/SHA256SUMS`` (checked whenever ``td3`` loads);
+evaluates it on ``--episodes`` held-out episodes and writes
+``place_<block>.train.json``: the training command, seed, steps, wall
 time, the configuration, that evaluation (the numbers docs/results.md quotes
 and the tests check against), and the policy's actions on the first
 observations of a few held-out episodes (:func:`reference_actions`; a test
@@ -15,13 +19,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
 from skills.placing import PlaceBlockEnv, held_out_seeds
 from skills.placing.evaluate import evaluate
-from skills.placing.policies import POLICY_DIR, load_policy
+from skills.placing.policies import POLICY_DIR, load_policy, shipped_files
+from skills.placing.policy_file import PolicyFileError, convert_sb3_zip, write_sha256sums
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
 
 REFERENCE_EPISODES = 5
 """Held-out episodes whose first actions a shipped record keeps."""
@@ -57,12 +62,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     ckpt = json.loads((a.run / "checkpoint.json").read_text())
     best = json.loads((a.run / "best.json").read_text()) if a.which == "best" else None
-    dst = POLICY_DIR / f"place_{block}.zip"
     POLICY_DIR.mkdir(exist_ok=True)
-    shutil.copyfile(src, dst)
+    try:
+        convert_sb3_zip(src, POLICY_DIR / f"place_{block}", ACTION_LOW, ACTION_HIGH)
+    except PolicyFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     env_kwargs = {"block": block, **cfg["env_kwargs"]}
     (POLICY_DIR / f"place_{block}.env.json").write_text(json.dumps(env_kwargs, indent=2))
-    predictor, kw, _ = load_policy(str(dst), block)
+    write_sha256sums(POLICY_DIR, shipped_files(block))
+    predictor, kw, _ = load_policy("td3", block)
     res = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw, policy_name="td3")
     train_meta = {}
     meta_path = a.run / f"place_{block}.train.json"

@@ -7,6 +7,11 @@ from typing import Any
 
 import numpy as np
 
+ACTION_LOW: tuple[float, ...] = (-1.0,) * 6 + (0.0,)
+"""Lower bounds of the placing env's 7 actions (6 motion fractions, then the gripper closure command)."""
+ACTION_HIGH: tuple[float, ...] = (1.0,) * 7
+"""Upper bounds of the placing env's 7 actions."""
+
 
 def rot6(R: np.ndarray) -> np.ndarray:
     """The first two columns of a rotation matrix, stacked (6,)."""

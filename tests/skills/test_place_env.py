@@ -486,7 +486,7 @@ def test_cli_missing_policy_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys
     monkeypatch.setattr(evaluate_place, "POLICY_DIR", tmp_path)
     assert evaluate_place.main(["--policy", "td3", "--block", "sl", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: no shipped policy") and "place_sl.zip" in err[0]
+    assert len(err) == 1 and err[0].startswith("error: no shipped policy") and "place_sl.pt" in err[0]
     assert evaluate_place.main(["--policy", str(tmp_path / "nope.zip")]) == 2
     assert "not found" in capsys.readouterr().err
 

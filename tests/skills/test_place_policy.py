@@ -32,7 +32,7 @@ def test_shipped_policy_is_there_with_its_record(block):
 @pytest.mark.parametrize("block", BLOCKS)
 def test_shipped_policy_reaches_its_recorded_accuracy(block):
     predictor, env_kwargs, name = load_policy("td3", block)
-    assert name == f"place_{block}.zip"
+    assert name == f"place_{block}.pt"
     meta = json.loads(shipped_policy(block).with_name(f"place_{block}.train.json").read_text())
     stated = meta["eval"]
     res = evaluate(predictor, block=block, episodes=20, env_kwargs=env_kwargs, progress=False)
