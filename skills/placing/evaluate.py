@@ -56,7 +56,6 @@ from skills.placing.uncertainty import PRESETS, Uncertainty
 from tamp.errors import TampError
 
 
-
 class Policy(Protocol):
     """Anything with SB3's ``predict``: ``(action, state)`` for an observation."""
 

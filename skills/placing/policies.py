@@ -104,7 +104,9 @@ def load_learned(path: Path, cfg: PlaceEnvConfig, *, trust: bool = False) -> Any
             predictor = ActorPredictor(actor.spec(ACTION_LOW, ACTION_HIGH), actor.state_dict, name=name)
         except PolicyUnsafe as exc:
             if not trust:
-                raise PolicyUnsafe(f"{exc}; pass --trust-policy to load it with stable-baselines3 if you trust it") from None
+                raise PolicyUnsafe(
+                    f"{exc}; pass --trust-policy to load it with stable-baselines3 if you trust it"
+                ) from None
             predictor = _load_sb3_trusted(str(path))
     _check_fits(predictor, cfg, path)
     return predictor
@@ -128,7 +130,7 @@ def _load_sb3_trusted(path: str) -> Any:
     torch.set_num_threads(1)
     try:
         return TD3.load(path, device="cpu")
-    except Exception as exc:  # a trusted file can still be broken: one line, not a traceback
+    except Exception as exc:  # noqa: BLE001 - a trusted file can still be broken: one line, not a traceback
         raise PolicyFileError(f"cannot load {path} as an SB3 TD3 policy: {type(exc).__name__}: {exc}") from None
 
 

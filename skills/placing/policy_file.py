@@ -200,7 +200,9 @@ class ActorPredictor:
         obs = np.array(observation)
         vectorized = obs.ndim == 2
         if obs.shape[-1:] != (self.spec.obs_dim,) or obs.ndim not in (1, 2):
-            raise ValueError(f"observation of shape {obs.shape}; the policy takes ({self.spec.obs_dim},) or (n, {self.spec.obs_dim})")
+            raise ValueError(
+                f"observation of shape {obs.shape}; the policy takes ({self.spec.obs_dim},) or (n, {self.spec.obs_dim})"
+            )
         x = torch.as_tensor(obs.reshape(-1, self.spec.obs_dim)).float()
         with torch.no_grad():
             a = self._mu(x).cpu().numpy().reshape(-1, self.spec.action_dim)
@@ -264,10 +266,10 @@ def _torch_load_weights(raw: bytes, what: str) -> dict[str, Any]:
             warnings.simplefilter("ignore")
             obj = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        m = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(exc))
-        why = f"it names {m.group(1)}" if m else _one_line(exc, 100)
+        m = re.search(r"WeightsUnpickler error:\s*(.+?)(?:\n\n|$)", str(exc), re.DOTALL)
+        why = " ".join(m.group(1).split())[:100] if m else _one_line(exc, 100)
         raise PolicyUnsafe(f"{what} holds objects other than tensors (refused, nothing unpickled: {why})") from None
-    except Exception as exc:  # torch raises RuntimeError, ValueError, EOFError, ... on bad bytes
+    except Exception as exc:  # noqa: BLE001 - torch raises RuntimeError, ValueError, EOFError, ... on bad bytes
         raise PolicyFileError(f"{what} is not a torch weights file ({_one_line(exc, 100)})") from None
     if not isinstance(obj, dict) or not all(isinstance(k, str) for k in obj):
         raise PolicyFileError(f"{what} is not a state dict (a mapping of names to tensors)")
@@ -311,7 +313,9 @@ def save_policy(
 
     check_state_dict(spec, state_dict, str(stem))
     weights, config = policy_paths(Path(str(stem) + WEIGHTS_SUFFIX))
-    tensors = {k: torch.as_tensor(state_dict[k]).detach().to(torch.float32).contiguous().clone() for k in spec.layer_shapes()}
+    tensors = {
+        k: torch.as_tensor(state_dict[k]).detach().to(torch.float32).contiguous().clone() for k in spec.layer_shapes()
+    }
     torch.save(tensors, weights)
     doc = {
         "format": FORMAT,
@@ -341,7 +345,9 @@ def load_policy_file(path: str | Path) -> ActorPredictor:
     raw = _read_bounded(weights, MAX_MEMBER_BYTES)
     digest = hashlib.sha256(raw).hexdigest()
     if digest != doc.get("weights_sha256"):
-        raise PolicyTampered(f"{weights}: SHA-256 {digest[:12]}... differs from the one in {config.name}; the file was modified")
+        raise PolicyTampered(
+            f"{weights}: SHA-256 {digest[:12]}... differs from the one in {config.name}; the file was modified"
+        )
     state = _torch_load_weights(raw, str(weights))
     return ActorPredictor(spec, state, name=weights.name)
 
@@ -430,9 +436,11 @@ def read_sb3_zip(path: str | Path) -> Sb3Actor:
         try:
             data_raw = zf.read("data")
             pth_raw = zf.read("policy.pth")
-            version = zf.read("_stable_baselines3_version").decode("ascii", "replace")[:20] if (
-                "_stable_baselines3_version" in members and members["_stable_baselines3_version"].file_size < 100
-            ) else None
+            version = (
+                zf.read("_stable_baselines3_version").decode("ascii", "replace")[:20]
+                if ("_stable_baselines3_version" in members and members["_stable_baselines3_version"].file_size < 100)
+                else None
+            )
         except (zipfile.BadZipFile, OSError, ValueError, RuntimeError, EOFError) as exc:
             raise PolicyFileError(f"{p}: cannot read the zip ({_one_line(exc, 80)})") from None
     data = _json_object(data_raw, f"{p}: the 'data' entry")
@@ -468,7 +476,10 @@ def read_sb3_zip(path: str | Path) -> Sb3Actor:
         arch = arch.get("pi")
     if arch is not None and list(arch) != list(hidden):
         raise PolicyFileError(f"{p}: policy_kwargs say net_arch {arch}, the actor's weights {list(hidden)}")
-    info = {"sb3_version": version, "num_timesteps": data.get("num_timesteps") if isinstance(data.get("num_timesteps"), int) else None}
+    info = {
+        "sb3_version": version,
+        "num_timesteps": data.get("num_timesteps") if isinstance(data.get("num_timesteps"), int) else None,
+    }
     return Sb3Actor(obs_dim, hidden, action_dim, dict(mu), info)
 
 

@@ -35,8 +35,8 @@ from skills.placing.policy_file import (
     ActorPredictor,
     convert_sb3_zip,
     load_policy_file,
-    read_sha256sums,
     read_sb3_zip,
+    read_sha256sums,
 )
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
 from skills.placing.train import TrainConfig, train
