@@ -19,6 +19,8 @@ module              what lives there
 ``structure``       placing among placed blocks: support block, controller
                     options, residual gate, release opening
 ``policies``        loading placing policies (scripted, shipped TD3, a file)
+``policy_file``     policy files as data only: actor weights + JSON, SB3 zips
+                    read without unpickling, SHA-256 checks
 ``train``           training TD3 (``python -m skills.train_place``)
 ``evaluate``        held-out evaluation (``python -m skills.evaluate_place``)
 ``ship``            shipping a trained policy (``python -m skills.ship_policy``)

@@ -273,3 +273,19 @@ def test_read_sb3_zip_reports_the_architecture(user_zip):
     actor = read_sb3_zip(user_zip)
     assert (actor.obs_dim, actor.hidden, actor.action_dim) == (84, (32, 32), 7)
     assert actor.info["num_timesteps"] == 200
+
+
+def test_ship_converts_a_run_into_the_safe_format(user_zip, tmp_path, monkeypatch, capsys):
+    from skills.placing import policies, ship
+
+    monkeypatch.setattr(policies, "POLICY_DIR", tmp_path)
+    monkeypatch.setattr(ship, "POLICY_DIR", tmp_path)
+    assert ship.main([str(user_zip.parent), "--which", "final", "--episodes", "1"]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["SHA256SUMS", *sorted([*shipped_files("rect"), "place_rect.train.json"])]
+    record = json.loads((tmp_path / "place_rect.train.json").read_text())
+    predictor, env_kwargs, name = load_policy("td3", "rect")  # from tmp_path, checksums and all
+    assert name == "place_rect.pt"
+    assert np.allclose(ship.reference_actions(predictor, env_kwargs), record["reference_actions"], atol=1e-6)
+    source = json.loads((tmp_path / "place_rect.policy.json").read_text())["source"]
+    assert source["sb3_zip"] == user_zip.name and source["num_timesteps"] == 200
