@@ -34,7 +34,8 @@ a *virtual* base block exactly under the target (the "stacked" training
 configuration), which keeps the policy in the situation it was trained for;
 the virtual block has no body and cannot be disturbed.
 
-Policies: ``"td3"`` loads the shipped ``skills/policies/place_<block>.zip``
+Policies: ``"td3"`` loads the shipped ``skills/policies/place_<block>.pt`` (weights only, checked
+against ``skills/policies/SHA256SUMS``)
 (with the environment options it was trained with, from the ``.env.json``
 next to it); ``"scripted"`` uses :class:`skills.placing.scripted.ScriptedPlacer`;
 any other string is a path to an SB3 zip.  With ``fallback="scripted"`` a
@@ -87,7 +88,7 @@ from skills.motion import time_parameterize
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.env import PlaceBlockEnv
 from skills.placing.guarded import GuardedPlacer
-from skills.placing.policies import POLICY_DIR, PolicyMissing, load_policy, shipped_policy
+from skills.placing.policies import POLICY_DIR, PolicyFileError, PolicyMissing, load_policy, shipped_policy
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.structure import (
     PREPLACE_HEIGHT,
@@ -146,7 +147,8 @@ class PlaceSkill(Skill):
     """Place the held block with a policy; see the module docstring.
 
     ``policy``: "td3", "scripted", "guarded" or a path; ``fallback``: None or
-    "scripted"; ``retreat`` (m): straight-up retreat after release.
+    "scripted"; ``retreat`` (m): straight-up retreat after release; ``trust_policy``: load a
+    user's SB3 zip that can only be unpickled (it may run code; see :mod:`skills.placing.policy_file`).
     ``uncertainty`` (a preset name, e.g. ``"cell"``, or an
     :class:`~skills.placing.uncertainty.Uncertainty`): on a simulation backend,
     what the placing controller is told and the physics of the placement are
@@ -166,12 +168,14 @@ class PlaceSkill(Skill):
         retreat: float = RETREAT,
         uncertainty: Uncertainty | str | None = None,
         seed: int = 0,
+        trust_policy: bool = False,
     ) -> None:
         self.policy = policy
         self.fallback = fallback
         self.retreat = retreat
         self.uncertainty = Uncertainty.parse(uncertainty)
         self.seed = int(seed)
+        self.trust_policy = trust_policy
 
     def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
         """Work out the placement of ``block_id`` among ``state.placed`` (observed poses), held with ``grasp``.
@@ -188,8 +192,9 @@ class PlaceSkill(Skill):
         block = bt.name if bt.name in ("rect", "sl") else "rect"
         T_target = np.asarray(structure.world_pose(block_id), dtype=float)
         try:
-            predictor, env_kwargs, name = load_policy(self.policy, block, fallback=self.fallback)
-        except PolicyMissing as exc:
+            predictor, env_kwargs, name = load_policy(self.policy, block, fallback=self.fallback,
+                                                      trust=self.trust_policy)  # fmt: skip
+        except (PolicyMissing, PolicyFileError) as exc:  # missing, unsafe or tampered with: nothing runs
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc))
         placed = dict(state.placed)
         base_id, T_base = support_block(structure, block_id, placed)

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
+from skills.placing.policies import load_policy
 from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
 from tamp.backends.ur10_config import add_ur10_arguments
@@ -104,6 +105,12 @@ def make_parser() -> argparse.ArgumentParser:
         help="sim backend: place as in a real cell whose table height, grasp and sensing are off ('cell'; "
         "'cell_camera' adds a camera's pose-estimate bias); errors are still measured against the true poses "
         "(default: none, the exact simulated cell)",
+    )
+    parser.add_argument(
+        "--trust-policy",
+        action="store_true",
+        help="load a --place-policy SB3 zip even where only unpickling can read it (that runs code from the "
+        "file: only for files you made yourself)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
@@ -214,8 +221,10 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     if args.uncertainty != "none" and args.backend != "sim":
         raise SpecError(f"--uncertainty {args.uncertainty} models a real cell in simulation; the {args.backend} "
                         "backend is one: drop --uncertainty")  # fmt: skip
+    _check_policy(outcome, args)
     opts = BuildOptions(
         max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed, uncertainty=args.uncertainty,
+        trust_policy=args.trust_policy,
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
     )  # fmt: skip
@@ -234,6 +243,14 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     if args.render is not None:
         print(f"wrote {args.render}/step_*.png and {args.render}/build.gif")
     return 0 if report.success else 1
+
+
+def _check_policy(outcome: PlanOutcome, args: argparse.Namespace) -> None:
+    """Load the placing policy for every block kind of the structure before anything moves (a missing,
+    unsafe or tampered-with policy is one line and exit 2, not a stop with a block in the gripper)."""
+    kinds = {b.type.name if b.type.name in ("rect", "sl") else "rect" for b in outcome.structure.blocks}
+    for kind in sorted(kinds):
+        load_policy(args.place_policy, kind, trust=args.trust_policy)
 
 
 def _write_report(report: BuildReport, path: Path | None) -> None:

@@ -62,6 +62,7 @@ class BuildOptions:
     on_step: Callable[[str, str], None] | None = None  # (block id, skill name) before each skill
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
     uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
+    trust_policy: bool = False  # load a user's SB3 zip that can only be unpickled (it may run code)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -102,7 +103,8 @@ def build(
     ids = [s.block_id for s in steps]
     report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids, errors_measured=observe,
                          place_policy=opt.place_policy, uncertainty=opt.uncertainty)  # fmt: skip
-    place = PlaceSkill(policy=opt.place_policy, uncertainty=opt.uncertainty, seed=opt.seed)
+    place = PlaceSkill(policy=opt.place_policy, uncertainty=opt.uncertainty, seed=opt.seed,
+                       trust_policy=opt.trust_policy)  # fmt: skip
     renderer = _Renderer(backend, opt) if opt.render_dir else None
     state = BuildState(q=tuple(backend.joint_positions()))
     bar = _progress(ids, opt.progress)
