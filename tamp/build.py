@@ -198,7 +198,7 @@ def check_outputs(args: argparse.Namespace) -> None:
 
 def _check_numbers(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.settle_s) and 0 < args.settle_s <= 600):
-        raise SpecError(f"--settle-s must be a number of seconds in (0, 600], got {args.settle_s}")
+        raise SpecError(f"--settle-s must be positive, finite and at most 600 s, got {args.settle_s}")
     if args.max_attempts < 1 or args.max_attempts > 100:
         raise SpecError(f"--max-attempts must be between 1 and 100, got {args.max_attempts}")
 
