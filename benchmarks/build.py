@@ -46,7 +46,9 @@ from tamp.plan import plan_structure  # noqa: E402
 from tamp.sim_scene import build_sim_scene  # noqa: E402
 
 
-def build_spec(name: str, *, place_policy: str, seed: int, max_attempts: int, uncertainty: str = "none") -> dict[str, Any]:
+def build_spec(
+    name: str, *, place_policy: str, seed: int, max_attempts: int, uncertainty: str = "none"
+) -> dict[str, Any]:
     """Plan and build one spec in simulation; its benchmark record."""
     t0 = time.perf_counter()
     outcome = plan_structure(resolve_spec(name))
@@ -107,8 +109,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="'scripted' (default), 'guarded', 'td3' (the shipped policies) or a path to an SB3 zip")  # fmt: skip
     ap.add_argument("--uncertainty", default="none", choices=("none", "cell", "cell_camera"),
                     help="the simulated cell's errors (default: none)")  # fmt: skip
-    ap.add_argument("--seeds", type=int, default=1, metavar="N",
-                    help="build each spec with seeds SEED..SEED+N-1 (under uncertainty each seed is another cell)")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        metavar="N",
+        help="build each spec with seeds SEED..SEED+N-1 (under uncertainty each seed is another cell)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
     ap.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     args = ap.parse_args(argv)

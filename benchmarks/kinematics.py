@@ -1,6 +1,6 @@
 """FK (PyBullet vs. DH) and IK round-trip errors and IK speed; prints JSON.
 
-    python benchmarks/kinematics.py --samples 1000 --seed 0
+python benchmarks/kinematics.py --samples 1000 --seed 0
 """
 
 from __future__ import annotations
@@ -46,14 +46,21 @@ def main() -> None:
             dp, dr = pose_error(fk(s), T)
             ik_p, ik_r = max(ik_p, dp), max(ik_r, dr)
     dt = time.perf_counter() - t0
-    print(json.dumps({
-        "samples": a.samples,
-        "fk_max_pos_err_m": fk_p, "fk_max_rot_err_rad": fk_r,
-        "ik_max_pos_err_m": ik_p, "ik_max_rot_err_rad": ik_r,
-        "ik_start_branch_found_rate": found / a.samples,
-        "ik_mean_solutions": float(np.mean(n_sol)),
-        "ik_us_per_query": 1e6 * dt / a.samples,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "samples": a.samples,
+                "fk_max_pos_err_m": fk_p,
+                "fk_max_rot_err_rad": fk_r,
+                "ik_max_pos_err_m": ik_p,
+                "ik_max_rot_err_rad": ik_r,
+                "ik_start_branch_found_rate": found / a.samples,
+                "ik_mean_solutions": float(np.mean(n_sol)),
+                "ik_us_per_query": 1e6 * dt / a.samples,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -52,7 +52,10 @@ def main() -> None:
             ax.plot(d["steps"], d["pos_err_mm_mean"], marker="o", label=label)
             ax_cost.plot(d["steps"], d["cost_mean"], marker="o", label=label)
         ax.axhline(8.0, color="grey", ls="--", label="paper, 12M steps (≈ 8 mm)")
-        for a_, ylabel in ((ax, "mean final position error [mm] (held-out)"), (ax_cost, "mean cost (paper's, held-out)")):
+        for a_, ylabel in (
+            (ax, "mean final position error [mm] (held-out)"),
+            (ax_cost, "mean cost (paper's, held-out)"),
+        ):
             a_.set_yscale("log")
             a_.set_xlabel("environment steps")
             a_.set_ylabel(ylabel)

@@ -31,9 +31,10 @@ def main() -> int:
     grasp = GraspSkill(d_min=0.005, d_min_approach=0.002)
     transport = TransportSkill(lift=0.05, preplace_offset=(0.0, 0.0, 0.3))
     place = PlaceSkill(policy="td3")
-    with SimBackend(scene_builder=lambda c: build_sim_scene(c, structure)) as backend, PlanningWorld(
-        structure
-    ) as world:
+    with (
+        SimBackend(scene_builder=lambda c: build_sim_scene(c, structure)) as backend,
+        PlanningWorld(structure) as world,
+    ):
         state = BuildState(q=tuple(backend.joint_positions()))
         for block in ("first", "second"):
             g = grasp.plan(world, state, block)

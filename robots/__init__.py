@@ -1,5 +1,6 @@
 """Robot and gripper models (URDF data with provenance), kinematics, and a
 UR controller emulator (``robots.ursim``)."""
+
 from __future__ import annotations
 
 
@@ -18,6 +19,7 @@ def _import_pybullet_quietly() -> None:
         saved = os.dup(2)
     except (OSError, ValueError):  # no real stderr (embedded interpreters): import it as it is
         import pybullet  # noqa: F401
+
         return
     try:
         with open(os.devnull, "w") as null:

@@ -93,7 +93,7 @@ def _inertial(mass: float, prims: list[Prim]) -> str:
     else:
         ixx = iyy = izz = 0.4 * mass * p.size[0] ** 2
     return (
-        f"<inertial>{_origin(p.xyz, p.rpy)}<mass value=\"{mass:.9g}\"/>"
+        f'<inertial>{_origin(p.xyz, p.rpy)}<mass value="{mass:.9g}"/>'
         f'<inertia ixx="{ixx:.9g}" iyy="{iyy:.9g}" izz="{izz:.9g}" ixy="0" ixz="0" iyz="0"/></inertial>'
     )
 
@@ -103,7 +103,7 @@ def _link(name: str, mass: float, prims: list[Prim], rgba: str) -> str:
     for p in prims:
         g = _geometry(p)
         parts.append(
-            f'    <visual>{_origin(p.xyz, p.rpy)}<geometry>{g}</geometry>'
+            f"    <visual>{_origin(p.xyz, p.rpy)}<geometry>{g}</geometry>"
             f'<material name="{name}_mat"><color rgba="{rgba}"/></material></visual>'
         )
         parts.append(f"    <collision>{_origin(p.xyz, p.rpy)}<geometry>{g}</geometry></collision>")
@@ -138,7 +138,7 @@ def arm_links_and_joints(model: RobotModel = UR10) -> list[str]:
         out.append(
             f'  <joint name="{jn}" type="revolute">\n'
             f'    <parent link="{parent}"/><child link="{ln}"/>\n'
-            f"    {_origin(xyz, rpy)}<axis xyz=\"0 0 1\"/>\n"
+            f'    {_origin(xyz, rpy)}<axis xyz="0 0 1"/>\n'
             f'    <limit lower="{model.q_lower[i]:.9g}" upper="{model.q_upper[i]:.9g}" '
             f'effort="{model.effort_max[i]:.9g}" velocity="{model.vel_max[i]:.9g}"/>\n'
             f'    <dynamics damping="0.0" friction="0.0"/>\n'

@@ -138,7 +138,9 @@ class Skill(ABC):
     name: str = "skill"
 
     @abstractmethod
-    def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
+    def plan(
+        self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None
+    ) -> SkillResult:
         """Plan against ``world`` in ``state``; failure is a value, not an exception."""
 
     @abstractmethod

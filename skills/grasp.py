@@ -421,7 +421,9 @@ class GraspSkill(Skill):
         self.among_placed = among_placed
 
     # -- planning -------------------------------------------------------------------
-    def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
+    def plan(
+        self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None
+    ) -> SkillResult:
         """Plan the grasp of ``block_id`` from ``state`` in ``world``; see :meth:`_plan_in_pocket` and
         ``among_placed``.  ``grasp``, when given, is the only candidate."""
         if grasp is not None:
@@ -786,7 +788,13 @@ class GraspSkill(Skill):
 
 
 def recheck(
-    world: PlanningWorld, traj: Trajectory, *, margin: float, held: Any = None, ignore_fixture: bool = False, step: float = 0.002
+    world: PlanningWorld,
+    traj: Trajectory,
+    *,
+    margin: float,
+    held: Any = None,
+    ignore_fixture: bool = False,
+    step: float = 0.002,
 ) -> bool:
     """Whether a trajectory's waypoints path is free at ``margin`` (m), checked every ``step`` (m of sweep)."""
     path = traj.waypoints if traj.waypoints is not None else traj.q
@@ -806,7 +814,6 @@ ROOMY_CLEARANCE = 0.005
 
 RISE = PREPLACE_HEIGHT
 """Height (m) above the approach's start that the gripper's clearance is checked up to (the whole descent)."""
-
 
 
 def gripper_parts_tcp(opening: float, gripper: Any = None) -> list:

@@ -721,9 +721,7 @@ def _add(acc: dict[str, Any], new: dict[str, Any]) -> None:
             acc[k] = v
 
 
-def raised(
-    q: Vector, dz: float, T_flange_tcp: np.ndarray, *, max_joint_step: float = 1.0
-) -> np.ndarray | None:
+def raised(q: Vector, dz: float, T_flange_tcp: np.ndarray, *, max_joint_step: float = 1.0) -> np.ndarray | None:
     """The configuration (rad) with the TCP ``dz`` (m) higher in the world, same orientation,
     on the IK branch nearest ``q``; ``None`` if out of reach or only on a far branch.
 
@@ -739,9 +737,7 @@ def raised(
     return sol
 
 
-def via_candidates(
-    q_start: Vector, q_goal: Vector, dz: float, T_flange_tcp: np.ndarray
-) -> list[list[np.ndarray]]:
+def via_candidates(q_start: Vector, q_goal: Vector, dz: float, T_flange_tcp: np.ndarray) -> list[list[np.ndarray]]:
     """Via-point lists to try before RRT-connect: up from the start, up over the goal, both."""
     a = raised(q_start, dz, T_flange_tcp)
     b = raised(q_goal, dz, T_flange_tcp)

@@ -120,7 +120,6 @@ CONTACT_MARGIN = -0.0005
 """Collision margin (m) near the placement: contact allowed, a modelled overlap deeper than 0.5 mm refused."""
 
 
-
 @dataclass(frozen=True)
 class _Placement:
     """What :meth:`PlaceSkill.plan` worked out for one block (the plan result's ``data["placement"]``)."""
@@ -173,7 +172,9 @@ class PlaceSkill(Skill):
         self.uncertainty = Uncertainty.parse(uncertainty)
         self.seed = int(seed)
 
-    def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
+    def plan(
+        self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None
+    ) -> SkillResult:
         """Work out the placement of ``block_id`` among ``state.placed`` (observed poses), held with ``grasp``.
 
         ``state.q`` is the arm at pre-place (where transport ended).  Fails
@@ -211,7 +212,9 @@ class PlaceSkill(Skill):
                 placer.for_config(cfg, release_at_time_limit=k == last, **relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)
             ]
-            episodes = [(script, None) if name in ("scripted", "guarded") else (predictor, script) for script in scripts]
+            episodes = [
+                (script, None) if name in ("scripted", "guarded") else (predictor, script) for script in scripts
+            ]
         else:
             episodes = [(predictor, None)]
         if cfg.residual and cfg.residual_gate is not None:
@@ -262,7 +265,11 @@ class PlaceSkill(Skill):
             # The block slipped in the fingers once, at the grasp; later episodes keep it where it is.
             draw: UncertaintyDraw | None = None  # the exact cell: nothing drawn, nothing changed
             if not self.uncertainty.is_none:
-                draw = pl.draw if k == 0 else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
+                draw = (
+                    pl.draw
+                    if k == 0
+                    else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
+                )
             try:
                 obs = env.attach(
                     client=backend.physics_client,

@@ -81,8 +81,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--backend",
         choices=BACKENDS,
         default="sim",
-        help="where to build: 'sim' (PyBullet with physics) or 'ur10' (the real arm through ur_rtde) "
-        "(default: sim)",
+        help="where to build: 'sim' (PyBullet with physics) or 'ur10' (the real arm through ur_rtde) (default: sim)",
     )
     parser.add_argument("--gui", action="store_true", help="show the PyBullet window (sim backend)")
     parser.add_argument("--report", type=Path, metavar="PATH", help="write the build report (JSON) here")
@@ -263,7 +262,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     130: Ctrl-C; 143: SIGTERM (the arm stopped, the partial report written).
     """
     args = make_parser().parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() else None
+    previous = (
+        signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() else None
+    )
     try:
         return run(args)
     except KeyboardInterrupt:

@@ -196,12 +196,18 @@ def load_calibration(path: str | os.PathLike) -> dict[str, TableCalibration]:
         raise TampError(f"{p}: cannot read the calibration file ({exc.strerror})") from None
     except yaml.YAMLError as exc:
         raise TampError(f"{p}: not valid YAML ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("version") != CALIBRATION_VERSION or not isinstance(doc.get("tables"), dict):
+    if (
+        not isinstance(doc, dict)
+        or doc.get("version") != CALIBRATION_VERSION
+        or not isinstance(doc.get("tables"), dict)
+    ):
         raise TampError(f"{p}: not a version-{CALIBRATION_VERSION} calibration file (needs 'version: 1' and 'tables:')")
     out: dict[str, TableCalibration] = {}
     for name, t in doc["tables"].items():
         if name not in TABLES:
-            raise TampError(f"{p}: tables.{name}: unknown table{did_you_mean(str(name), TABLES)}; known: {', '.join(TABLES)}")
+            raise TampError(
+                f"{p}: tables.{name}: unknown table{did_you_mean(str(name), TABLES)}; known: {', '.join(TABLES)}"
+            )
         try:
             out[name] = TableCalibration(
                 name=name,
@@ -230,7 +236,9 @@ def apply_calibration(scene: Scene, tables: Mapping[str, TableCalibration]) -> S
     if "place" in tables:
         scene = dataclasses.replace(scene, place_position=tables["place"].center)
     if "pickup" in tables:
-        scene = dataclasses.replace(scene, pickup_table=dataclasses.replace(scene.pickup_table, center=tables["pickup"].center))
+        scene = dataclasses.replace(
+            scene, pickup_table=dataclasses.replace(scene.pickup_table, center=tables["pickup"].center)
+        )
     return scene
 
 
@@ -276,16 +284,32 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=("ur10",), default="ur10", help="the robot to measure with (default: ur10)")
     p.add_argument("--host", default=None, help="UR controller address (overrides the config file and $TAMP_UR_HOST)")
-    p.add_argument("--robot-config", type=Path, default=None, metavar="PATH", help=f"robot config YAML (default: {default_config_path()})")
+    p.add_argument(
+        "--robot-config",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help=f"robot config YAML (default: {default_config_path()})",
+    )
     p.add_argument(
         "--gripper-driver",
         choices=GRIPPER_DRIVERS,
         default=None,
         help="gripper on the flange, for its TCP offset (default: the robot config's)",
     )
-    p.add_argument("--out", type=Path, default=None, metavar="PATH", help=f"calibration file (default: {default_calibration_path()})")
     p.add_argument(
-        "--table", action="append", choices=TABLES, default=None, help="table to calibrate; repeat for both (default: both)"
+        "--out",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help=f"calibration file (default: {default_calibration_path()})",
+    )
+    p.add_argument(
+        "--table",
+        action="append",
+        choices=TABLES,
+        default=None,
+        help="table to calibrate; repeat for both (default: both)",
     )
     p.add_argument(
         "--corner",
@@ -293,8 +317,19 @@ def make_parser() -> argparse.ArgumentParser:
         default="nearest",
         help="corner to hold the TCP above, by its signs along the table's axes (default: the one nearest the robot)",
     )
-    p.add_argument("--spec", default=None, metavar="SPEC", help="take the nominal tables from this spec's scene (default: the default scene)")
-    p.add_argument("--height-above", type=float, default=0.0, metavar="M", help="height of the TCP above the table top when recording (m, default 0)")
+    p.add_argument(
+        "--spec",
+        default=None,
+        metavar="SPEC",
+        help="take the nominal tables from this spec's scene (default: the default scene)",
+    )
+    p.add_argument(
+        "--height-above",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="height of the TCP above the table top when recording (m, default 0)",
+    )
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     return p
 

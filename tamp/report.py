@@ -144,6 +144,7 @@ class BuildReport:
 
     def table(self) -> str:
         """A plain-text summary table, one row per block; disturbed blocks are marked."""
+
         def num(v: float | None) -> str:
             return "-" if v is None else f"{v:.2f}"
 

@@ -47,7 +47,9 @@ def test_the_centre_follows_from_one_corner(corner, yaw):
 def test_corner_signs_are_along_the_tables_axes():
     assert np.allclose(corner_position((0, 0, 0), "+x-y", (0.8, 0.5)), [0.4, -0.25, 0.0])
     assert np.allclose(corner_position((0, 0, 0), "+x-y", (0.8, 0.5), yaw=math.pi / 2), [0.25, 0.4, 0.0])
-    with pytest.raises(TampError, match=r"unknown table corner 'x\+y' \(did you mean .*\); known: \+x\+y, \+x-y, -x\+y, -x-y"):
+    with pytest.raises(
+        TampError, match=r"unknown table corner 'x\+y' \(did you mean .*\); known: \+x\+y, \+x-y, -x\+y, -x-y"
+    ):
         corner_position((0, 0, 0), "x+y", (1, 1))
 
 
@@ -116,8 +118,22 @@ def test_calibrating_a_table_in_teach_mode_on_the_emulator(tmp_path, monkeypatch
             return ""
 
         monkeypatch.setattr(builtins, "input", operator)
-        status = main(["--backend", "ur10", "--host", host, "--out", str(out), "--table", "pickup",
-                       "--corner", "+x+y", "--gripper-driver", "schunk_egh"])
+        status = main(
+            [
+                "--backend",
+                "ur10",
+                "--host",
+                host,
+                "--out",
+                str(out),
+                "--table",
+                "pickup",
+                "--corner",
+                "+x+y",
+                "--gripper-driver",
+                "schunk_egh",
+            ]
+        )
         assert status == 0, capsys.readouterr().err
         assert seen == [True] and not emu.teach_mode
         assert "TEACH_MODE" in emu.command_names() and "END_TEACH_MODE" in emu.command_names()

@@ -248,7 +248,9 @@ def test_documented_fields_are_exactly_the_loaders(recorded_paths):
     documented = set(documented_fields())
     # the examples must reach every mapping of the loader, else the paths below are incomplete
     reached = {p.rsplit(".", 1)[-1] for p in recorded_paths}
-    assert accepted_keys() <= reached, f"no example in specs.md uses the mapping of: {sorted(accepted_keys() - reached)}"
+    assert accepted_keys() <= reached, (
+        f"no example in specs.md uses the mapping of: {sorted(accepted_keys() - reached)}"
+    )
     undocumented = sorted(recorded_paths - documented)
     assert not undocumented, f"fields the loader accepts that docs/specs.md does not list: {undocumented}"
     unknown = sorted(documented - recorded_paths)
@@ -257,7 +259,9 @@ def test_documented_fields_are_exactly_the_loaders(recorded_paths):
 
 def test_every_field_row_has_type_unit_frame_default_and_meaning():
     for row in documented_fields().values():
-        assert len(row.cells) == 5, f"specs.md:{row.line}: {row.path}: expected | type | unit | frame | default | meaning |"
+        assert len(row.cells) == 5, (
+            f"specs.md:{row.line}: {row.path}: expected | type | unit | frame | default | meaning |"
+        )
         assert all(row.cells), f"specs.md:{row.line}: {row.path}: an empty cell (write '–' where nothing applies)"
 
 
@@ -313,7 +317,9 @@ def test_documented_defaults_are_the_loaders(mesh_dir):
         dotted = path.replace("<name>", "t")
         without = _outcome(_base(path), mesh_dir)
         with_default = _outcome(_set(_base(path), dotted, value), mesh_dir)
-        assert with_default == without, f"specs.md:{row.line}: {path}: the documented default {m.group(1)} is not the loader's"
+        assert with_default == without, (
+            f"specs.md:{row.line}: {path}: the documented default {m.group(1)} is not the loader's"
+        )
         checked += 1
     assert checked >= 15, f"only {checked} literal defaults found in specs.md"
 
@@ -348,7 +354,9 @@ def test_robot_config_keys_are_documented_with_their_defaults():
         if isinstance(default, bool) or not isinstance(default, (int, float)):
             continue
         m = re.search(r"[-+]?\d+(\.\d+)?(e-?\d+)?", rows[key][0])
-        assert m and float(m.group(0)) == default, f"real_cell.md: {key}: default {rows[key][0]!r}, the code's is {default}"
+        assert m and float(m.group(0)) == default, (
+            f"real_cell.md: {key}: default {rows[key][0]!r}, the code's is {default}"
+        )
     registers = rows["gripper.registers"][-1]
     missing = [f.name for f in dataclasses.fields(SchunkRegisterMap) if f"`{f.name}`" not in registers]
     assert not missing, f"real_cell.md: gripper.registers does not name: {missing}"

@@ -40,30 +40,58 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m robots.ursim",
         description="UR10 controller emulator (RTDE 30004, script 30001-30003, dashboard 29999) on a loopback "
-                    "address, for the real ur_rtde client. Not URSim: see robots/ursim/README.md.",
+        "address, for the real ur_rtde client. Not URSim: see robots/ursim/README.md.",
     )
     p.add_argument("--host", default="127.0.0.1", help="loopback address to bind (default 127.0.0.1; any 127.x.y.z)")
-    p.add_argument("--rate", type=float, default=None,
-                   help="controller cycle in Hz, also the highest RTDE output frequency "
-                        "(default 125 for a CB3 version, 500 otherwise)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="controller cycle in Hz, also the highest RTDE output frequency "
+        "(default 125 for a CB3 version, 500 otherwise)",
+    )
     p.add_argument("--q0", type=_q, default=list(DEFAULT_Q0), help="initial joint angles, rad, 6 comma-separated")
-    p.add_argument("--controller-version", type=_version, default=(3, 15, 7, 106331),
-                   help="reported controller/PolyScope version major.minor.bugfix.build (default 3.15.7.106331)")
+    p.add_argument(
+        "--controller-version",
+        type=_version,
+        default=(3, 15, 7, 106331),
+        help="reported controller/PolyScope version major.minor.bugfix.build (default 3.15.7.106331)",
+    )
     p.add_argument("--tcp-offset", type=_q, default=[0.0] * 6, help="TCP in the flange frame, x,y,z,rx,ry,rz (m, rad)")
-    p.add_argument("--port-offset", type=int, default=0,
-                   help="add this to every port (for non-ur_rtde clients only: ur_rtde uses the fixed ports)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="exit after this many seconds (default: run until Ctrl-C)")
+    p.add_argument(
+        "--port-offset",
+        type=int,
+        default=0,
+        help="add this to every port (for non-ur_rtde clients only: ur_rtde uses the fixed ports)",
+    )
+    p.add_argument(
+        "--duration", type=float, default=None, help="exit after this many seconds (default: run until Ctrl-C)"
+    )
     p.add_argument("--script-start-delay", type=float, default=0.05, help="seconds from script arrival to running")
-    p.add_argument("--unlock-delay", type=float, default=0.0,
-                   help="seconds before a protective stop may be unlocked (the real controller: 5)")
-    p.add_argument("--stop-deceleration", type=float, default=15.0,
-                   help="joint deceleration of protective/emergency/program stops, rad/s^2")
+    p.add_argument(
+        "--unlock-delay",
+        type=float,
+        default=0.0,
+        help="seconds before a protective stop may be unlocked (the real controller: 5)",
+    )
+    p.add_argument(
+        "--stop-deceleration",
+        type=float,
+        default=15.0,
+        help="joint deceleration of protective/emergency/program stops, rad/s^2",
+    )
     p.add_argument("--serial-number", default="2018300001", help="dashboard 'get serial number' reply")
-    p.add_argument("--no-remote-control", action="store_true",
-                   help="dashboard 'is in remote control' answers false (ur_rtde then refuses on PolyScope >= 5.6)")
-    p.add_argument("--control-port", type=int, default=29900,
-                   help="port of the JSON-lines control service (robots.ursim.remote); 0: off")
+    p.add_argument(
+        "--no-remote-control",
+        action="store_true",
+        help="dashboard 'is in remote control' answers false (ur_rtde then refuses on PolyScope >= 5.6)",
+    )
+    p.add_argument(
+        "--control-port",
+        type=int,
+        default=29900,
+        help="port of the JSON-lines control service (robots.ursim.remote); 0: off",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log every event")
     f = p.add_argument_group("fault injection (times: seconds since start)")
     f.add_argument("--protective-stop-at", type=float, metavar="T", help="protective stop at controller time T")
@@ -73,31 +101,43 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--estop-at-q", type=_q, metavar="Q", help="emergency stop when the arm passes Q")
     f.add_argument("--drop-at", type=float, metavar="T", help="drop every client connection at time T")
     f.add_argument("--drop-at-q", type=_q, metavar="Q", help="drop every client connection when the arm passes Q")
-    f.add_argument("--refuse-for", type=float, default=None, metavar="S",
-                   help="after a drop, refuse connections for S seconds (inf: for good)")
+    f.add_argument(
+        "--refuse-for",
+        type=float,
+        default=None,
+        metavar="S",
+        help="after a drop, refuse connections for S seconds (inf: for good)",
+    )
     f.add_argument("--stop-script-at", type=float, metavar="T", help="stop the running program at time T")
     f.add_argument("--stop-script-at-q", type=_q, metavar="Q", help="stop the running program when the arm passes Q")
     f.add_argument("--data-delay", type=float, default=0.0, metavar="S", help="deliver RTDE data packages S s late")
     f.add_argument("--suspend-data-at", type=float, metavar="T", help="stop sending RTDE data at time T ...")
-    f.add_argument("--suspend-data-for", type=float, default=None, metavar="S",
-                   help="... for S seconds (default: for good)")
+    f.add_argument(
+        "--suspend-data-for", type=float, default=None, metavar="S", help="... for S seconds (default: for good)"
+    )
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the emulator; returns the process exit status."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s ursim %(message)s")
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s ursim %(message)s")
     ports = None
     if args.port_offset:
         ports = {k: v + args.port_offset for k, v in DEFAULT_PORTS.items()}
     try:
         emu = URControllerEmulator(
-            args.host, q0=args.q0, rate=args.rate, controller_version=args.controller_version,
-            tcp_offset=args.tcp_offset, ports=ports, script_start_delay=args.script_start_delay,
-            protective_stop_unlock_delay=args.unlock_delay, stop_deceleration=args.stop_deceleration,
-            serial_number=args.serial_number, remote_control=not args.no_remote_control,
+            args.host,
+            q0=args.q0,
+            rate=args.rate,
+            controller_version=args.controller_version,
+            tcp_offset=args.tcp_offset,
+            ports=ports,
+            script_start_delay=args.script_start_delay,
+            protective_stop_unlock_delay=args.unlock_delay,
+            stop_deceleration=args.stop_deceleration,
+            serial_number=args.serial_number,
+            remote_control=not args.no_remote_control,
             control_port=args.control_port or None,
         )
         emu.start()
@@ -118,10 +158,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.suspend_data_at is not None:
         emu.core.add_trigger(_suspend_trigger(emu, args.suspend_data_at, args.suspend_data_for))
     control = f", control {args.control_port}" if args.control_port else ""
-    print(f"ursim: UR10 controller emulator on {args.host} (RTDE {emu.ports['rtde']}, dashboard "
-          f"{emu.ports['dashboard']}, scripts {emu.ports['primary']}/{emu.ports['secondary']}/"
-          f"{emu.ports['realtime']}{control}), {emu.core.rate:g} Hz, PolyScope {emu.polyscope_version()}; "
-          "Ctrl-C to stop", flush=True)
+    print(
+        f"ursim: UR10 controller emulator on {args.host} (RTDE {emu.ports['rtde']}, dashboard "
+        f"{emu.ports['dashboard']}, scripts {emu.ports['primary']}/{emu.ports['secondary']}/"
+        f"{emu.ports['realtime']}{control}), {emu.core.rate:g} Hz, PolyScope {emu.polyscope_version()}; "
+        "Ctrl-C to stop",
+        flush=True,
+    )
     done = threading.Event()
     old: dict[int, object] = {}
     if threading.current_thread() is threading.main_thread():

@@ -89,8 +89,12 @@ class ContactModel:
             raise ValueError(f"surface offset must be finite, got {offset!r}")
         self.surface_offset = off
 
-    def set_tool(self, box_min: Sequence[float] | None = None, box_max: Sequence[float] | None = None,
-                 held_mass: float | None = None) -> None:
+    def set_tool(
+        self,
+        box_min: Sequence[float] | None = None,
+        box_max: Sequence[float] | None = None,
+        held_mass: float | None = None,
+    ) -> None:
         """Set the tool box (offsets from the TCP, base axes, m; None: the TCP point) and the held mass (kg)."""
         lo = np.zeros(3) if box_min is None else _vec3(box_min, "tool box min")
         hi = np.zeros(3) if box_max is None else _vec3(box_max, "tool box max")

@@ -22,10 +22,22 @@ DEFAULT_CONTROL_PORT = 29900
 
 # ops that call an emulator method with keyword arguments
 _METHOD_OPS = {
-    "inject_protective_stop", "emergency_stop", "release_emergency_stop", "power_on", "stop_script",
-    "drop_connections", "allow_connections", "set_data_delay", "suspend_data", "resume_data",
-    "move_by_hand", "load_script",
-    "set_contact_surfaces", "set_tool_box", "reset_contact_peak", "contact_state",
+    "inject_protective_stop",
+    "emergency_stop",
+    "release_emergency_stop",
+    "power_on",
+    "stop_script",
+    "drop_connections",
+    "allow_connections",
+    "set_data_delay",
+    "suspend_data",
+    "resume_data",
+    "move_by_hand",
+    "load_script",
+    "set_contact_surfaces",
+    "set_tool_box",
+    "reset_contact_peak",
+    "contact_state",
 }
 
 

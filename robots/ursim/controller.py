@@ -100,26 +100,81 @@ JOINT_MODE_IDLE = 255
 
 #: Names of the ur_rtde control-script command ids (``input_int_register_0``).
 COMMAND_NAMES: dict[int, str] = {
-    0: "NO_CMD", 1: "MOVEJ", 2: "MOVEJ_IK", 3: "MOVEL", 4: "MOVEL_FK", 5: "MOVEC", 6: "FORCE_MODE",
-    7: "FORCE_MODE_STOP", 8: "ZERO_FT_SENSOR", 9: "SPEEDJ", 10: "SPEEDL", 11: "SERVOJ", 12: "SERVOC",
-    13: "SET_STD_DIGITAL_OUT", 14: "SET_TOOL_DIGITAL_OUT", 15: "SPEED_STOP", 16: "SERVO_STOP",
-    17: "SET_PAYLOAD", 18: "TEACH_MODE", 19: "END_TEACH_MODE", 20: "FORCE_MODE_SET_DAMPING",
-    21: "FORCE_MODE_SET_GAIN_SCALING", 22: "SET_SPEED_SLIDER", 23: "SET_STD_ANALOG_OUT", 24: "SERVOL",
-    25: "TOOL_CONTACT", 26: "GET_STEPTIME", 27: "GET_ACTUAL_JOINT_POSITIONS_HISTORY",
-    28: "GET_TARGET_WAYPOINT", 29: "SET_TCP", 30: "GET_INVERSE_KINEMATICS_ARGS", 31: "PROTECTIVE_STOP",
-    32: "MOVEP", 33: "STOPL", 34: "STOPJ", 35: "SET_WATCHDOG", 36: "IS_POSE_WITHIN_SAFETY_LIMITS",
-    37: "IS_JOINTS_WITHIN_SAFETY_LIMITS", 38: "GET_JOINT_TORQUES", 39: "POSE_TRANS", 40: "GET_TCP_OFFSET",
-    41: "JOG_START", 42: "JOG_STOP", 43: "GET_FORWARD_KINEMATICS_DEFAULT", 44: "GET_FORWARD_KINEMATICS_ARGS",
-    45: "MOVE_PATH", 46: "GET_INVERSE_KINEMATICS_DEFAULT", 47: "IS_STEADY", 48: "SET_CONF_DIGITAL_OUT",
-    49: "SET_INPUT_INT_REGISTER", 50: "SET_INPUT_DOUBLE_REGISTER", 51: "MOVE_UNTIL_CONTACT",
-    52: "FREEDRIVE_MODE", 53: "END_FREEDRIVE_MODE", 54: "GET_FREEDRIVE_STATUS",
-    55: "SET_EXTERNAL_FORCE_TORQUE", 56: "FT_RTDE_INPUT_ENABLE", 57: "ENABLE_EXTERNAL_FT_SENSOR",
-    58: "GET_ACTUAL_TOOL_FLANGE_POSE", 59: "SET_GRAVITY", 60: "GET_INVERSE_KINEMATICS_HAS_SOLUTION_DEFAULT",
-    61: "GET_INVERSE_KINEMATICS_HAS_SOLUTION_ARGS", 62: "START_CONTACT_DETECTION",
-    63: "STOP_CONTACT_DETECTION", 64: "READ_CONTACT_DETECTION", 65: "SET_TARGET_PAYLOAD",
-    66: "DIRECT_TORQUE", 67: "GET_MASS_MATRIX", 68: "GET_CORIOLIS_AND_CENTRIFUGAL_TORQUES",
-    69: "GET_TARGET_JOINT_ACCELERATIONS", 70: "GET_JACOBIAN", 71: "GET_JACOBIAN_TIME_DERIVATIVE",
-    99: "WATCHDOG", 254: "INTERNAL", 255: "STOP_SCRIPT",
+    0: "NO_CMD",
+    1: "MOVEJ",
+    2: "MOVEJ_IK",
+    3: "MOVEL",
+    4: "MOVEL_FK",
+    5: "MOVEC",
+    6: "FORCE_MODE",
+    7: "FORCE_MODE_STOP",
+    8: "ZERO_FT_SENSOR",
+    9: "SPEEDJ",
+    10: "SPEEDL",
+    11: "SERVOJ",
+    12: "SERVOC",
+    13: "SET_STD_DIGITAL_OUT",
+    14: "SET_TOOL_DIGITAL_OUT",
+    15: "SPEED_STOP",
+    16: "SERVO_STOP",
+    17: "SET_PAYLOAD",
+    18: "TEACH_MODE",
+    19: "END_TEACH_MODE",
+    20: "FORCE_MODE_SET_DAMPING",
+    21: "FORCE_MODE_SET_GAIN_SCALING",
+    22: "SET_SPEED_SLIDER",
+    23: "SET_STD_ANALOG_OUT",
+    24: "SERVOL",
+    25: "TOOL_CONTACT",
+    26: "GET_STEPTIME",
+    27: "GET_ACTUAL_JOINT_POSITIONS_HISTORY",
+    28: "GET_TARGET_WAYPOINT",
+    29: "SET_TCP",
+    30: "GET_INVERSE_KINEMATICS_ARGS",
+    31: "PROTECTIVE_STOP",
+    32: "MOVEP",
+    33: "STOPL",
+    34: "STOPJ",
+    35: "SET_WATCHDOG",
+    36: "IS_POSE_WITHIN_SAFETY_LIMITS",
+    37: "IS_JOINTS_WITHIN_SAFETY_LIMITS",
+    38: "GET_JOINT_TORQUES",
+    39: "POSE_TRANS",
+    40: "GET_TCP_OFFSET",
+    41: "JOG_START",
+    42: "JOG_STOP",
+    43: "GET_FORWARD_KINEMATICS_DEFAULT",
+    44: "GET_FORWARD_KINEMATICS_ARGS",
+    45: "MOVE_PATH",
+    46: "GET_INVERSE_KINEMATICS_DEFAULT",
+    47: "IS_STEADY",
+    48: "SET_CONF_DIGITAL_OUT",
+    49: "SET_INPUT_INT_REGISTER",
+    50: "SET_INPUT_DOUBLE_REGISTER",
+    51: "MOVE_UNTIL_CONTACT",
+    52: "FREEDRIVE_MODE",
+    53: "END_FREEDRIVE_MODE",
+    54: "GET_FREEDRIVE_STATUS",
+    55: "SET_EXTERNAL_FORCE_TORQUE",
+    56: "FT_RTDE_INPUT_ENABLE",
+    57: "ENABLE_EXTERNAL_FT_SENSOR",
+    58: "GET_ACTUAL_TOOL_FLANGE_POSE",
+    59: "SET_GRAVITY",
+    60: "GET_INVERSE_KINEMATICS_HAS_SOLUTION_DEFAULT",
+    61: "GET_INVERSE_KINEMATICS_HAS_SOLUTION_ARGS",
+    62: "START_CONTACT_DETECTION",
+    63: "STOP_CONTACT_DETECTION",
+    64: "READ_CONTACT_DETECTION",
+    65: "SET_TARGET_PAYLOAD",
+    66: "DIRECT_TORQUE",
+    67: "GET_MASS_MATRIX",
+    68: "GET_CORIOLIS_AND_CENTRIFUGAL_TORQUES",
+    69: "GET_TARGET_JOINT_ACCELERATIONS",
+    70: "GET_JACOBIAN",
+    71: "GET_JACOBIAN_TIME_DERIVATIVE",
+    99: "WATCHDOG",
+    254: "INTERNAL",
+    255: "STOP_SCRIPT",
 }
 
 
@@ -333,8 +388,10 @@ class ControllerCore:
         _, prog = self._pending_program
         self._pending_program = None
         if self.robot_mode != RobotMode.RUNNING or self.safety_mode != SafetyMode.NORMAL:
-            self.event(f"program '{prog.name}' not started: robot not ready "
-                       f"(robot mode {self.robot_mode.name}, safety {self.safety_mode.name})")
+            self.event(
+                f"program '{prog.name}' not started: robot not ready "
+                f"(robot mode {self.robot_mode.name}, safety {self.safety_mode.name})"
+            )
             self.program = prog
             self.program_name = prog.name
             self.runtime_state = RuntimeState.STOPPED
@@ -416,8 +473,10 @@ class ControllerCore:
                 return True, "Protective stop releasing"
             assert self.protective_stop_time is not None
             if self.time - self.protective_stop_time < self.protective_stop_unlock_delay:
-                return False, (f"Cannot unlock protective stop until {self.protective_stop_unlock_delay:g}s after "
-                               "occurrence. Always inspect cause of protective stop before unlocking")
+                return False, (
+                    f"Cannot unlock protective stop until {self.protective_stop_unlock_delay:g}s after "
+                    "occurrence. Always inspect cause of protective stop before unlocking"
+                )
             self.safety_mode = SafetyMode.NORMAL
             self.protective_stop_time = None
             self.event("protective stop released (the program stays paused)")
@@ -525,8 +584,7 @@ class ControllerCore:
         field_name, freq, armed = self.watchdog
         last = max(self.field_updates.get(field_name, armed), armed)
         if self.time - last > 1.0 / freq:
-            self.event(f"RTDE watchdog: {field_name} not updated for {self.time - last:.3f} s "
-                       f"(minimum {freq:g} Hz)")
+            self.event(f"RTDE watchdog: {field_name} not updated for {self.time - last:.3f} s (minimum {freq:g} Hz)")
             self.stop_program("RTDE input watchdog timeout")
 
     # ------------------------------------------------------------- outputs
@@ -572,20 +630,33 @@ class ControllerCore:
         qdd = [float(v) for v in arm.qdd]
         tcp = [float(v) for v in self._tcp_prev]
         powered = self.robot_mode in (RobotMode.RUNNING, RobotMode.IDLE, RobotMode.POWER_ON, RobotMode.BACKDRIVE)
-        jm = JOINT_MODE_RUNNING if self.robot_mode == RobotMode.RUNNING else (
-            JOINT_MODE_IDLE if powered else JOINT_MODE_POWER_OFF)
+        jm = (
+            JOINT_MODE_RUNNING
+            if self.robot_mode == RobotMode.RUNNING
+            else (JOINT_MODE_IDLE if powered else JOINT_MODE_POWER_OFF)
+        )
         frames = fk_all(arm.q, self.model)
         elbow = [float(v) for v in frames[2][:3, 3]]
         zeros6 = [0.0] * 6
         speed = [float(v) for v in self._tcp_speed]
         return {
             "timestamp": self.time,
-            "target_q": q, "target_qd": qd, "target_qdd": qdd,
-            "target_current": zeros6, "target_moment": zeros6,
-            "actual_q": q, "actual_qd": qd, "actual_qdd": qdd,
-            "actual_current": zeros6, "actual_moment": zeros6, "joint_control_output": zeros6,
-            "actual_TCP_pose": tcp, "actual_TCP_speed": speed, "actual_TCP_force": self.contact.reading(),
-            "target_TCP_pose": tcp, "target_TCP_speed": speed,
+            "target_q": q,
+            "target_qd": qd,
+            "target_qdd": qdd,
+            "target_current": zeros6,
+            "target_moment": zeros6,
+            "actual_q": q,
+            "actual_qd": qd,
+            "actual_qdd": qdd,
+            "actual_current": zeros6,
+            "actual_moment": zeros6,
+            "joint_control_output": zeros6,
+            "actual_TCP_pose": tcp,
+            "actual_TCP_speed": speed,
+            "actual_TCP_force": self.contact.reading(),
+            "target_TCP_pose": tcp,
+            "target_TCP_speed": speed,
             "actual_digital_input_bits": self.digital_in,
             "joint_temperatures": [30.0] * 6,
             "actual_execution_time": 0.5,
@@ -603,30 +674,44 @@ class ControllerCore:
             "actual_joint_voltage": [48.0 if powered else 0.0] * 6,
             "actual_digital_output_bits": self.digital_out,
             "runtime_state": int(self.runtime_state),
-            "elbow_position": elbow, "elbow_velocity": [0.0, 0.0, 0.0],
+            "elbow_position": elbow,
+            "elbow_velocity": [0.0, 0.0, 0.0],
             "robot_status_bits": self.robot_status_bits(),
             "safety_status_bits": self.safety_status_bits(),
             "analog_io_types": self.analog_io_types,
-            "standard_analog_input0": 0.0, "standard_analog_input1": 0.0,
-            "standard_analog_output0": self.analog_out[0], "standard_analog_output1": self.analog_out[1],
+            "standard_analog_input0": 0.0,
+            "standard_analog_input1": 0.0,
+            "standard_analog_output0": self.analog_out[0],
+            "standard_analog_output1": self.analog_out[1],
             "io_current": 0.0,
-            "euromap67_input_bits": 0, "euromap67_output_bits": 0,
-            "euromap67_24V_voltage": 0.0, "euromap67_24V_current": 0.0,
-            "tool_mode": 0, "tool_analog_input_types": 0,
-            "tool_analog_input0": 0.0, "tool_analog_input1": 0.0,
-            "tool_output_voltage": 24, "tool_output_current": 0.0, "tool_temperature": 30.0,
-            "tool_output_mode": 0, "tool_digital_output0_mode": 0, "tool_digital_output1_mode": 0,
+            "euromap67_input_bits": 0,
+            "euromap67_output_bits": 0,
+            "euromap67_24V_voltage": 0.0,
+            "euromap67_24V_current": 0.0,
+            "tool_mode": 0,
+            "tool_analog_input_types": 0,
+            "tool_analog_input0": 0.0,
+            "tool_analog_input1": 0.0,
+            "tool_output_voltage": 24,
+            "tool_output_current": 0.0,
+            "tool_temperature": 30.0,
+            "tool_output_mode": 0,
+            "tool_digital_output0_mode": 0,
+            "tool_digital_output1_mode": 0,
             "tcp_force_scalar": 0.0,
             "output_bit_registers0_to_31": self.out_bits & 0xFFFFFFFF,
             "output_bit_registers32_to_63": (self.out_bits >> 32) & 0xFFFFFFFF,
             "input_bit_registers0_to_31": self.in_bits & 0xFFFFFFFF,
             "input_bit_registers32_to_63": (self.in_bits >> 32) & 0xFFFFFFFF,
-            "payload": self.payload_mass, "payload_cog": list(self.payload_cog),
+            "payload": self.payload_mass,
+            "payload_cog": list(self.payload_cog),
             "payload_inertia": list(self.payload_inertia),
             "script_control_line": 0,
             "ft_raw_wrench": zeros6,
-            "joint_position_deviation_ratio": 0.0, "collision_detection_ratio": 0.0,
-            "actual_robot_energy_consumed": 0.0, "actual_robot_braking_energy_dissipated": 0.0,
+            "joint_position_deviation_ratio": 0.0,
+            "collision_detection_ratio": 0.0,
+            "actual_robot_energy_consumed": 0.0,
+            "actual_robot_braking_energy_dissipated": 0.0,
         }
 
     def value_of(self, name: str, base: dict[str, Any]) -> Any:

@@ -400,8 +400,12 @@ class URControllerEmulator:
             self.core.contact.set_surfaces(surfaces, surface_offset)
             self.core.contact.update(self.core._tcp_prev[:3])
 
-    def set_tool_box(self, min: Sequence[float] | None = None, max: Sequence[float] | None = None,  # noqa: A002
-                     held_mass: float | None = None) -> None:
+    def set_tool_box(
+        self,
+        min: Sequence[float] | None = None,
+        max: Sequence[float] | None = None,  # noqa: A002
+        held_mass: float | None = None,
+    ) -> None:
         """Set the tool box (offsets from the TCP along the base axes, m; None: the TCP point) and held mass (kg)."""
         with self.core.lock:
             self.core.contact.set_tool(min, max, held_mass)
@@ -426,15 +430,23 @@ class URControllerEmulator:
         with self.core.lock:
             return sum(1 for c in self._conns if c.service != "control" and (service is None or c.service == service))
 
-    def wait_until(self, predicate: Callable[[URControllerEmulator], bool], timeout: float = 5.0,
-                   poll: float = 0.005) -> bool:
+    def wait_until(
+        self, predicate: Callable[[URControllerEmulator], bool], timeout: float = 5.0, poll: float = 0.005
+    ) -> bool:
         """Poll ``predicate(self)`` until true or ``timeout`` seconds pass; returns its last value."""
         return poll_until(lambda: predicate(self), timeout, poll)
 
     # ---------------------------------------------------------------- faults
 
-    def _arm(self, kind: str, action: Callable[[], None], at_time: float | None, after: float | None,
-             at_q: Sequence[float] | None, tol: float) -> None:
+    def _arm(
+        self,
+        kind: str,
+        action: Callable[[], None],
+        at_time: float | None,
+        after: float | None,
+        at_q: Sequence[float] | None,
+        tol: float,
+    ) -> None:
         with self.core.lock:
             if after is not None:
                 t = self.core.time + float(after)
@@ -446,9 +458,15 @@ class URControllerEmulator:
             q = None if at_q is None else np.asarray(at_q, dtype=float)
             self.core.add_trigger(Trigger(kind, action, at_time, q, tol))
 
-    def inject_protective_stop(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                               after: float | None = None, tol: float = 0.02,
-                               reason: str = "injected protective stop") -> None:
+    def inject_protective_stop(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+        reason: str = "injected protective stop",
+    ) -> None:
         """Protective stop now, at controller time ``at_time`` (s), ``after`` seconds
         from now, and/or when the arm passes within ``tol`` (rad) of ``at_q``.
 
@@ -458,8 +476,14 @@ class URControllerEmulator:
         """
         self._arm("protective_stop", lambda: self.core.protective_stop(reason), at_time, after, at_q, tol)
 
-    def emergency_stop(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                       after: float | None = None, tol: float = 0.02) -> None:
+    def emergency_stop(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+    ) -> None:
         """Robot emergency stop (now or when due, as :meth:`inject_protective_stop`).
 
         The arm stops, the program stops, the arm powers off; see
@@ -476,14 +500,28 @@ class URControllerEmulator:
         self.core.power_on()
         self.core.brake_release()
 
-    def stop_script(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                    after: float | None = None, tol: float = 0.02) -> None:
+    def stop_script(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+    ) -> None:
         """Stop the running program (as the pendant's stop button; the arm decelerates)."""
-        self._arm("stop_script", lambda: self.core.stop_program("stopped by fault injection"),
-                  at_time, after, at_q, tol)
+        self._arm(
+            "stop_script", lambda: self.core.stop_program("stopped by fault injection"), at_time, after, at_q, tol
+        )
 
-    def drop_connections(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                         after: float | None = None, tol: float = 0.02, refuse_for: float | None = None) -> None:
+    def drop_connections(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+        refuse_for: float | None = None,
+    ) -> None:
         """Close every client connection (RTDE, script, dashboard) now or when due.
 
         ``refuse_for``: also refuse new connections for that many seconds
@@ -554,8 +592,11 @@ class URControllerEmulator:
                         # what arrived since (under load that can be a whole command later).
                         self._drop_requested = False
                         self._do_drop(self._pending_drop)
-                        events = [(k, m) for k, m in events
-                                  if k.data[0] == "wake" or (k.data[0] != "listen" and not k.data[1].closed)]
+                        events = [
+                            (k, m)
+                            for k, m in events
+                            if k.data[0] == "wake" or (k.data[0] != "listen" and not k.data[1].closed)
+                        ]
                     for key, mask in events:
                         kind, service = key.data
                         if kind == "wake":
@@ -653,8 +694,9 @@ class URControllerEmulator:
                 c.text = ""  # a half-received script dies with its connection
             self._close(c)
             n += 1
-        self.core.event(f"dropped {n} client connection(s)" + (f", refusing new ones for {refuse_for} s"
-                                                               if refuse_for else ""))
+        self.core.event(
+            f"dropped {n} client connection(s)" + (f", refusing new ones for {refuse_for} s" if refuse_for else "")
+        )
         if refuse_for:
             self._close_listeners(keep_control=True)
             self._refuse_until = time.monotonic() + refuse_for
@@ -768,8 +810,10 @@ class URControllerEmulator:
                 rid = len(conn.outputs) + 1
                 conn.outputs.append(P.Recipe(rid, names, types, frequency=freq, next_send=core.time))
             else:
-                core.event(f"RTDE output setup rejected: {[n for n, t in zip(names, types, strict=False) if t == 'NOT_FOUND']}"
-                           f" frequency {freq:g}")
+                core.event(
+                    f"RTDE output setup rejected: {[n for n, t in zip(names, types, strict=False) if t == 'NOT_FOUND']}"
+                    f" frequency {freq:g}"
+                )
             body = ",".join(types).encode()
             self._reply(conn, ptype, (bytes([rid]) + body) if conn.version >= 2 else body)
         elif ptype == P.CONTROL_PACKAGE_SETUP_INPUTS:
@@ -874,8 +918,12 @@ class URControllerEmulator:
         self.dashboard_log.append(cmd)
         lc = cmd.lower()
         rs = core.runtime_state
-        state_name = {RuntimeState.PLAYING: "PLAYING", RuntimeState.PAUSED: "PAUSED",
-                      RuntimeState.PAUSING: "PAUSED", RuntimeState.RESUMING: "PLAYING"}.get(rs, "STOPPED")
+        state_name = {
+            RuntimeState.PLAYING: "PLAYING",
+            RuntimeState.PAUSED: "PAUSED",
+            RuntimeState.PAUSING: "PAUSED",
+            RuntimeState.RESUMING: "PLAYING",
+        }.get(rs, "STOPPED")
         with core.lock:
             if lc == "polyscopeversion":
                 return f"URSoftware {self.polyscope_version()} (Nov 11 2021)", False

@@ -41,6 +41,7 @@ from robots.ursim.controller import CommandRecord, RobotMode, RuntimeState, Safe
 if TYPE_CHECKING:  # pragma: no cover
     pass
 
+
 class ControlClient:
     """A connection to an emulator's control service."""
 
@@ -80,8 +81,10 @@ def _cli_args(kwargs: dict[str, Any]) -> list[str]:
     """Command-line flags of ``python -m robots.ursim`` for emulator keyword arguments."""
     out: list[str] = []
     simple = {
-        "rate": "--rate", "script_start_delay": "--script-start-delay",
-        "protective_stop_unlock_delay": "--unlock-delay", "stop_deceleration": "--stop-deceleration",
+        "rate": "--rate",
+        "script_start_delay": "--script-start-delay",
+        "protective_stop_unlock_delay": "--unlock-delay",
+        "stop_deceleration": "--stop-deceleration",
     }
     for k, v in kwargs.items():
         if k in simple:
@@ -114,9 +117,16 @@ class EmulatorProcess:
     ``stop_deceleration``, ``remote_control``, ``serial_number``).
     """
 
-    def __init__(self, host: str = "127.0.0.1", *, control_port: int = DEFAULT_CONTROL_PORT,
-                 startup_timeout: float = 15.0, log_path: str | os.PathLike[str] | None = None,
-                 verbose: bool = False, **emulator_kwargs: Any):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        *,
+        control_port: int = DEFAULT_CONTROL_PORT,
+        startup_timeout: float = 15.0,
+        log_path: str | os.PathLike[str] | None = None,
+        verbose: bool = False,
+        **emulator_kwargs: Any,
+    ):
         self.host = host
         self.control_port = control_port
         self.startup_timeout = startup_timeout
@@ -141,8 +151,16 @@ class EmulatorProcess:
         root = Path(__file__).resolve().parents[2]
         env = dict(os.environ)
         env["PYTHONPATH"] = str(root) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        cmd = [sys.executable, "-m", "robots.ursim", "--host", self.host, "--control-port", str(self.control_port),
-               *self._cli]
+        cmd = [
+            sys.executable,
+            "-m",
+            "robots.ursim",
+            "--host",
+            self.host,
+            "--control-port",
+            str(self.control_port),
+            *self._cli,
+        ]
         if self.verbose:
             cmd.append("--verbose")
         out: Any = subprocess.DEVNULL
@@ -154,8 +172,10 @@ class EmulatorProcess:
         last_err: Exception | None = None
         while time.monotonic() < end:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"emulator process exited with status {self.proc.returncode} "
-                                   f"(see {self.log_path or 'log_path'}); command: {' '.join(cmd)}")
+                raise RuntimeError(
+                    f"emulator process exited with status {self.proc.returncode} "
+                    f"(see {self.log_path or 'log_path'}); command: {' '.join(cmd)}"
+                )
             try:
                 ctl = ControlClient(self.host, self.control_port, timeout=5.0)
                 ctl.connect()
@@ -277,19 +297,32 @@ class EmulatorProcess:
         clients = self.state()["clients"]
         return sum(clients.values()) if service is None else int(clients.get(service, 0))
 
-    def wait_until(self, predicate: Callable[[EmulatorProcess], bool], timeout: float = 5.0,
-                   poll: float = 0.01) -> bool:
+    def wait_until(
+        self, predicate: Callable[[EmulatorProcess], bool], timeout: float = 5.0, poll: float = 0.01
+    ) -> bool:
         """Poll ``predicate(self)`` until true or ``timeout`` s pass; returns its last value."""
         return poll_until(lambda: predicate(self), timeout, poll)
 
     # faults (same signatures as URControllerEmulator)
-    def inject_protective_stop(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                               after: float | None = None, tol: float = 0.02,
-                               reason: str = "injected protective stop") -> None:
+    def inject_protective_stop(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+        reason: str = "injected protective stop",
+    ) -> None:
         self.call("inject_protective_stop", at_time=at_time, at_q=at_q, after=after, tol=tol, reason=reason)
 
-    def emergency_stop(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                       after: float | None = None, tol: float = 0.02) -> None:
+    def emergency_stop(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+    ) -> None:
         self.call("emergency_stop", at_time=at_time, at_q=at_q, after=after, tol=tol)
 
     def release_emergency_stop(self) -> None:
@@ -298,12 +331,25 @@ class EmulatorProcess:
     def power_on(self) -> None:
         self.call("power_on")
 
-    def stop_script(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                    after: float | None = None, tol: float = 0.02) -> None:
+    def stop_script(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+    ) -> None:
         self.call("stop_script", at_time=at_time, at_q=at_q, after=after, tol=tol)
 
-    def drop_connections(self, at_time: float | None = None, at_q: Sequence[float] | None = None, *,
-                         after: float | None = None, tol: float = 0.02, refuse_for: float | None = None) -> None:
+    def drop_connections(
+        self,
+        at_time: float | None = None,
+        at_q: Sequence[float] | None = None,
+        *,
+        after: float | None = None,
+        tol: float = 0.02,
+        refuse_for: float | None = None,
+    ) -> None:
         self.call("drop_connections", at_time=at_time, at_q=at_q, after=after, tol=tol, refuse_for=refuse_for)
 
     def allow_connections(self) -> None:
@@ -329,8 +375,12 @@ class EmulatorProcess:
         """Replace the contact surfaces (base-frame boxes, ``min``/``max`` m) and optionally their z offset (m)."""
         self.call("set_contact_surfaces", surfaces=list(surfaces), surface_offset=surface_offset)
 
-    def set_tool_box(self, min: Sequence[float] | None = None, max: Sequence[float] | None = None,  # noqa: A002
-                     held_mass: float | None = None) -> None:
+    def set_tool_box(
+        self,
+        min: Sequence[float] | None = None,
+        max: Sequence[float] | None = None,  # noqa: A002
+        held_mass: float | None = None,
+    ) -> None:
         """Set the tool box (offsets from the TCP, base axes, m) and the held mass (kg)."""
         self.call("set_tool_box", min=min, max=max, held_mass=held_mass)
 
@@ -344,13 +394,18 @@ class EmulatorProcess:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m robots.ursim.remote [--host H] [--port P] OP [JSON-ARGS]``: one control request."""
-    p = argparse.ArgumentParser(prog="python -m robots.ursim.remote", description="Send one request to a running "
-                                "emulator's control service and print the JSON result.")
+    p = argparse.ArgumentParser(
+        prog="python -m robots.ursim.remote",
+        description="Send one request to a running emulator's control service and print the JSON result.",
+    )
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=DEFAULT_CONTROL_PORT)
-    p.add_argument("op", help="state, commands, events, inject_protective_stop, emergency_stop, "
-                              "release_emergency_stop, power_on, stop_script, drop_connections, allow_connections, "
-                              "set_data_delay, suspend_data, resume_data, shutdown, ...")
+    p.add_argument(
+        "op",
+        help="state, commands, events, inject_protective_stop, emergency_stop, "
+        "release_emergency_stop, power_on, stop_script, drop_connections, allow_connections, "
+        "set_data_delay, suspend_data, resume_data, shutdown, ...",
+    )
     p.add_argument("args", nargs="?", default="{}", help="keyword arguments as a JSON object")
     a = p.parse_args(argv)
     try:

@@ -65,8 +65,13 @@ DEFAULT_REALTIME_COMMANDS = frozenset({24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66,
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _PATH_LINE = re.compile(
-    r"^\s*(movej|movel|movep)\(\s*(p?)\[([^\]]*)\]\s*,\s*a\s*=\s*(" + _NUM + r")\s*,\s*v\s*=\s*(" + _NUM
-    + r")\s*,\s*r\s*=\s*(" + _NUM + r")\s*\)\s*$"
+    r"^\s*(movej|movel|movep)\(\s*(p?)\[([^\]]*)\]\s*,\s*a\s*=\s*("
+    + _NUM
+    + r")\s*,\s*v\s*=\s*("
+    + _NUM
+    + r")\s*,\s*r\s*=\s*("
+    + _NUM
+    + r")\s*\)\s*$"
 )
 _PROGRESS_LINE = re.compile(r"^\s*signal_async_progress\(\s*(\d+)\s*\)\s*$")
 
@@ -476,8 +481,14 @@ class RtdeControlProgram(Program):
                 arm.start(SpeedLMotion(xd, rd_f(6), core.tcp_offset))
         elif cmd in (11, 24):  # SERVOJ, SERVOL
             target = self.q_from(0)
-            args = {"target": target, "v": rd_f(6), "a": rd_f(7), "t": rd_f(8),
-                    "lookahead_time": rd_f(9), "gain": rd_f(10)}
+            args = {
+                "target": target,
+                "v": rd_f(6),
+                "a": rd_f(7),
+                "t": rd_f(8),
+                "lookahead_time": rd_f(9),
+                "gain": rd_f(10),
+            }
             core.record_command(cmd, args)
             if cmd == 24:
                 q = self._ik(target)
@@ -744,8 +755,14 @@ class GenericProgram(Program):
             return -v if isinstance(n.op, ast.USub) else (+v if isinstance(n.op, ast.UAdd) else (not v))
         if isinstance(n, ast.BinOp):
             a, b = self._ev(n.left), self._ev(n.right)
-            ops = {ast.Add: lambda: a + b, ast.Sub: lambda: a - b, ast.Mult: lambda: a * b,
-                   ast.Div: lambda: a / b, ast.Mod: lambda: a % b, ast.Pow: lambda: a ** b}
+            ops = {
+                ast.Add: lambda: a + b,
+                ast.Sub: lambda: a - b,
+                ast.Mult: lambda: a * b,
+                ast.Div: lambda: a / b,
+                ast.Mod: lambda: a % b,
+                ast.Pow: lambda: a**b,
+            }
             return ops[type(n.op)]()
         if isinstance(n, ast.Compare) and len(n.ops) == 1:
             a, b = self._ev(n.left), self._ev(n.comparators[0])
@@ -805,8 +822,20 @@ class GenericProgram(Program):
             return
         fname, argsrc = m.group(1), m.group(2)
         args, kw = self._call_args(argsrc)
-        motion_fns = {"movej", "movel", "movep", "stopj", "stopl", "speedj", "sleep", "sync", "teach_mode",
-                      "end_teach_mode", "freedrive_mode", "end_freedrive_mode"}
+        motion_fns = {
+            "movej",
+            "movel",
+            "movep",
+            "stopj",
+            "stopl",
+            "speedj",
+            "sleep",
+            "sync",
+            "teach_mode",
+            "end_teach_mode",
+            "freedrive_mode",
+            "end_freedrive_mode",
+        }
         if secondary and fname in motion_fns:
             core.event(f"secondary program: {fname}() not allowed, skipped")
             return
@@ -821,8 +850,12 @@ class GenericProgram(Program):
         elif fname == "write_output_boolean_register":
             i = int(args[0])
             core.out_bits = (core.out_bits | (1 << i)) if args[1] else (core.out_bits & ~(1 << i))
-        elif fname in ("set_standard_digital_out", "set_digital_out", "set_configurable_digital_out",
-                       "set_tool_digital_out"):
+        elif fname in (
+            "set_standard_digital_out",
+            "set_digital_out",
+            "set_configurable_digital_out",
+            "set_tool_digital_out",
+        ):
             shift = {"set_configurable_digital_out": 8, "set_tool_digital_out": 16}.get(fname, 0)
             bit = 1 << (int(args[0]) + shift)
             core.digital_out = (core.digital_out | bit) if args[1] else (core.digital_out & ~bit)

@@ -36,4 +36,3 @@ def twist_to_joint_velocity(J: np.ndarray, twist: np.ndarray, limits: np.ndarray
     qd = J.T @ np.linalg.solve(JJt, twist)
     over = float(np.max(np.abs(qd) / limits))
     return cast("np.ndarray", qd / over if over > 1.0 else qd)
-

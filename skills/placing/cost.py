@@ -53,4 +53,3 @@ def phi_vel(v_lin: np.ndarray, v_ang: np.ndarray, params: CostParams = CostParam
 def phi_acc(dv_lin: np.ndarray, dv_ang: np.ndarray, params: CostParams = CostParams()) -> float:
     """phi_acc = (|dv|^2 + |dw|^2) / phi_acc_max: change of the TCP velocity over one step."""
     return (float(dv_lin @ dv_lin) + float(dv_ang @ dv_ang)) / params.phi_acc_max
-

@@ -802,7 +802,9 @@ class PlaceBlockEnv(gymnasium.Env):
         """
         c, body = self._client, self.robot.body
         half = (1.0 - closure) * self._stroke / 2
-        force = [d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers, strict=False)]
+        force = [
+            d < FINGER_CONTACT and half < q - 5e-4 for d, q in zip(self._finger_dist, self._q_fingers, strict=False)
+        ]
         if closure == self._closure_cmd and force == self._finger_force:
             return
         g = self.robot.gripper
@@ -916,7 +918,10 @@ class PlaceBlockEnv(gymnasium.Env):
         base_rot = _angle(bR, ep.T_base[:3, :3])
         peak = max(self._peak_base, self._peak_other)
         success = (
-            self._released and pos_err < SUCCESS_POS_TOL and rot_err < SUCCESS_ROT_TOL and base_disp < SUCCESS_BASE_TOL
+            self._released
+            and pos_err < SUCCESS_POS_TOL
+            and rot_err < SUCCESS_ROT_TOL
+            and base_disp < SUCCESS_BASE_TOL
             and peak <= self.config.max_peak_force
         )
         return {

@@ -146,4 +146,3 @@ class GuardedPlacer(ScriptedPlacer):
     def _placed(self, e_p: np.ndarray, e_r: np.ndarray) -> bool:
         # The believed pose never lets go (the wrist or the depth limit does; see _act).
         return False
-

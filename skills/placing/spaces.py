@@ -155,4 +155,3 @@ def layout_for(size: int) -> ObsLayout:
     raise ValueError(
         f"observation must have {OBS_LAYOUT.size} entries (or {OBS_LAYOUT_WRENCH.size} with the wrench), got {size}"
     )
-

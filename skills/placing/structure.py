@@ -57,7 +57,6 @@ STRUCTURE_GATE_MARGIN = 0.03
 """Extra distance (m) by which a residual policy's gate is moved out among placed blocks."""
 
 
-
 def support_block(structure: Structure, block_id: str, placed: dict[str, np.ndarray]) -> tuple[str | None, np.ndarray]:
     """The placed block the observation takes as the base, and its pose.
 

@@ -84,4 +84,3 @@ SETTLE_SUBSTEPS = 12
 def held_out_seeds(n: int, start: int = TEST_SEED_START) -> range:
     """Seeds of the first ``n`` held-out test episodes."""
     return range(start, start + n)
-

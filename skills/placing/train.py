@@ -339,29 +339,45 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--steps", type=int, default=d.steps, help="total environment steps")
     ap.add_argument("--seed", type=int, default=d.seed, help="training seed")
     ap.add_argument("--out", type=Path, required=True, help="output folder (resumes if it has a checkpoint)")
-    ap.add_argument("--paper", action="store_true", help="the paper's formulation: joint velocities, no residual, 256x256")
+    ap.add_argument(
+        "--paper", action="store_true", help="the paper's formulation: joint velocities, no residual, 256x256"
+    )
     ap.add_argument("--action-space", choices=["joint", "cartesian"], help="override the action space")
     ap.add_argument("--no-residual", action="store_true", help="learn the action directly, not on top of the script")
     ap.add_argument("--learning-rate", type=float, default=d.learning_rate, help="initial learning rate")
-    ap.add_argument("--lr-schedule", choices=["paper", "constant"], default=d.lr_schedule, help="learning-rate schedule")
+    ap.add_argument(
+        "--lr-schedule", choices=["paper", "constant"], default=d.lr_schedule, help="learning-rate schedule"
+    )
     ap.add_argument("--net-arch", type=int, nargs="+", help="hidden layer sizes of actor and critics")
     ap.add_argument("--batch-size", type=int, default=d.batch_size, help="minibatch size")
     ap.add_argument("--gradient-steps", type=int, default=d.gradient_steps, help="gradient steps per train call")
     ap.add_argument("--train-freq", type=int, default=d.train_freq, help="environment steps between train calls")
     ap.add_argument("--learning-starts", type=int, default=d.learning_starts, help="random-policy steps first")
-    ap.add_argument("--action-noise", type=float,
-                    help=f"exploration noise std (action units; default {d.action_noise}, 0.1 with --paper)")
+    ap.add_argument(
+        "--action-noise",
+        type=float,
+        help=f"exploration noise std (action units; default {d.action_noise}, 0.1 with --paper)",
+    )
     ap.add_argument("--policy-delay", type=int, default=d.policy_delay, help="critic updates per actor update")
     ap.add_argument("--gamma", type=float, default=d.gamma, help="discount factor")
     ap.add_argument("--eval-every", type=int, default=d.eval_every, help="steps between held-out evaluations")
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every, help="steps between checkpoints")
     ap.add_argument("--residual-scale", type=float, help="scale of the learned residual (default 0.1)")
-    ap.add_argument("--residual-gate", type=float, nargs=2, metavar=("INNER", "OUTER"),
-                    help="fade the residual out between OUTER and INNER m from the target (default 0.02 0.06)")
+    ap.add_argument(
+        "--residual-gate",
+        type=float,
+        nargs=2,
+        metavar=("INNER", "OUTER"),
+        help="fade the residual out between OUTER and INNER m from the target (default 0.02 0.06)",
+    )
     ap.add_argument("--no-residual-gate", action="store_true", help="the residual acts everywhere, up to the target")
-    ap.add_argument("--residual-penalty", type=float, default=d.residual_penalty,
-                    help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0.005)")
+    ap.add_argument(
+        "--residual-penalty",
+        type=float,
+        default=d.residual_penalty,
+        help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0.005)",
+    )
     ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap

@@ -202,9 +202,7 @@ class UncertaintyDraw:
     @property
     def observation_shifted(self) -> bool:
         """Whether any pose the controller observes is off the true one (beyond noise)."""
-        return (
-            self.table_dz != 0.0 or self.in_hand_dz != 0.0 or any(self.bias_held) or any(self.bias_base)
-        )
+        return self.table_dz != 0.0 or self.in_hand_dz != 0.0 or any(self.bias_held) or any(self.bias_base)
 
 
 NONE = Uncertainty()

@@ -169,8 +169,15 @@ class GuardedMotion(Protocol):
     """A backend that can descend in a straight line until the wrist senses contact."""
 
     def descend_until_contact(
-        self, q_start: np.ndarray, q_contact: np.ndarray, *, held: Attachment | None = None, margin: float = 0.0,
-        force_threshold: float | None = None, max_push: float | None = None, speed: float | None = None,
+        self,
+        q_start: np.ndarray,
+        q_contact: np.ndarray,
+        *,
+        held: Attachment | None = None,
+        margin: float = 0.0,
+        force_threshold: float | None = None,
+        max_push: float | None = None,
+        speed: float | None = None,
     ) -> Contact:
         """From ``q_start`` (rad; the arm stands there) straight towards ``q_contact`` (the expected contact)
         and up to ``max_push`` m beyond it, stopping once the wrist force against the motion rose by
@@ -245,7 +252,12 @@ def require(backend: Backend, feature: type[F], what: str) -> F:
 
 
 FEATURES: tuple[type, ...] = (
-    ObservesBlocks, SensesWrench, SteppedPhysics, ValidatesTrajectories, Renders, GuardedMotion,
+    ObservesBlocks,
+    SensesWrench,
+    SteppedPhysics,
+    ValidatesTrajectories,
+    Renders,
+    GuardedMotion,
 )
 """Every named backend feature, for docs and tests."""
 

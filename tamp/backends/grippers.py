@@ -75,9 +75,7 @@ class GripperDriver(ABC):
         w = min(max(float(width), 0.0), self.model.stroke)
         f = self.model.grip_force if force is None else float(force)
         if not 0.0 < f <= self.model.grip_force + 1e-9:
-            raise BackendError(
-                f"{self.name}: grip force {f:.1f} N is outside (0, {self.model.grip_force:.1f}] N"
-            )
+            raise BackendError(f"{self.name}: grip force {f:.1f} N is outside (0, {self.model.grip_force:.1f}] N")
         return w, f
 
     def _wait(self, done: Callable[[], bool], what: str) -> None:
@@ -213,7 +211,9 @@ class SchunkEGHDriver(GripperDriver):
     def _raise_on_fault(self, status: int) -> None:
         if status & (1 << self.reg.bit_fault):
             code = int(self.transport.read_registers(self.reg.error, 1)[0])
-            raise BackendError(f"{self.name}: the gripper reports fault code {code:#06x}; acknowledge it on the pendant")
+            raise BackendError(
+                f"{self.name}: the gripper reports fault code {code:#06x}; acknowledge it on the pendant"
+            )
         if not status & (1 << self.reg.bit_ready):
             raise BackendError(f"{self.name}: the gripper is not ready (not referenced?); reference it on the pendant")
 

@@ -25,7 +25,9 @@ Opener = Callable[[Any, argparse.Namespace], Backend]
 
 def _open_sim(structure: Structure, args: argparse.Namespace) -> Backend:
     """The PyBullet backend with ``structure``'s tables, pockets and blocks (``--gui`` shows it)."""
-    return SimBackend(gui=bool(getattr(args, "gui", False)), scene_builder=lambda client: build_sim_scene(client, structure))
+    return SimBackend(
+        gui=bool(getattr(args, "gui", False)), scene_builder=lambda client: build_sim_scene(client, structure)
+    )
 
 
 def _open_ur10(structure: Structure, args: argparse.Namespace) -> Backend:
@@ -42,5 +44,7 @@ def open_backend(name: str, structure: Structure, args: argparse.Namespace) -> B
     try:
         opener = BACKENDS[name]
     except KeyError:
-        raise TampError(f"unknown backend {name!r}{did_you_mean(name, BACKENDS)}; known: {', '.join(BACKENDS)}") from None
+        raise TampError(
+            f"unknown backend {name!r}{did_you_mean(name, BACKENDS)}; known: {', '.join(BACKENDS)}"
+        ) from None
     return opener(structure, args)

@@ -237,8 +237,16 @@ class SimBackend(Backend):
         frames, self.frames, self.record_every = self.frames, [], 0
         return frames
 
-    def render(self, *, width: int = 480, height: int = 360, target: tuple[float, float, float] = (0.35, -0.3, 0.1),
-               distance: float = 2.0, yaw: float = 50.0, pitch: float = -35.0) -> np.ndarray:
+    def render(
+        self,
+        *,
+        width: int = 480,
+        height: int = 360,
+        target: tuple[float, float, float] = (0.35, -0.3, 0.1),
+        distance: float = 2.0,
+        yaw: float = 50.0,
+        pitch: float = -35.0,
+    ) -> np.ndarray:
         """An RGB image (H, W, 3, uint8) of the scene from PyBullet's CPU renderer."""
         view = p.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0, 2, physicsClientId=self.client)
         proj = p.computeProjectionMatrixFOV(50, width / height, 0.05, 10, physicsClientId=self.client)

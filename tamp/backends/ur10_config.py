@@ -366,7 +366,9 @@ def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, 
             values[key] = _coerce(value, f.type, path, where)
     if "driver" in values and values["driver"] not in GRIPPER_DRIVERS:
         d = values["driver"]
-        raise TampError(f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}")
+        raise TampError(
+            f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}"
+        )
     return dataclasses.replace(base, **values) if base is not None else cls(**values)
 
 
@@ -483,7 +485,9 @@ def load_ur10_config(
         else:
             f = {f.name: f for f in dataclasses.fields(UR10Config)}.get(key)
             if f is None:
-                raise TampError(f"unknown robot setting {key!r}{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}")
+                raise TampError(
+                    f"unknown robot setting {key!r}{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}"
+                )
             flag = f"--{key.replace('_', '-')}"
             value = _coerce(value, f.type, (key,), lambda _p, flag=flag: flag)
             if not cfg.allow_unsafe:
@@ -494,7 +498,9 @@ def load_ur10_config(
 
 def _with_driver(cfg: UR10Config, driver: str, where: str) -> UR10Config:
     if driver not in GRIPPER_DRIVERS:
-        raise TampError(f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}")
+        raise TampError(
+            f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}"
+        )
     return dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, driver=driver))
 
 

@@ -117,7 +117,9 @@ def _check_velocities(t: np.ndarray, q: np.ndarray, qd: np.ndarray, model: Robot
 def _check_start(q0: np.ndarray, q_actual: np.ndarray, model: RobotModel, tol_start: float) -> None:
     q_actual = np.asarray(q_actual, dtype=float)
     if q_actual.shape != (model.dof,) or not np.all(np.isfinite(q_actual)):
-        raise TrajectoryRejected(f"trajectory rejected: the actual joint state {q_actual!r} is not {model.dof} finite angles")
+        raise TrajectoryRejected(
+            f"trajectory rejected: the actual joint state {q_actual!r} is not {model.dof} finite angles"
+        )
     gap = np.abs(q0 - q_actual)
     j = int(np.argmax(gap))
     if gap[j] > tol_start:

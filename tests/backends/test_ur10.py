@@ -68,16 +68,24 @@ def test_the_default_config_path_is_read_when_present(tmp_path):
 
 
 def test_file_then_environment_then_flags(tmp_path):
-    path = write(tmp_path, "host: 10.0.0.1\nspeed_scaling: 0.3\ngripper:\n  driver: rh_p12_rn\n  serial_port: /dev/ttyUSB3\n")
+    path = write(
+        tmp_path, "host: 10.0.0.1\nspeed_scaling: 0.3\ngripper:\n  driver: rh_p12_rn\n  serial_port: /dev/ttyUSB3\n"
+    )
     cfg = load_ur10_config(path, env={})
     assert (cfg.host, cfg.speed_scaling, cfg.gripper.driver, cfg.gripper.serial_port) == (
-        "10.0.0.1", 0.3, "rh_p12_rn", "/dev/ttyUSB3")
+        "10.0.0.1",
+        0.3,
+        "rh_p12_rn",
+        "/dev/ttyUSB3",
+    )
     assert cfg.source == str(path)
     env = {ENV_HOST: "10.0.0.2", ENV_SPEED: "0.6", ENV_GRIPPER: "none"}
     cfg = load_ur10_config(path, env=env)
     assert (cfg.host, cfg.speed_scaling, cfg.gripper.driver, cfg.source) == ("10.0.0.2", 0.6, "none", f"${ENV_HOST}")
     assert cfg.gripper.serial_port == "/dev/ttyUSB3"  # the rest of the file is kept
-    cfg = load_ur10_config(path, env=env, overrides={"host": "10.0.0.3", "speed_scaling": 0.9, "gripper_driver": "schunk_egh"})
+    cfg = load_ur10_config(
+        path, env=env, overrides={"host": "10.0.0.3", "speed_scaling": 0.9, "gripper_driver": "schunk_egh"}
+    )
     assert (cfg.host, cfg.speed_scaling, cfg.gripper.driver, cfg.source) == ("10.0.0.3", 0.9, "schunk_egh", "--host")
 
 
@@ -89,10 +97,16 @@ def test_the_config_path_may_come_from_the_environment(tmp_path):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("host: 1.2.3.4\nspeed_scalling: 0.5\n", r"ur10.yaml:2: speed_scalling: unknown key \(did you mean 'speed_scaling'\?\)"),
+        (
+            "host: 1.2.3.4\nspeed_scalling: 0.5\n",
+            r"ur10.yaml:2: speed_scalling: unknown key \(did you mean 'speed_scaling'\?\)",
+        ),
         ("speed_scaling: 1.5\n", r"ur10.yaml:1: speed_scaling: 1.5 is outside \[0.001, 1\]"),
         ("frequency: fast\n", r"ur10.yaml:1: frequency: expected float, got 'fast'"),
-        ("gripper:\n  driver: schunk\n", r"ur10.yaml:2: gripper.driver: unknown gripper driver 'schunk' \(did you mean 'schunk_egh'\?\)"),
+        (
+            "gripper:\n  driver: schunk\n",
+            r"ur10.yaml:2: gripper.driver: unknown gripper driver 'schunk' \(did you mean 'schunk_egh'\?\)",
+        ),
         ("gripper:\n  registers:\n    status: x\n", r"ur10.yaml:3: gripper.registers.status: expected int"),
         ("yes: true\n", r"ur10.yaml:1: yes: confirmation can only be skipped on the command line"),
         ("host: [1\n", r"ur10.yaml:2: not valid YAML"),
@@ -122,11 +136,27 @@ def test_cli_flags(tmp_path):
     path = write(tmp_path, "host: 10.0.0.1\n")
     parser = add_ur10_arguments(argparse.ArgumentParser())
     args = parser.parse_args(
-        ["--robot-config", str(path), "--host", "10.9.9.9", "--speed-scaling", "0.5", "--gripper-driver", "none",
-         "--preview", "--yes"]
+        [
+            "--robot-config",
+            str(path),
+            "--host",
+            "10.9.9.9",
+            "--speed-scaling",
+            "0.5",
+            "--gripper-driver",
+            "none",
+            "--preview",
+            "--yes",
+        ]
     )
     cfg = ur10_config_from_args(args, env={})
-    assert (cfg.host, cfg.speed_scaling, cfg.gripper.driver, cfg.preview, cfg.yes) == ("10.9.9.9", 0.5, "none", True, True)
+    assert (cfg.host, cfg.speed_scaling, cfg.gripper.driver, cfg.preview, cfg.yes) == (
+        "10.9.9.9",
+        0.5,
+        "none",
+        True,
+        True,
+    )
     cfg = ur10_config_from_args(parser.parse_args(["--robot-config", str(path)]), env={})
     assert (cfg.host, cfg.preview, cfg.yes) == ("10.0.0.1", False, False)
     with pytest.raises(TampError, match=r"--speed-scaling: 2 is outside"):
@@ -159,7 +189,9 @@ def test_a_port_that_accepts_but_does_not_speak_rtde_times_out():
     threading.Thread(target=lambda: held.append(srv.accept()), daemon=True).start()
     try:
         start = time.monotonic()
-        with pytest.raises(ConnectionFailed, match=r"cannot reach UR controller at 127.0.0.202:30004: no answer within 0.5 s"):
+        with pytest.raises(
+            ConnectionFailed, match=r"cannot reach UR controller at 127.0.0.202:30004: no answer within 0.5 s"
+        ):
             probe_controller("127.0.0.202", timeout=0.5, hint="x")
         assert time.monotonic() - start < 2.0
     finally:
@@ -172,7 +204,11 @@ def test_the_cli_check_prints_one_line_and_exits_2():
     start = time.monotonic()
     proc = subprocess.run(
         [sys.executable, "-m", "tamp.backends.ur10", "--host", "127.0.0.203"],
-        cwd=ROOT, capture_output=True, text=True, timeout=30, check=False,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
     )
     assert time.monotonic() - start < 10.0
     assert proc.returncode == 2
@@ -196,21 +232,39 @@ class FakeReceive:
         self.stamp = 0.0
         self.scaling = 1.0
 
-    def isConnected(self): return self.connected
-    def isEmergencyStopped(self): return self.estop
-    def isProtectiveStopped(self): return self.pstop
-    def getSafetyMode(self): return self.safety_mode
-    def getRobotMode(self): return self.robot_mode
-    def getActualQ(self): return list(self.q)
-    def getActualQd(self): return [0.0] * 6
-    def getActualTCPPose(self): return [0.1, 0.2, 0.3, 0.0, 0.0, 0.0]
-    def getSpeedScalingCombined(self): return self.scaling
+    def isConnected(self):
+        return self.connected
+
+    def isEmergencyStopped(self):
+        return self.estop
+
+    def isProtectiveStopped(self):
+        return self.pstop
+
+    def getSafetyMode(self):
+        return self.safety_mode
+
+    def getRobotMode(self):
+        return self.robot_mode
+
+    def getActualQ(self):
+        return list(self.q)
+
+    def getActualQd(self):
+        return [0.0] * 6
+
+    def getActualTCPPose(self):
+        return [0.1, 0.2, 0.3, 0.0, 0.0, 0.0]
+
+    def getSpeedScalingCombined(self):
+        return self.scaling
 
     def getTimestamp(self):
         self.stamp += 0.008
         return self.stamp
 
-    def disconnect(self): self.connected = False
+    def disconnect(self):
+        self.connected = False
 
 
 class FakeControl:
@@ -227,10 +281,17 @@ class FakeControl:
     def names(self):
         return [c[0] for c in self.calls]
 
-    def isConnected(self): return self.r.connected
-    def isProgramRunning(self): return self.running
-    def initPeriod(self): return time.monotonic()
-    def waitPeriod(self, t0): pass
+    def isConnected(self):
+        return self.r.connected
+
+    def isProgramRunning(self):
+        return self.running
+
+    def initPeriod(self):
+        return time.monotonic()
+
+    def waitPeriod(self, t0):
+        pass
 
     def servoJ(self, q, v, a, t, lookahead, gain):
         self._log("servoJ", list(q), t, lookahead, gain)
@@ -247,24 +308,51 @@ class FakeControl:
         self.r.q = self.r.q + np.asarray(qd) * t
         return True
 
-    def servoStop(self, a=10.0): self._log("servoStop", a); return True
-    def speedStop(self, a=10.0): self._log("speedStop", a); return True
-    def stopJ(self, a=2.0, asynchronous=False): self._log("stopJ", a)
-    def setWatchdog(self, f): self._log("setWatchdog", f); return True
-    def zeroFtSensor(self): self._log("zeroFtSensor"); return True
-    def teachMode(self): self._log("teachMode"); return True
-    def endTeachMode(self): self._log("endTeachMode"); return True
-    def stopScript(self): self._log("stopScript")
-    def disconnect(self): self._log("disconnect")
+    def servoStop(self, a=10.0):
+        self._log("servoStop", a)
+        return True
+
+    def speedStop(self, a=10.0):
+        self._log("speedStop", a)
+        return True
+
+    def stopJ(self, a=2.0, asynchronous=False):
+        self._log("stopJ", a)
+
+    def setWatchdog(self, f):
+        self._log("setWatchdog", f)
+        return True
+
+    def zeroFtSensor(self):
+        self._log("zeroFtSensor")
+        return True
+
+    def teachMode(self):
+        self._log("teachMode")
+        return True
+
+    def endTeachMode(self):
+        self._log("endTeachMode")
+        return True
+
+    def stopScript(self):
+        self._log("stopScript")
+
+    def disconnect(self):
+        self._log("disconnect")
 
 
 def fake_backend(**cfg_kw):
     r = FakeReceive(Q0)
     c = FakeControl(r)
     kw = {"host": "fake", "speed_scaling": None, "gripper": GripperConfig(driver="none")}
-    extra = {k: cfg_kw.pop(k) for k in ("planning_world", "viewer", "confirm", "validator", "gripper_driver") if k in cfg_kw}
+    extra = {
+        k: cfg_kw.pop(k) for k in ("planning_world", "viewer", "confirm", "validator", "gripper_driver") if k in cfg_kw
+    }
     kw.update(cfg_kw)
-    b = UR10Backend(UR10Config(**kw), interfaces=RtdeInterfaces(c, r), gripper=extra.pop("gripper_driver", None), **extra)
+    b = UR10Backend(
+        UR10Config(**kw), interfaces=RtdeInterfaces(c, r), gripper=extra.pop("gripper_driver", None), **extra
+    )
     return b, c, r
 
 
@@ -318,7 +406,7 @@ def test_a_command_that_ur_rtde_rejects_stops_at_once():
     names = c.names()
     assert names.count("servoJ") == 11
     assert names[-1] == "servoStop"  # we commanded the motion, so we stop it
-    assert "servoJ" not in names[names.index("servoStop"):]
+    assert "servoJ" not in names[names.index("servoStop") :]
 
 
 @pytest.mark.parametrize(
@@ -505,7 +593,9 @@ def test_validation_against_the_real_planning_world():
         home = np.array(HOME_Q)
         r.q = home + 0.003
         down = smooth(home, home + [0.0, 0.8, 0.0, 0.0, 0.0, 0.0], duration=1.0)
-        with pytest.raises(TrajectoryRejected, match=r"in collision in the planning world \(margin 0.0 mm\).* vs floor"):
+        with pytest.raises(
+            TrajectoryRejected, match=r"in collision in the planning world \(margin 0.0 mm\).* vs floor"
+        ):
             b.execute_trajectory(down)
         assert np.allclose(world.state.q, home + 0.003)  # the measured state was copied in first
         assert c.calls == []
@@ -527,8 +617,10 @@ def test_an_exception_inside_ur_rtde_counts_as_a_lost_connection():
 
     def boom(n):
         if n == 3:
+
             def dead():
                 raise RuntimeError("read: End of file")
+
             r.getActualQ = dead
 
     c.on_servo = boom
@@ -550,7 +642,9 @@ def test_open_ur10_backend_from_cli_flags_fails_fast_without_a_robot(tmp_path):
     from tamp.backends.ur10 import open_ur10_backend
 
     parser = add_ur10_arguments(argparse.ArgumentParser())
-    args = parser.parse_args(["--host", "127.0.0.204", "--robot-config", str(write(tmp_path, "gripper: {driver: none}\n"))])
+    args = parser.parse_args(
+        ["--host", "127.0.0.204", "--robot-config", str(write(tmp_path, "gripper: {driver: none}\n"))]
+    )
     with pytest.raises(ConnectionFailed, match=r"127.0.0.204:30004 .* the IP given with --host$"):
         open_ur10_backend(args, env={})
 

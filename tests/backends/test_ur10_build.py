@@ -103,7 +103,16 @@ def test_a_whole_build_on_fake_interfaces_counts_without_measurements(structure,
     margins = [t.margin for t in sent]
     assert min(margins) == pytest.approx(-0.0005) and max(margins) <= 0.003  # contact only at the placement
     assert [t.ignore_fixture for t in sent[:8]] == [False, False, True] + [False] * 5  # only the lift
-    assert [t.held.block_id if t.held else None for t in sent[:8]] == [None, None, "base", "base", "base", "base", None, None]
+    assert [t.held.block_id if t.held else None for t in sent[:8]] == [
+        None,
+        None,
+        "base",
+        "base",
+        "base",
+        "base",
+        None,
+        None,
+    ]
     # the planning world follows: both blocks placed at their targets, nothing held
     w = b.planning_world
     assert w.state.held is None and set(w.state.placed) == {"base", "top"}

@@ -47,7 +47,9 @@ def emu():
 
 def connect(emu, **kw) -> UR10Backend:
     gripper = kw.pop("gripper", None)
-    cfg = UR10Config(host=emu.host, speed_scaling=kw.pop("speed_scaling", 1.0), gripper=GripperConfig(driver="none"), **kw)
+    cfg = UR10Config(
+        host=emu.host, speed_scaling=kw.pop("speed_scaling", 1.0), gripper=GripperConfig(driver="none"), **kw
+    )
     return UR10Backend(cfg, gripper=gripper)
 
 
@@ -83,7 +85,9 @@ def test_a_bad_trajectory_is_refused_before_anything_is_sent(emu):
     with connect(emu) as b:
         q0 = b.joint_positions()
         jump = smooth(q0 + [0.0, 0.0, 0.1, 0.0, 0.0, 0.0], q0 + 0.2)
-        with pytest.raises(TrajectoryRejected, match=r"0.1000 rad away from the arm's actual position at joint 2 \(elbow_joint\)"):
+        with pytest.raises(
+            TrajectoryRejected, match=r"0.1000 rad away from the arm's actual position at joint 2 \(elbow_joint\)"
+        ):
             b.execute_trajectory(jump)
         too_fast = smooth(q0, q0 + [2.0, 0, 0, 0, 0, 0], duration=0.5)
         with pytest.raises(TrajectoryRejected, match=r"joint 0 \(shoulder_pan_joint\) velocity .* exceeds its limit"):

@@ -39,8 +39,12 @@ class FakeSchunkServer:
         um = round(self.width * 1e6)
         self.regs[REG.actual_position], self.regs[REG.actual_position + 1] = um >> 16, um & 0xFFFF
         done = abs(self.width - self.target) < 1e-9
-        self.regs[REG.status] = (1 << REG.bit_ready) | (done << REG.bit_done) | (self.gripped << REG.bit_gripped) | (
-            self.fault << REG.bit_fault)
+        self.regs[REG.status] = (
+            (1 << REG.bit_ready)
+            | (done << REG.bit_done)
+            | (self.gripped << REG.bit_gripped)
+            | (self.fault << REG.bit_fault)
+        )
         self.regs[REG.error] = 0x0042 if self.fault else 0
 
     def read_registers(self, address, count):
@@ -174,7 +178,11 @@ def test_rh_p12_rn_hardware_error():
     "make, module, hint",
     [
         (lambda: PymodbusTransport("127.0.0.1"), "pymodbus", r"needs pymodbus: pip install 'pymodbus>=3.5'"),
-        (lambda: DynamixelSdkTransport("/dev/null"), "dynamixel_sdk", r"needs ROBOTIS' Dynamixel SDK: pip install dynamixel-sdk"),
+        (
+            lambda: DynamixelSdkTransport("/dev/null"),
+            "dynamixel_sdk",
+            r"needs ROBOTIS' Dynamixel SDK: pip install dynamixel-sdk",
+        ),
     ],
 )
 def test_vendor_libraries_are_imported_only_when_used_with_an_install_hint(monkeypatch, make, module, hint):

@@ -56,21 +56,27 @@ def test_a_position_limit_is_refused_naming_joint_sample_and_limit():
 def test_a_velocity_limit_is_refused():
     # 1.5 rad on the shoulder in 0.5 s: peak 4.5 rad/s > 2.094 rad/s.
     traj = smooth(Q0, Q0 + np.array([0, 1.5, 0, 0, 0, 0]), duration=0.5)
-    with pytest.raises(TrajectoryRejected, match=r"joint 1 \(shoulder_lift_joint\) velocity .* exceeds its limit 2.0940 rad/s"):
+    with pytest.raises(
+        TrajectoryRejected, match=r"joint 1 \(shoulder_lift_joint\) velocity .* exceeds its limit 2.0940 rad/s"
+    ):
         validate_trajectory(traj, Q0)
 
 
 def test_a_jump_inside_the_trajectory_is_refused_even_with_small_declared_velocities():
     traj = smooth(Q0, Q0 + 0.3)
     traj.q[30:, 0] += 0.5  # positions jump, declared velocities do not show it
-    with pytest.raises(TrajectoryRejected, match=r"between samples 29 and 30 .* joint 0 \(shoulder_pan_joint\) moves \+0\.5"):
+    with pytest.raises(
+        TrajectoryRejected, match=r"between samples 29 and 30 .* joint 0 \(shoulder_pan_joint\) moves \+0\.5"
+    ):
         validate_trajectory(traj, Q0)
 
 
 def test_a_trajectory_must_end_at_rest():
     traj = smooth(Q0, Q0 + 0.3)
     traj.qd[-1, 3] = 0.4
-    with pytest.raises(TrajectoryRejected, match=r"must end at rest, but joint 3 \(wrist_1_joint\) has velocity 0.4000"):
+    with pytest.raises(
+        TrajectoryRejected, match=r"must end at rest, but joint 3 \(wrist_1_joint\) has velocity 0.4000"
+    ):
         validate_trajectory(traj, Q0)
 
 
@@ -101,10 +107,17 @@ def test_collisions_are_checked_densely_between_samples():
         return q[0] >= 0.2
 
     with pytest.raises(TrajectoryRejected) as e:
-        validate_trajectory(traj, Q0, in_collision=in_collision, margin=0.002,
-                            explain=lambda q, margin: "wrist_3_link vs place table (1.0 mm)")
+        validate_trajectory(
+            traj,
+            Q0,
+            in_collision=in_collision,
+            margin=0.002,
+            explain=lambda q, margin: "wrist_3_link vs place table (1.0 mm)",
+        )
     msg = str(e.value)
-    assert re.search(r"in collision in the planning world \(margin 2.0 mm\) at t=0\.5\d\d s \(between samples 0 and 1\)", msg)
+    assert re.search(
+        r"in collision in the planning world \(margin 2.0 mm\) at t=0\.5\d\d s \(between samples 0 and 1\)", msg
+    )
     assert msg.endswith("wrist_3_link vs place table (1.0 mm)")
     assert all(m == 0.002 for _, m in seen)
     steps = np.diff([q[0] for q, _ in seen])

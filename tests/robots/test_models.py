@@ -81,7 +81,12 @@ def _hold_pose(h, q_seed):
 def _servo_arm(h, q, client, max_vel=1.0):
     for j, qi in zip(h.arm_joints, q, strict=False):
         p.setJointMotorControl2(
-            h.body, j, p.POSITION_CONTROL, targetPosition=float(qi), force=500.0, maxVelocity=max_vel,
+            h.body,
+            j,
+            p.POSITION_CONTROL,
+            targetPosition=float(qi),
+            force=500.0,
+            maxVelocity=max_vel,
             physicsClientId=client,
         )
 

@@ -473,8 +473,7 @@ def test_dashboard_client(emu, host):
 def test_e_series_remote_control_check(host, tmp_path):
     # PolyScope 5.11: ur_rtde asks the dashboard for the serial number and, on a
     # host other than 127.0.0.1/localhost, whether the robot is in remote control.
-    with EmulatorProcess(host, controller_version=(5, 11, 1, 108318), rate=500,
-                         log_path=tmp_path / "e.log") as emu:
+    with EmulatorProcess(host, controller_version=(5, 11, 1, 108318), rate=500, log_path=tmp_path / "e.log") as emu:
         r = rtde_receive.RTDEReceiveInterface(host)
         c = rtde_control.RTDEControlInterface(host)  # default flags: remote-control check on
         try:
@@ -487,8 +486,9 @@ def test_e_series_remote_control_check(host, tmp_path):
             del c, r  # the destructors disconnect
         log = emu.dashboard_log
         assert "is in remote control" in log and "get serial number" in log
-    with EmulatorProcess(host, controller_version=(5, 11, 1, 108318), remote_control=False,
-                         log_path=tmp_path / "e2.log"):
+    with EmulatorProcess(
+        host, controller_version=(5, 11, 1, 108318), remote_control=False, log_path=tmp_path / "e2.log"
+    ):
         with pytest.raises(RuntimeError, match="remote control"):
             rtde_control.RTDEControlInterface(host)
         # FLAG_DISABLE_REMOTE_CONTROL_CHECK skips the check
@@ -515,8 +515,11 @@ def test_servo_and_setters(emu, clients):
     assert c.setTcp([0, 0, 0.16, 0, 0, 0])
     assert emu.call("state")["tcp_offset"] == pytest.approx([0, 0, 0.16, 0, 0, 0])
     pose = r.getActualTCPPose()
-    assert np.allclose(pose, matrix_to_pose(fk(np.asarray(Q0)) @ np.array(
-        [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.16], [0, 0, 0, 1.0]])), atol=1e-6)
+    assert np.allclose(
+        pose,
+        matrix_to_pose(fk(np.asarray(Q0)) @ np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.16], [0, 0, 0, 1.0]])),
+        atol=1e-6,
+    )
     assert c.setPayload(1.5, [0, 0, 0.05])
     assert wait_for(lambda: r.getPayload() == pytest.approx(1.5), 1.0)
     assert c.getTCPOffset() == pytest.approx([0, 0, 0.16, 0, 0, 0])

@@ -112,8 +112,17 @@ def test_output_recipe_and_data_frequency(emu):
     assert c.version(2)
     rid, types = c.setup_outputs(["timestamp", "no_such_variable"], 125)
     assert rid == 0 and types == ["DOUBLE", "NOT_FOUND"]
-    names = ["timestamp", "actual_q", "robot_mode", "safety_status_bits", "runtime_state", "joint_mode",
-             "actual_digital_output_bits", "actual_tool_accelerometer", "output_int_register_0"]
+    names = [
+        "timestamp",
+        "actual_q",
+        "robot_mode",
+        "safety_status_bits",
+        "runtime_state",
+        "joint_mode",
+        "actual_digital_output_bits",
+        "actual_tool_accelerometer",
+        "output_int_register_0",
+    ]
     rid, types = c.setup_outputs(names, 25.0)
     assert rid == 1
     assert types == ["DOUBLE", "VECTOR6D", "INT32", "UINT32", "UINT32", "VECTOR6INT32", "UINT64", "VECTOR3D", "INT32"]
@@ -217,8 +226,10 @@ def test_split_programs():
     progs, rest = split_programs(rest + "end\na()\nset_standard_digital_out(1, True)\n")
     assert progs == ["def a():\n  movej([0,0,0,0,0,0])\nend\n", "set_standard_digital_out(1, True)\n"]
     assert rest == ""
-    info = parse_program("def rtde_control():\n    global reg_offset_int = # int register offset\n24    x = 1\n"
-                         "    while keep_running:\n        if cmd == 9 or cmd == 11:\nend\n")
+    info = parse_program(
+        "def rtde_control():\n    global reg_offset_int = # int register offset\n24    x = 1\n"
+        "    while keep_running:\n        if cmd == 9 or cmd == 11:\nend\n"
+    )
     assert info.kind == "rtde_control" and info.reg_offset_int == 24
     assert info.realtime_commands == {9, 11}
 
@@ -226,17 +237,19 @@ def test_split_programs():
 @at("127.0.0.65")
 def test_generic_program_on_secondary_port(emu):
     goal = [q + d for q, d in zip(Q0, [0.2, -0.1, 0, 0, 0, 0], strict=False)]
-    prog = ("def my_prog():\n"
-            "  textmsg(\"start\")\n"
-            f"  movej([{', '.join(map(repr, goal))}], a=2.0, v=1.0)\n"
-            "  set_standard_digital_out(1, True)\n"
-            "  x = 3 + 4\n"
-            "  write_output_integer_register(5, x)\n"
-            "  if x > 2:\n"
-            "    halt\n"
-            "  end\n"
-            "end\n"
-            "my_prog()\n")
+    prog = (
+        "def my_prog():\n"
+        '  textmsg("start")\n'
+        f"  movej([{', '.join(map(repr, goal))}], a=2.0, v=1.0)\n"
+        "  set_standard_digital_out(1, True)\n"
+        "  x = 3 + 4\n"
+        "  write_output_integer_register(5, x)\n"
+        "  if x > 2:\n"
+        "    halt\n"
+        "  end\n"
+        "end\n"
+        "my_prog()\n"
+    )
     with socket.create_connection((emu.host, 30002)) as s:
         s.sendall(prog.encode())
         assert emu.wait_until(lambda e: e.core.out_int[5] == 7, 3.0)
@@ -371,8 +384,9 @@ def test_control_service(emu):
 
 def test_cli_runs_and_exits():
     t0 = time.monotonic()
-    assert main(["--host", "127.0.0.68", "--duration", "0.3", "--control-port", "0",
-                 "--protective-stop-at", "0.1"]) == 0
+    assert (
+        main(["--host", "127.0.0.68", "--duration", "0.3", "--control-port", "0", "--protective-stop-at", "0.1"]) == 0
+    )
     assert time.monotonic() - t0 < 3.0
     assert main(["--host", "10.1.2.3", "--duration", "0.1"]) == 2  # loopback only
 

@@ -1,5 +1,4 @@
-"""``python -m tamp.backends.ur10``: connect, print the state, disconnect (a connection check).
-"""
+"""``python -m tamp.backends.ur10``: connect, print the state, disconnect (a connection check)."""
 
 from __future__ import annotations
 

@@ -125,6 +125,8 @@ class _Segment:
     t: np.ndarray  # (N,) s
     q: np.ndarray  # (N, 6) rad
     qd: np.ndarray  # (N, 6) rad/s
+
+
 _NOTHING: Any = object()  # "nothing held" for UR10Backend.validate (None there means the world's attachment)
 _DEFAULT: Any = object()
 
@@ -265,7 +267,9 @@ class UR10Backend(Backend):
         mode = int(r.getSafetyMode())
         if mode not in (1, 2):
             name = SAFETY_MODES.get(mode, f"safety mode {mode}")
-            return RobotStopped(f"UR10 at {self.host}: {name} during {during}; the arm is stopped — clear it on the pendant")
+            return RobotStopped(
+                f"UR10 at {self.host}: {name} during {during}; the arm is stopped — clear it on the pendant"
+            )
         return None
 
     def check(self, during: str = "a command") -> None:
@@ -468,7 +472,9 @@ class UR10Backend(Backend):
             if not self.config.yes:
                 dur = float(np.asarray(traj.t)[-1])
                 if not self._confirm(f"Execute this trajectory ({dur:.2f} s) on the UR10 at {self.host}? [y/N] "):
-                    raise TrajectoryRejected("trajectory not confirmed by the operator after the preview; nothing was sent")
+                    raise TrajectoryRejected(
+                        "trajectory not confirmed by the operator after the preview; nothing was sent"
+                    )
             # The arm may have been moved while the operator looked: check the start again.
             self.check("the check before a trajectory")
             validate_trajectory(traj, self.joint_positions(), model=UR10, tol_start=self.config.tol_start)
@@ -508,7 +514,9 @@ class UR10Backend(Backend):
         # watchdog stays quiet; if the stream stops (a crash, a pulled cable) for
         # 1/watchdog_hz s the controller stops the program and with it the arm.
         if watchdog and not self._call("_c", "setWatchdog", cfg.watchdog_hz, during=during):
-            raise self._stop_for(self.fault(during) or RobotStopped(f"UR10 at {self.host}: ur_rtde rejected setWatchdog"))
+            raise self._stop_for(
+                self.fault(during) or RobotStopped(f"UR10 at {self.host}: ur_rtde rejected setWatchdog")
+            )
         c, r = self._c, self._r  # cleared in `finally`: see _call
         try:
             while True:
@@ -560,7 +568,9 @@ class UR10Backend(Backend):
                     ok = c.servoJ(target.tolist(), 0.0, 0.0, dt, cfg.lookahead_time, cfg.gain)
                 except ValueError as exc:  # ur_rtde checks its arguments (std::invalid_argument)
                     raise self._stop_for(
-                        RobotStopped(f"UR10 at {self.host}: ur_rtde rejected servoJ during {during}: {exc}; the arm was stopped")
+                        RobotStopped(
+                            f"UR10 at {self.host}: ur_rtde rejected servoJ during {during}: {exc}; the arm was stopped"
+                        )
                     ) from None
                 self.commands_sent += 1
                 if not ok:
@@ -598,9 +608,10 @@ class UR10Backend(Backend):
             # Frequency 0 turns the controller's RTDE watchdog off (idle: no commands stream).
             self._call("_c", "setWatchdog", 0.0, during=during)
         if not ok:
-            raise self._stop_for(self.fault("the end of a trajectory") or RobotStopped(
-                f"UR10 at {self.host}: ur_rtde rejected servoStop at the end of a trajectory"
-            ))
+            raise self._stop_for(
+                self.fault("the end of a trajectory")
+                or RobotStopped(f"UR10 at {self.host}: ur_rtde rejected servoStop at the end of a trajectory")
+            )
 
     def command_joint_velocity(self, qd: np.ndarray, *, duration: float) -> None:
         """Hold joint velocities ``qd`` (rad/s) for ``duration`` s with speedJ, then stop.
@@ -637,9 +648,10 @@ class UR10Backend(Backend):
                 self.commands_sent += 1
                 self._mode = "speed"
                 if not ok:
-                    raise self._stop_for(self.fault("a velocity command") or RobotStopped(
-                        f"UR10 at {self.host}: ur_rtde rejected speedJ; the arm was stopped"
-                    ))
+                    raise self._stop_for(
+                        self.fault("a velocity command")
+                        or RobotStopped(f"UR10 at {self.host}: ur_rtde rejected speedJ; the arm was stopped")
+                    )
                 c.waitPeriod(cycle)
         except RuntimeError as exc:  # ur_rtde lost its connection inside a call
             raise self._stop_for(self._lost("a velocity command", str(exc).strip())) from None
@@ -855,7 +867,11 @@ def _segment(q: list[np.ndarray], t: list[float]) -> _Segment:
     """The piecewise-linear joint path through ``q`` (rad) at times ``t`` (s); qd each sample's mean slope."""
     tt, qq = np.asarray(t, dtype=float), np.asarray(q, dtype=float)
     slopes = np.diff(qq, axis=0) / np.diff(tt)[:, None]
-    qd = np.vstack([slopes[:1], (slopes[:-1] + slopes[1:]) / 2, slopes[-1:]]) if len(slopes) > 1 else np.vstack([slopes, slopes])
+    qd = (
+        np.vstack([slopes[:1], (slopes[:-1] + slopes[1:]) / 2, slopes[-1:]])
+        if len(slopes) > 1
+        else np.vstack([slopes, slopes])
+    )
     return _Segment(tt, qq, qd)
 
 

@@ -1,5 +1,4 @@
-"""The gripper of a UR10 cell: the driver the robot config names, or a fake one for dry runs.
-"""
+"""The gripper of a UR10 cell: the driver the robot config names, or a fake one for dry runs."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""Showing a trajectory before it is sent: a PyBullet window and an operator's yes/no.
-"""
+"""Showing a trajectory before it is sent: a PyBullet window and an operator's yes/no."""
 
 from __future__ import annotations
 
@@ -51,8 +50,12 @@ class SimPreview:
         import pybullet as p
 
         if self.client is None:
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                raise NotSupported("--preview needs a display for the PyBullet window (DISPLAY is not set); run without --preview")
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):
+                raise NotSupported(
+                    "--preview needs a display for the PyBullet window (DISPLAY is not set); run without --preview"
+                )
             client = p.connect(p.GUI)
             if client < 0:
                 raise NotSupported("--preview could not open the PyBullet window; run without --preview")
