@@ -106,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, required=True, metavar="PATH", help="write the JSON summary here")
     ap.add_argument("--specs", nargs="+", metavar="NAME", help="specs to build (default: every shipped spec)")
     ap.add_argument("--place-policy", default="scripted", metavar="POLICY",
-                    help="'scripted' (default), 'guarded', 'td3' (the shipped policies) or a path to an SB3 zip")  # fmt: skip
+                    help="'scripted' (default), 'guarded', 'td3' (the shipped policies)"
+                         " or a path to an SB3 zip")  # fmt: skip
     ap.add_argument("--uncertainty", default="none", choices=("none", "cell", "cell_camera"),
                     help="the simulated cell's errors (default: none)")  # fmt: skip
     ap.add_argument(

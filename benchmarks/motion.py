@@ -320,7 +320,8 @@ def run(n: int, seed: int, *, time_limit: float = 2.0, ompl: bool = True, verbos
             query_ok.append(True)
             if verbose:
                 print(
-                    f"[{qi + 1}/{n}] {tag}: pregrasp {rec1['pp_plan_s'] * 1e3:.0f} ms, transport {rec3['pp_plan_s'] * 1e3:.0f} ms"
+                    f"[{qi + 1}/{n}] {tag}: pregrasp {rec1['pp_plan_s'] * 1e3:.0f} ms, "
+                    f"transport {rec3['pp_plan_s'] * 1e3:.0f} ms"
                     + (
                         f" | ompl {rec1.get('ompl_simplified_plan_s', float('nan')) * 1e3:.0f} / "
                         f"{rec3.get('ompl_simplified_plan_s', float('nan')) * 1e3:.0f} ms"

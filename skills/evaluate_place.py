@@ -1,4 +1,5 @@
-"""``python -m skills.evaluate_place``: Evaluate a placing controller (kept as a command; the code is :mod:`skills.placing.evaluate`)."""
+"""``python -m skills.evaluate_place``: Evaluate a placing controller
+(kept as a command; the code is :mod:`skills.placing.evaluate`)."""
 
 from __future__ import annotations
 

@@ -64,9 +64,10 @@ block; the last 10 mm with :data:`CONTACT_MARGIN` (-0.5 mm): touching and
 flush faces are accepted, any modelled overlap deeper than 0.5 mm (an arm,
 finger or held block pushing into something) is refused.  The fingers open
 to the careful release opening (:func:`release_opening`), and fully only at
-the top of the retreat.  After the release the planning world is told the block now stands at its target, and the retreat is checked
-against it the same way in reverse: the first 10 mm at ``CONTACT_MARGIN``,
-the rest at ``FREE_MARGIN``, nothing held.
+the top of the retreat.  After the release the planning world is told the
+block now stands at its target, and the retreat is checked against it the
+same way in reverse: the first 10 mm at ``CONTACT_MARGIN``, the rest at
+``FREE_MARGIN``, nothing held.
 """
 
 from __future__ import annotations

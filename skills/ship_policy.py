@@ -1,4 +1,5 @@
-"""``python -m skills.ship_policy``: Ship a trained placing policy (kept as a command; the code is :mod:`skills.placing.ship`)."""
+"""``python -m skills.ship_policy``: Ship a trained placing policy
+(kept as a command; the code is :mod:`skills.placing.ship`)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""``python -m skills.train_place``: Train a placing policy (kept as a command; the code is :mod:`skills.placing.train`)."""
+"""``python -m skills.train_place``: Train a placing policy
+(kept as a command; the code is :mod:`skills.placing.train`)."""
 
 from __future__ import annotations
 

@@ -375,7 +375,8 @@ def _run(args: argparse.Namespace) -> int:
             results[name] = tc
             moved = np.asarray(tc.center) - np.asarray(center)
             print(
-                f"{name} table: corner {corner} at ({tc.measured[0]:.4f}, {tc.measured[1]:.4f}, {tc.measured[2]:.4f}) m; "
+                f"{name} table: corner {corner} "
+                f"at ({tc.measured[0]:.4f}, {tc.measured[1]:.4f}, {tc.measured[2]:.4f}) m; "
                 f"centre ({tc.center[0]:.4f}, {tc.center[1]:.4f}, {tc.center[2]:.4f}) m, "
                 f"{np.linalg.norm(moved) * 1000:.1f} mm from the nominal"
             )

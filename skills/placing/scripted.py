@@ -19,11 +19,12 @@ orientation within ``align_rot_tol``), at most ``near_speed`` over the last
 straight up once the fingers are open (the episode then ends as the TCP gets
 0.1 m away).  The defaults are the placing environment's task: a 2 cm
 approach from above, the fingers opened fully; the build pipeline sets them
-from the structure around the target (:meth:`skills.place.PlaceSkill.run`).  The block is steered as a rigid body (position and rotation
-errors in the world frame, speed profile ``min(v_max, sqrt(2 a d), k d)``);
-the TCP twist follows from the grasp offset seen in the observation and, for
-the joint action space, becomes joint velocities through the arm's Jacobian
-at the observed joint angles.  The only other input is the width of the
+from the structure around the target (:meth:`skills.place.PlaceSkill.run`).
+The block is steered as a rigid body (position and rotation errors in the
+world frame, speed profile ``min(v_max, sqrt(2 a d), k d)``); the TCP twist
+follows from the grasp offset seen in the observation and, for the joint
+action space, becomes joint velocities through the arm's Jacobian at the
+observed joint angles.  The only other input is the width of the
 block where it is grasped (``width``; by default the nominal one of
 :data:`skills.placing.targets.GRASPS`), to tell a closed gripper from an
 opened one.

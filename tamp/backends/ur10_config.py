@@ -256,7 +256,8 @@ class _StrictLoader(yaml.SafeLoader):
         line = event.start_mark.line + 1
         if isinstance(event, yaml.AliasEvent):
             raise TampError(
-                f"{self.source}:{line}: YAML alias *{event.anchor} is not allowed in the robot config; write the value out"
+                f"{self.source}:{line}: YAML alias *{event.anchor} is not allowed in the robot config; "
+                "write the value out"
             )
         self._depth += 1
         try:
@@ -367,7 +368,8 @@ def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, 
     if "driver" in values and values["driver"] not in GRIPPER_DRIVERS:
         d = values["driver"]
         raise TampError(
-            f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}"
+            f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; "
+            f"known: {', '.join(GRIPPER_DRIVERS)}"
         )
     return dataclasses.replace(base, **values) if base is not None else cls(**values)
 
@@ -486,7 +488,8 @@ def load_ur10_config(
             f = {f.name: f for f in dataclasses.fields(UR10Config)}.get(key)
             if f is None:
                 raise TampError(
-                    f"unknown robot setting {key!r}{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}"
+                    f"unknown robot setting {key!r}"
+                    f"{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}"
                 )
             flag = f"--{key.replace('_', '-')}"
             value = _coerce(value, f.type, (key,), lambda _p, flag=flag: flag)
@@ -499,7 +502,8 @@ def load_ur10_config(
 def _with_driver(cfg: UR10Config, driver: str, where: str) -> UR10Config:
     if driver not in GRIPPER_DRIVERS:
         raise TampError(
-            f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}"
+            f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; "
+            f"known: {', '.join(GRIPPER_DRIVERS)}"
         )
     return dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, driver=driver))
 

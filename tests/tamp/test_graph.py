@@ -111,7 +111,11 @@ def test_approach_from_above_must_precede_an_overhang():
 
 
 def test_cycle_is_named():
-    text = "blocks:\n  - {id: a, type: rect, position: [0, 0, 0.025], after: [b]}\n  - {id: b, type: rect, position: [0, 0, 0.075]}\n"
+    text = (
+        "blocks:\n"
+        "  - {id: a, type: rect, position: [0, 0, 0.025], after: [b]}\n"
+        "  - {id: b, type: rect, position: [0, 0, 0.075]}\n"
+    )
     with pytest.raises(SpecError, match=r"^c\.yaml:2: ordering cycle: a -\(support\)-> b -\(after\)-> a;"):
         compile_graph(parse_spec(text, source="c.yaml"))
 

@@ -575,7 +575,8 @@ class UR10Backend(Backend):
                 self.commands_sent += 1
                 if not ok:
                     err = self.fault(f"{during} at t={s:.2f} s") or RobotStopped(
-                        f"UR10 at {self.host}: ur_rtde rejected servoJ during {during} at t={s:.2f} s; the arm was stopped"
+                        f"UR10 at {self.host}: ur_rtde rejected servoJ during {during} at t={s:.2f} s; "
+                        "the arm was stopped"
                     )
                     raise self._stop_for(err)
                 self._mode = "servo"
@@ -627,7 +628,8 @@ class UR10Backend(Backend):
         if np.any(np.abs(qd) > vmax):
             j = int(np.argmax(np.abs(qd) - vmax))
             raise TrajectoryRejected(
-                f"velocity command rejected: joint {j} ({UR10.joint_names[j]}) {qd[j]:.4f} rad/s exceeds its limit {vmax[j]:.4f} rad/s"
+                f"velocity command rejected: joint {j} ({UR10.joint_names[j]}) {qd[j]:.4f} rad/s "
+                f"exceeds its limit {vmax[j]:.4f} rad/s"
             )
         self.check("a velocity command")
         q_end = self.sync_planning_world() + qd * duration
