@@ -283,7 +283,13 @@ def merge_voxels(
         for k, axis in enumerate(order):
             grown = order[:k]  # axes already at full extent; the others stay one voxel thick
 
-            def layer_full(i: int, axis: int = axis, grown: tuple[int, ...] = grown) -> bool:
+            def layer_full(
+                i: int,
+                axis: int = axis,
+                grown: tuple[int, ...] = grown,
+                lo: np.ndarray = lo,
+                hi: np.ndarray = hi,  # the same array the loop below grows in place
+            ) -> bool:
                 ranges = [range(lo[a], hi[a]) if a in grown else range(lo[a], lo[a] + 1) for a in range(3)]
                 ranges[axis] = range(i, i + 1)
                 return all(c in left for c in itertools.product(*ranges))

@@ -61,7 +61,7 @@ MAX_COORD = 100.0  # m; anything larger is a typo (millimetres for metres)
 MAX_VOXELS = 4096
 MIN_PITCH = 0.02  # m, pocket grid spacing
 MAX_ID = 64  # characters of a block id, type or structure name (they become file names)
-_ID_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,%d}" % (MAX_ID - 1))  # used with fullmatch: no trailing newline
+_ID_RE = re.compile(rf"[A-Za-z0-9_][A-Za-z0-9_.\-]{{0,{MAX_ID - 1}}}")  # used with fullmatch: no trailing newline
 
 Path_ = tuple[str | int, ...]
 

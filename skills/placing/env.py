@@ -528,7 +528,7 @@ class PlaceBlockEnv(gymnasium.Env):
         # The in-hand error: the block truly sits in_hand_dz along its up axis from the planned grasp.
         T_spawn = ep.T_spawn if draw is None else ep.T_spawn @ _pose(np.array([0.0, 0.0, draw.in_hand_dz]), np.eye(3))
         self._make_blocks(ep.T_base, T_spawn)
-        self._restore = [(b, l, kw) for b, l, kw in self._perturb(draw, self._held, self._base, [self._table])
+        self._restore = [(b, link, kw) for b, link, kw in self._perturb(draw, self._held, self._base, [self._table])
                          if b == self._table or b == r.body]  # fmt: skip
         self._begin_sensing(ep.seed, draw)
         r.set_arm(ep.q0)

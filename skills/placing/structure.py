@@ -66,7 +66,7 @@ def support_block(structure: Structure, block_id: str, placed: dict[str, np.ndar
     """
     T_t = np.asarray(structure.world_pose(block_id), dtype=float)
     best: tuple[float, str] | None = None
-    for bid, T in placed.items():
+    for bid in placed:
         Tt = np.asarray(structure.world_pose(bid), dtype=float)
         d = float(np.linalg.norm(Tt[:3, 3] - T_t[:3, 3]))
         below = Tt[2, 3] < T_t[2, 3] - 1e-3

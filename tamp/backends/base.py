@@ -107,7 +107,7 @@ class Backend(ABC):
     def stop(self) -> None:
         """Stop all motion now (decelerating within the robot's limits)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook: a backend with nothing to release keeps this no-op
         """Release connections and simulators; idempotent."""
 
 

@@ -67,7 +67,7 @@ class GripperDriver(ABC):
         """Close until the fingers meet or grip a part, pressing at most ``force`` (N)."""
         self.move(0.0, force, wait=wait)
 
-    def disconnect(self) -> None:
+    def disconnect(self) -> None:  # noqa: B027 - optional hook: a driver with no transport keeps this no-op
         """Release the transport; idempotent."""
 
     # -- helpers ---------------------------------------------------------------

@@ -147,7 +147,9 @@ def test_failure_reasons(start, goal, fn, failure):
 
 
 def test_no_path_within_the_time_limit():
-    closed = lambda q, **_: abs(q[0]) < 0.3
+    def closed(q, **_):
+        return abs(q[0]) < 0.3
+
     s = PlannerSettings(step=0.05, time_limit=0.3, max_iterations=10**6, restarts=2)
     t0 = time.perf_counter()
     res = plan_joint_path(START, GOAL, closed, lower=LOWER, upper=UPPER, weights=W, settings=s)
