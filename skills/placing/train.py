@@ -26,13 +26,22 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 import skills
 from skills.placing import MAX_STEPS
-from skills.placing.evaluate import evaluate
+from skills.placing.evaluate import Policy, evaluate
 from tamp.errors import TampError
+
+if TYPE_CHECKING:  # the training extra's packages, imported where they are used
+    from collections.abc import Callable
+
+    import gymnasium as gym
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.callbacks import BaseCallback
 
 
 @dataclass(frozen=True)
@@ -73,7 +82,7 @@ class TrainConfig:
 PAPER_ENV = {"action_space": "joint", "residual": False}
 
 
-def paper_lr_schedule(lr0: float):
+def paper_lr_schedule(lr0: float) -> Callable[[float], float]:
     """The paper's schedule: lr0, divided by sqrt(10) after 40, 60, 80, 90, 95 %."""
 
     def schedule(progress_remaining: float) -> float:
@@ -84,13 +93,13 @@ def paper_lr_schedule(lr0: float):
     return schedule
 
 
-def _make_model(cfg: TrainConfig, env):
+def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
     import torch
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
     torch.set_num_threads(1)
-    n = env.action_space.shape[0]
+    n = cast("tuple[int, ...]", env.action_space.shape)[0]  # a Box: the shape is set
     lr = paper_lr_schedule(cfg.learning_rate) if cfg.lr_schedule == "paper" else cfg.learning_rate
     model = TD3(
         "MlpPolicy",
@@ -122,7 +131,7 @@ def _make_model(cfg: TrainConfig, env):
     return model
 
 
-def residual_penalty_wrapper(env, weight: float):
+def residual_penalty_wrapper(env: gym.Env, weight: float) -> gym.Wrapper:
     """Training-only reward shaping: ``-weight * mean(a[:6]^2) / T`` per step.
 
     In the residual mode the paper's cost is nearly flat in the residual (the
@@ -135,10 +144,10 @@ def residual_penalty_wrapper(env, weight: float):
     import gymnasium as gym
 
     class ResidualPenalty(gym.Wrapper):
-        def step(self, action):
+        def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
             obs, reward, terminated, truncated, info = self.env.step(action)
             a = np.asarray(action, dtype=float).ravel()[:6]
-            return obs, reward - weight * float(np.mean(a * a)) / MAX_STEPS, terminated, truncated, info
+            return obs, cast(float, reward) - weight * float(np.mean(a * a)) / MAX_STEPS, terminated, truncated, info
 
     return ResidualPenalty(env)
 
@@ -179,7 +188,7 @@ def plot_curve(csv_path: Path, png_path: Path, *, title: str = "") -> None:
 class _Periodic:
     """SB3 callback: periodic evaluation on held-out seeds and checkpoints."""
 
-    def __new__(cls, *a, **kw):  # build the BaseCallback subclass lazily
+    def __new__(cls, *a: Any, **kw: Any) -> BaseCallback:  # type: ignore[misc]  # build the BaseCallback subclass lazily
         from stable_baselines3.common.callbacks import BaseCallback
 
         class Periodic(BaseCallback):
@@ -203,7 +212,7 @@ class _Periodic:
                 # critic degraded the residual policy (see README).  Target networks
                 # keep their Polyak updates.
                 self.frozen = frozen
-                for prm in self.model.actor.parameters():
+                for prm in cast("TD3", self.model).actor.parameters():
                     prm.requires_grad_(not frozen)
 
             def _on_step(self) -> bool:
@@ -215,7 +224,7 @@ class _Periodic:
                     self._evaluate(n)
                 if n >= self.next_ckpt:
                     self.next_ckpt += self.cfg.checkpoint_every
-                    save_checkpoint(self.model, self.out, self.wall())
+                    save_checkpoint(cast("TD3", self.model), self.out, self.wall())
                 return True
 
             def _evaluate(self, n: int) -> None:
@@ -234,10 +243,17 @@ class _Periodic:
         return Periodic(*a, **kw)
 
 
-def held_out_episodes(model, cfg: TrainConfig, episodes: int) -> tuple[np.ndarray, np.ndarray, float]:
+def held_out_episodes(model: BaseAlgorithm, cfg: TrainConfig, episodes: int) -> tuple[np.ndarray, np.ndarray, float]:
     """Costs, final position errors (mm) and success rate on the first held-out seeds."""
+    # evaluate() calls predict(obs, deterministic=True): SB3's signature has more
+    # (optional) parameters than the Policy protocol spells out.
     res = evaluate(
-        model, block=cfg.block, episodes=episodes, env_kwargs=cfg.env_kwargs, progress=False, per_episode=True
+        cast("Policy", model),
+        block=cfg.block,
+        episodes=episodes,
+        env_kwargs=cfg.env_kwargs,
+        progress=False,
+        per_episode=True,
     )
     rows = res["per_episode"]
     return (
@@ -247,7 +263,7 @@ def held_out_episodes(model, cfg: TrainConfig, episodes: int) -> tuple[np.ndarra
     )
 
 
-def evaluate_into_csv(model, cfg: TrainConfig, out: Path, steps: int, wall_s: float) -> dict:
+def evaluate_into_csv(model: BaseAlgorithm, cfg: TrainConfig, out: Path, steps: int, wall_s: float) -> dict:
     costs, errs, success = held_out_episodes(model, cfg, cfg.eval_episodes)
     row = {
         "steps": steps,
@@ -275,7 +291,7 @@ def evaluate_into_csv(model, cfg: TrainConfig, out: Path, steps: int, wall_s: fl
     return row
 
 
-def save_checkpoint(model, out: Path, wall_s: float) -> None:
+def save_checkpoint(model: TD3, out: Path, wall_s: float) -> None:
     tmp = out / "checkpoint.tmp.zip"
     model.save(tmp)
     tmp.replace(out / "checkpoint.zip")
