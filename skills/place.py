@@ -254,7 +254,9 @@ class PlaceSkill(Skill):
             return self._closed_loop(backend, placement)
         return self._open_loop(backend, placement)
 
-    def _closed_loop(self, backend: SteppedPhysics, pl: _Placement) -> SkillResult:
+    def _closed_loop(self, backend: Backend, pl: _Placement) -> SkillResult:
+        # execute() dispatched on it; narrows the type to a Backend that is SteppedPhysics too.
+        assert isinstance(backend, SteppedPhysics)
         t0 = time.perf_counter()
         env = PlaceBlockEnv(**pl.env_kwargs)
         info: dict[str, Any] = {}
@@ -301,7 +303,7 @@ class PlaceSkill(Skill):
         # Up first, the fingers as the release left them, then open them fully.
         self._retreat(backend, backend.robot)
         backend.open_gripper()
-        data = {
+        data: dict[str, Any] = {
             "pos_err": info.get("pos_err"), "rot_err": info.get("rot_err"), "base_disp": info.get("base_disp"),
             "released": info.get("released"), "steps": steps, "controller": pl.controller,
             "base": pl.base_id or "virtual", "peak_force_n": info.get("peak_force_n"),

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,13 +75,13 @@ def build(
     structure: Structure,
     backend: Backend,
     *,
-    order: list[AddBlock] | None = None,
+    order: Sequence[AddBlock] | None = None,
     options: BuildOptions | None = None,
     gripper: str = "rh_p12_rn",
 ) -> BuildReport:
     """Build ``structure`` on ``backend``.
 
-    ``order`` is a list of ``AddBlock`` steps (default: the construction
+    ``order`` is a sequence of ``AddBlock`` steps (default: the construction
     order).  Returns the :class:`BuildReport`; never raises for a failed
     skill (the report says what failed).  A fault of the backend
     (:class:`BackendError`: protective or emergency stop, lost connection,
@@ -345,7 +345,8 @@ class _Renderer:
     """PNG of the scene after each step and a GIF of the whole build (backends that render)."""
 
     def __init__(self, backend: Backend, opt: BuildOptions) -> None:
-        self.backend = require(backend, Renders, "--render")
+        # Renders is a runtime-checkable Protocol: isinstance works, mypy wants a concrete class for type[F].
+        self.backend = require(backend, Renders, "--render")  # type: ignore[type-abstract]
         self.dir = Path(opt.render_dir) if opt.render_dir is not None else Path(".")
         self.dir.mkdir(parents=True, exist_ok=True)
         self.backend.start_recording(opt.gif_every_s)

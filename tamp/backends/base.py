@@ -48,11 +48,25 @@ if TYPE_CHECKING:  # the planning world is only a type here (tamp.world imports 
 
 
 class TimedTrajectory(Protocol):
-    """What a backend needs of a trajectory (see ``skills.motion.Trajectory``)."""
+    """What a backend needs of a trajectory (see ``skills.motion.Trajectory``).
 
-    t: np.ndarray  # (N,) seconds from the start, increasing, t[0] == 0
-    q: np.ndarray  # (N, 6) joint positions, rad
-    qd: np.ndarray  # (N, 6) joint velocities, rad/s
+    Read-only, so frozen dataclasses such as ``skills.motion.Trajectory`` conform.
+    """
+
+    @property
+    def t(self) -> np.ndarray:
+        """(N,) seconds from the start, increasing, t[0] == 0."""
+        ...
+
+    @property
+    def q(self) -> np.ndarray:
+        """(N, 6) joint positions, rad."""
+        ...
+
+    @property
+    def qd(self) -> np.ndarray:
+        """(N, 6) joint velocities, rad/s."""
+        ...
 
 
 class Backend(ABC):
@@ -248,7 +262,7 @@ def require(backend: Backend, feature: type[F], what: str) -> F:
     """``backend`` as a ``feature``; :class:`NotSupported` naming both and ``what`` needs it otherwise."""
     if not isinstance(backend, feature):
         raise NotSupported(f"the {backend.name} backend has no {feature.__name__} feature, which {what} needs")
-    return backend  # type: ignore[return-value]
+    return backend
 
 
 FEATURES: tuple[type, ...] = (
