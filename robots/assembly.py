@@ -46,7 +46,7 @@ class RobotHandle:
         return self.link_index[f"{self.gripper.name}_tcp"]
 
     # -- arm -----------------------------------------------------------------
-    def set_arm(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+    def set_arm(self, q: np.ndarray | Sequence[float], qd: np.ndarray | None = None) -> None:
         """Reset the arm joints to ``q`` (radians) without simulating."""
         qd = np.zeros(6) if qd is None else qd
         for j, qi, vi in zip(self.arm_joints, q, qd, strict=False):

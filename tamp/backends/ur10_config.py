@@ -251,7 +251,7 @@ class _StrictLoader(yaml.SafeLoader):
         self.source = source
         self._depth = 0
 
-    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
         event = self.peek_event()
         line = event.start_mark.line + 1
         if isinstance(event, yaml.AliasEvent):
@@ -270,7 +270,7 @@ class _StrictLoader(yaml.SafeLoader):
         finally:
             self._depth -= 1
 
-    def compose_mapping_node(self, anchor: str | None) -> yaml.MappingNode:
+    def compose_mapping_node(self, anchor: Any) -> yaml.MappingNode:  # a str | None (types-PyYAML: a dict)
         node = super().compose_mapping_node(anchor)
         first: dict[str, int] = {}
         for k, _ in node.value:
@@ -286,7 +286,7 @@ class _StrictLoader(yaml.SafeLoader):
         return node
 
 
-def _key_lines(node, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
+def _key_lines(node: yaml.Node | None, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
     """Line (1-based) of every mapping key in a composed YAML node tree."""
     out: dict[tuple[str, ...], int] = {}
     if isinstance(node, yaml.MappingNode):
@@ -344,7 +344,9 @@ def _coerce(value: Any, typ: Any, path: tuple[str, ...], where: Callable[[tuple[
     raise AssertionError(f"unhandled field type {typ}")  # pragma: no cover - programming error
 
 
-def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, ...]], str], base=None):
+def _build(
+    cls: type[Any], data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, ...]], str], base: Any = None
+) -> Any:
     """A frozen dataclass ``cls`` from a YAML mapping, every key checked."""
     if not isinstance(data, Mapping):
         raise TampError(f"{where(prefix) if prefix else where.source}: expected a mapping, got {_short(data)}")  # type: ignore[attr-defined]
@@ -492,7 +494,11 @@ def load_ur10_config(
                     f"{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}"
                 )
             flag = f"--{key.replace('_', '-')}"
-            value = _coerce(value, f.type, (key,), lambda _p, flag=flag: flag)
+
+            def flag_where(_p: tuple[str, ...], flag: str = flag) -> str:
+                return flag
+
+            value = _coerce(value, f.type, (key,), flag_where)
             if not cfg.allow_unsafe:
                 _check_safe(key, value, flag, "allow_unsafe")
             cfg = dataclasses.replace(cfg, **{key: value})

@@ -14,8 +14,8 @@ import numpy as np
 from robots.models import GRIPPERS
 from tamp.backends.base import TimedTrajectory
 
-if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
-    pass
+if TYPE_CHECKING:  # a type only
+    from robots.assembly import RobotHandle
 from robots.assembly import load_robot
 from tamp.errors import (
     NotSupported,
@@ -44,7 +44,7 @@ class SimPreview:
         self.gripper = gripper if gripper in GRIPPERS else "schunk_egh"
         self.client = client
         self.speed = speed
-        self._robot = None
+        self._robot: RobotHandle | None = None
 
     def __call__(self, traj: TimedTrajectory) -> None:
         import pybullet as p
