@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from typing import Any
 
 from robots.ursim.controller import Trigger
 from robots.ursim.emulator import DEFAULT_PORTS, DEFAULT_Q0, URControllerEmulator
@@ -166,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     done = threading.Event()
-    old: dict[int, object] = {}
+    old: dict[signal.Signals, Any] = {}  # what signal.signal() returned: the handler to put back
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda *_: done.set())
@@ -178,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             done.wait(0.05)
     finally:
         for sig, h in old.items():
-            signal.signal(sig, h)  # type: ignore[arg-type]
+            signal.signal(sig, h)
         emu.stop()
     print("ursim: stopped", flush=True)
     return 0

@@ -329,6 +329,7 @@ class LinearMove(Motion):
             t_new = self.t + (t_new - self.t) / (ratio * 1.05)
         self.t = t_new
         done = self.t >= self.total - 1e-12
+        assert q is not None  # the loop ran (8 tries) and returned on None
         if done:
             arm.set_state(q, np.zeros(6), np.zeros(6))
             return True

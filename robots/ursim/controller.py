@@ -448,7 +448,8 @@ class ControllerCore:
                 return False
             self._pending_program = (self.time, make_program(self.last_program_text, self))
             self._start_pending()
-            return self.runtime_state == RuntimeState.PLAYING
+            # _start_pending() sets runtime_state, which mypy still narrows from the checks above.
+            return self.runtime_state == RuntimeState.PLAYING  # type: ignore[comparison-overlap]
 
     # --------------------------------------------------------------- safety
 
@@ -550,7 +551,7 @@ class ControllerCore:
             self.arm.step(dt, self.speed_fraction)
             err = getattr(motion, "error", "") if motion is not None else ""
             if err and self.arm.motion is None:
-                motion.error = ""
+                motion.error = ""  # type: ignore[union-attr]  # err is set: a motion with an error
                 self.event(f"runtime error: {err}")
                 self.stop_program(err)
             if self.arm.limit_violation:

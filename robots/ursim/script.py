@@ -414,7 +414,8 @@ class RtdeControlProgram(Program):
         rd_f, rd_i = self.rd_f, self.rd_i
         args: dict[str, Any] = {}
         if cmd in (1, 4):  # MOVEJ, MOVEL_FK
-            q: Sequence[float] | np.ndarray | None = self.q_from(0)
+            q: Sequence[float] | np.ndarray | None
+            q = self.q_from(0)
             args = {"q": q, "v": rd_f(6), "a": rd_f(7), "async": rd_i(1)}
             core.record_command(cmd, args)
             if not self._check_q(q, "movej" if cmd == 1 else "movel"):
