@@ -16,7 +16,7 @@ import contextlib
 import itertools
 import os
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -97,8 +97,8 @@ class BlockType:
     def create_body(
         self,
         client: int,
-        position: Sequence[float],
-        orientation_xyzw: Sequence[float],
+        position: Sequence[float] | np.ndarray,
+        orientation_xyzw: Sequence[float] | np.ndarray,
         *,
         fixed: bool = False,
         rgba: Sequence[float] | None = None,
@@ -266,7 +266,7 @@ def box_type(
 
 
 def merge_voxels(
-    voxels: Sequence[Sequence[int]], order: tuple[int, int, int] = (0, 1, 2)
+    voxels: Iterable[Sequence[int]], order: tuple[int, int, int] = (0, 1, 2)
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Cover a voxel set exactly with few disjoint boxes.
 

@@ -150,7 +150,7 @@ class Scene:
         return self._assignment[block_id]
 
     def pocket_pose(
-        self, key: str | int, R_world_block: np.ndarray, bbox_vertices: Sequence[Sequence[float]]
+        self, key: str | int, R_world_block: np.ndarray, bbox_vertices: Sequence[Sequence[float]] | np.ndarray
     ) -> np.ndarray:
         """Pose (4x4, world) of a block waiting in its pocket.
 

@@ -232,7 +232,10 @@ def _pose_pq(T: np.ndarray) -> tuple[list[float], tuple[float, float, float, flo
 def _block_shapes(bt: BlockType, T_world_block: np.ndarray) -> tuple[Shape, ...]:
     R, t = T_world_block[:3, :3], T_world_block[:3, 3]
     quat = quat_xyzw_from_matrix(R)
-    return tuple(("box", tuple(float(x) for x in R @ np.asarray(c) + t), tuple(h), quat) for c, h in bt.boxes)
+    return tuple(
+        ("box", cast("tuple[float, float, float]", tuple(float(x) for x in R @ np.asarray(c) + t)), tuple(h), quat)
+        for c, h in bt.boxes
+    )
 
 
 def _box(centre: Vector, half: Vector, quat: Vector = (0.0, 0.0, 0.0, 1.0)) -> Shape:
@@ -270,13 +273,13 @@ def _static_robot_shapes(robot: RobotHandle) -> tuple[list[int], list[Obstacle]]
         else:
             com_p, com_q = st[0], st[1]
         out: list[Shape] = []
-        invariant = True
+        invariant: bool | np.bool_ = True
         for d in p.getCollisionShapeData(b, link, physicsClientId=c):
             gtype, dims, lpos, lorn = d[2], d[3], d[5], d[6]
             wp, wq = p.multiplyTransforms(com_p, com_q, lpos, lorn)
             R = matrix_from_quat_xyzw(wq)
             if gtype == p.GEOM_CYLINDER:
-                out.append(("cylinder", tuple(wp), (float(dims[1]), float(dims[0])), tuple(wq)))  # type: ignore[arg-type]
+                out.append(("cylinder", tuple(wp), (float(dims[1]), float(dims[0])), tuple(wq)))
                 off = np.asarray(wp) - axis_origin
                 on_axis = np.linalg.norm(off - (off @ axis) * axis) < 1e-7 and abs(abs(R[:, 2] @ axis) - 1.0) < 1e-7
             elif gtype == p.GEOM_BOX:

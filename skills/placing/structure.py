@@ -178,7 +178,7 @@ def placing_options(
             opts["approach_height"] = max(0.02, top - lo[2] + HOVER_MARGIN)
         opts["near_height"] = opts["approach_height"]
     if flush:
-        away = -sum(n * area for n, area in flush)
+        away = -cast(np.ndarray, sum(n * area for n, area in flush))  # flush is not empty: an array
         away[2] = 0.0
         norm = float(np.linalg.norm(away))
         if norm > 1e-9 and all(float(away @ n) / norm < -0.2 for n, _ in flush):

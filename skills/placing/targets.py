@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
+from typing import cast
 
 import numpy as np
 
@@ -273,7 +274,9 @@ def _sl_candidates() -> list[TargetConfig]:
                     xyz = ((ix + cx0) * unit, (iy + cy0) * unit, layer * unit)
                     deg = round(math.degrees(yaw))
                     name = f"{'interlock' if layer == 1 else 'stacked'}_yaw{deg}_x{ix:+d}_y{iy:+d}"
-                    out.append(TargetConfig(name, tuple(float(v) for v in xyz), yaw))
+                    out.append(
+                        TargetConfig(name, cast("tuple[float, float, float]", tuple(float(v) for v in xyz)), yaw)
+                    )
     return out
 
 

@@ -135,7 +135,8 @@ def set_speed_slider(io: Any, config: UR10Config) -> None:
     The slider keeps its value after the interface disconnects.
     """
     try:
-        if not io.setSpeedSlider(float(config.speed_scaling)):
+        # Called only with speed_scaling set (None: the slider is left alone).
+        if not io.setSpeedSlider(float(config.speed_scaling)):  # type: ignore[arg-type]
             raise ConnectionFailed(f"UR controller at {config.host} refused the speed slider {config.speed_scaling:g}")
     finally:
         with contextlib.suppress(Exception):

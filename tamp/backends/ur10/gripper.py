@@ -65,6 +65,6 @@ def make_gripper_driver(config: UR10Config) -> GripperDriver | None:
         transport = PymodbusTransport(g.host or config.host, g.port, unit=g.unit, timeout=min(g.timeout, 2.0))
         return SchunkEGHDriver(transport, model=GRIPPERS["schunk_egh"], registers=g.registers, timeout=g.timeout)
     if g.driver == "rh_p12_rn":
-        transport = DynamixelSdkTransport(g.serial_port, baudrate=g.baudrate, dxl_id=g.dxl_id)
-        return RHP12RNDriver(transport, model=GRIPPERS["rh_p12_rn"], timeout=g.timeout)
+        dxl = DynamixelSdkTransport(g.serial_port, baudrate=g.baudrate, dxl_id=g.dxl_id)
+        return RHP12RNDriver(dxl, model=GRIPPERS["rh_p12_rn"], timeout=g.timeout)
     raise TampError(f"unknown gripper driver {g.driver!r}; known: {', '.join(GRIPPER_DRIVERS)}")  # pragma: no cover
