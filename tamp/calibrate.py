@@ -47,6 +47,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -136,9 +137,16 @@ def corner_position(center: Sequence[float], corner: str, size: Sequence[float],
 def nominal_tables(scene: Scene) -> dict[str, tuple[tuple[float, float, float], tuple[float, float], float]]:
     """(centre, size, yaw) of each table of a :class:`tamp.scene.Scene`, in the world frame."""
     yaw = math.radians(scene.place_rotation_deg[2])
+    # cast: the scene's positions have 3 entries and its table sizes 2.
     return {
-        "place": (tuple(float(v) for v in scene.place_position), tuple(scene.place_table_size), yaw),
-        "pickup": (tuple(float(v) for v in scene.pickup_table.center), tuple(scene.pickup_table.size), 0.0),
+        "place": cast(
+            "tuple[tuple[float, float, float], tuple[float, float], float]",
+            (tuple(float(v) for v in scene.place_position), tuple(scene.place_table_size), yaw),
+        ),
+        "pickup": cast(
+            "tuple[tuple[float, float, float], tuple[float, float], float]",
+            (tuple(float(v) for v in scene.pickup_table.center), tuple(scene.pickup_table.size), 0.0),
+        ),
     }
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import networkx as nx
 
@@ -56,7 +57,7 @@ def compile_graph(structure: Structure) -> nx.DiGraph:
     ``SpecError`` naming the cycle when the constraints contradict each other.
     """
     layout = analysis.Layout(structure)
-    g = nx.DiGraph(name=structure.name, source=structure.source)
+    g: nx.DiGraph = nx.DiGraph(name=structure.name, source=structure.source)
     steps = {b.id: AddBlock(b.id, b.index) for b in structure.blocks}
     sups = analysis.supports(layout)
     supported_by: dict[str, list[str]] = {b.id: [] for b in structure.blocks}
@@ -118,7 +119,7 @@ _DOT_STYLE = {
     "after": 'color="#2ca02c", style=dotted',
 }
 _PNG_COLOUR = {"support": "#1f77b4", "approach": "#d62728", "after": "#2ca02c"}
-_PNG_STYLE = {"support": "-", "approach": "--", "after": ":"}
+_PNG_STYLE: dict[str, Literal["-", "--", ":"]] = {"support": "-", "approach": "--", "after": ":"}
 
 
 def _esc(s: str) -> str:
@@ -199,10 +200,10 @@ def to_png(graph: nx.DiGraph, path: str | Path, *, dpi: int = 120) -> Path:
                 "lw": 0.8 if faint else 1.6,
             },
         )
-    for n, (x, y) in pos.items():
+    for n, (nx_, ny_) in pos.items():
         ax.text(
-            x,
-            y,
+            nx_,
+            ny_,
             f"{n.index}: {n.block_id}",
             ha="center",
             va="center",

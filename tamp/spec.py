@@ -420,9 +420,7 @@ def _blocks(ctx: _Ctx, raw: list[Any], types: dict[str, BlockType]) -> tuple[Blo
         rotation = ctx.vec(f["rotation"], path + ("rotation",), 3, limit=3600.0) if "rotation" in f else (0.0, 0.0, 0.0)
         approach = _approach(ctx, f.get("approach"), path + ("approach",))
         after = _after(ctx, f.get("after"), path + ("after",))
-        parsed.append(
-            BlockSpec(bid, types[tname], position, rotation, after, approach, index=i, line=ctx.line(path))  # type: ignore[arg-type]
-        )
+        parsed.append(BlockSpec(bid, types[tname], position, rotation, after, approach, index=i, line=ctx.line(path)))
     ids = [b.id for b in parsed]
     for b in parsed:
         for j, a in enumerate(b.after):
@@ -521,7 +519,7 @@ def _pickup(ctx: _Ctx, value: Any, path: Path_, block_ids: tuple[str, ...]) -> P
         for bid, xy in f["pockets"].items():
             if not isinstance(bid, str) or bid not in block_ids:
                 ctx.fail(pp, f"pocket for unknown block {_short(bid)}{did_you_mean(str(bid), block_ids)}")
-            pockets.append((bid, ctx.vec(xy, pp + (bid,), 2, limit=10.0)))  # type: ignore[arg-type]
+            pockets.append((bid, ctx.vec(xy, pp + (bid,), 2, limit=10.0)))
     return Pickup(pitch=pitch, margin=margin, pocket_depth=depth, pockets=tuple(pockets))
 
 

@@ -116,7 +116,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, cast
+from typing import Any, cast
 
 import gymnasium
 import numpy as np
@@ -221,7 +221,7 @@ class PlaceBlockEnv(gymnasium.Env):
     ``is_success`` also needs ``peak_force_n <= max_peak_force``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(
         self,
@@ -258,7 +258,9 @@ class PlaceBlockEnv(gymnasium.Env):
             action_space=action_space,
             residual=bool(residual),
             residual_scale=float(residual_scale),
-            residual_gate=None if residual_gate is None else tuple(float(x) for x in residual_gate),
+            residual_gate=None
+            if residual_gate is None
+            else cast("tuple[float, float]", tuple(float(x) for x in residual_gate)),
             obs_noise=float(obs_noise),
             max_joint_velocity=float(max_joint_velocity),
             max_joint_acceleration=float(max_joint_acceleration),
@@ -723,7 +725,8 @@ class PlaceBlockEnv(gymnasium.Env):
             base = np.asarray(self._scripted(self._last_obs), dtype=float).reshape(7)
             # The residual steers the arm; when to let go stays the base controller's call.
             a = np.append(base[:6] + self.residual_weight(self._last_obs) * a[:6], base[6])
-        a = np.clip(np.nan_to_num(a), self.action_space.low, self.action_space.high)
+        box = cast(spaces.Box, self.action_space)
+        a = np.clip(np.nan_to_num(a), box.low, box.high)
         if self._pending is not None:
             # Actuation latency: what runs now was decided latency_steps control steps ago.
             self._pending.append(a)
@@ -983,7 +986,7 @@ class PlaceBlockEnv(gymnasium.Env):
         o = np.concatenate(parts)
         n = OBS_LAYOUT.slices["held_target_pos"].start
         if self._noise_std is not None:
-            o[:n] += self._noise_rng.standard_normal(n) * self._noise_std
+            o[:n] += self._noise_rng.standard_normal(n) * self._noise_std  # type: ignore[union-attr]  # set with it
         if self.config.obs_noise > 0:
             # Sensed quantities only: the targets come from the plan, the time is exact.
             o[:n] += self.np_random.normal(0.0, self.config.obs_noise, size=n)

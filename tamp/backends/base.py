@@ -69,12 +69,15 @@ class TimedTrajectory(Protocol):
         ...
 
 
+_B = TypeVar("_B", bound="Backend")
+
+
 class Backend(ABC):
     """An arm with a gripper that can execute timed joint trajectories."""
 
     name: str = "backend"
 
-    def __enter__(self) -> Backend:
+    def __enter__(self: _B) -> _B:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -550,6 +550,7 @@ class UR10Backend(Backend):
                             "the arm was stopped — is the arm blocked or in reduced mode?"
                         )
                 elif err is None:
+                    assert q_meas is not None  # measured whenever err is None
                     target = q_end
                     if settle_deadline is None:
                         settle_deadline = now + cfg.settle_timeout
