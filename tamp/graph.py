@@ -200,10 +200,10 @@ def to_png(graph: nx.DiGraph, path: str | Path, *, dpi: int = 120) -> Path:
                 "lw": 0.8 if faint else 1.6,
             },
         )
-    for n, (nx_, ny_) in pos.items():
+    for n, (tx, ty) in pos.items():
         ax.text(
-            nx_,
-            ny_,
+            tx,
+            ty,
             f"{n.index}: {n.block_id}",
             ha="center",
             va="center",
