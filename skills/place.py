@@ -65,9 +65,10 @@ block; the last 10 mm with :data:`CONTACT_MARGIN` (-0.5 mm): touching and
 flush faces are accepted, any modelled overlap deeper than 0.5 mm (an arm,
 finger or held block pushing into something) is refused.  The fingers open
 to the careful release opening (:func:`release_opening`), and fully only at
-the top of the retreat.  After the release the planning world is told the block now stands at its target, and the retreat is checked
-against it the same way in reverse: the first 10 mm at ``CONTACT_MARGIN``,
-the rest at ``FREE_MARGIN``, nothing held.
+the top of the retreat.  After the release the planning world is told the
+block now stands at its target, and the retreat is checked against it the
+same way in reverse: the first 10 mm at ``CONTACT_MARGIN``, the rest at
+``FREE_MARGIN``, nothing held.
 """
 
 from __future__ import annotations
@@ -119,7 +120,6 @@ FREE_MARGIN = 0.002
 
 CONTACT_MARGIN = -0.0005
 """Collision margin (m) near the placement: contact allowed, a modelled overlap deeper than 0.5 mm refused."""
-
 
 
 @dataclass(frozen=True)
@@ -177,7 +177,9 @@ class PlaceSkill(Skill):
         self.seed = int(seed)
         self.trust_policy = trust_policy
 
-    def plan(self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None) -> SkillResult:
+    def plan(
+        self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None
+    ) -> SkillResult:
         """Work out the placement of ``block_id`` among ``state.placed`` (observed poses), held with ``grasp``.
 
         ``state.q`` is the arm at pre-place (where transport ended).  Fails
@@ -216,7 +218,9 @@ class PlaceSkill(Skill):
                 placer.for_config(cfg, release_at_time_limit=k == last, **relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)
             ]
-            episodes = [(script, None) if name in ("scripted", "guarded") else (predictor, script) for script in scripts]
+            episodes = [
+                (script, None) if name in ("scripted", "guarded") else (predictor, script) for script in scripts
+            ]
         else:
             episodes = [(predictor, None)]
         if cfg.residual and cfg.residual_gate is not None:
@@ -255,7 +259,9 @@ class PlaceSkill(Skill):
             return self._closed_loop(backend, placement)
         return self._open_loop(backend, placement)
 
-    def _closed_loop(self, backend: SteppedPhysics, pl: _Placement) -> SkillResult:
+    def _closed_loop(self, backend: Backend, pl: _Placement) -> SkillResult:
+        # execute() dispatched on it; narrows the type to a Backend that is SteppedPhysics too.
+        assert isinstance(backend, SteppedPhysics)
         t0 = time.perf_counter()
         env = PlaceBlockEnv(**pl.env_kwargs)
         info: dict[str, Any] = {}
@@ -267,7 +273,11 @@ class PlaceSkill(Skill):
             # The block slipped in the fingers once, at the grasp; later episodes keep it where it is.
             draw: UncertaintyDraw | None = None  # the exact cell: nothing drawn, nothing changed
             if not self.uncertainty.is_none:
-                draw = pl.draw if k == 0 else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
+                draw = (
+                    pl.draw
+                    if k == 0
+                    else dataclasses.replace(pl.draw, in_hand_dz=0.0, noise_seed=pl.draw.noise_seed + k)
+                )
             try:
                 obs = env.attach(
                     client=backend.physics_client,
@@ -298,7 +308,7 @@ class PlaceSkill(Skill):
         # Up first, the fingers as the release left them, then open them fully.
         self._retreat(backend, backend.robot)
         backend.open_gripper()
-        data = {
+        data: dict[str, Any] = {
             "pos_err": info.get("pos_err"), "rot_err": info.get("rot_err"), "base_disp": info.get("base_disp"),
             "released": info.get("released"), "steps": steps, "controller": pl.controller,
             "base": pl.base_id or "virtual", "peak_force_n": info.get("peak_force_n"),

@@ -47,6 +47,7 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -136,9 +137,16 @@ def corner_position(center: Sequence[float], corner: str, size: Sequence[float],
 def nominal_tables(scene: Scene) -> dict[str, tuple[tuple[float, float, float], tuple[float, float], float]]:
     """(centre, size, yaw) of each table of a :class:`tamp.scene.Scene`, in the world frame."""
     yaw = math.radians(scene.place_rotation_deg[2])
+    # cast: the scene's positions have 3 entries and its table sizes 2.
     return {
-        "place": (tuple(float(v) for v in scene.place_position), tuple(scene.place_table_size), yaw),
-        "pickup": (tuple(float(v) for v in scene.pickup_table.center), tuple(scene.pickup_table.size), 0.0),
+        "place": cast(
+            "tuple[tuple[float, float, float], tuple[float, float], float]",
+            (tuple(float(v) for v in scene.place_position), tuple(scene.place_table_size), yaw),
+        ),
+        "pickup": cast(
+            "tuple[tuple[float, float, float], tuple[float, float], float]",
+            (tuple(float(v) for v in scene.pickup_table.center), tuple(scene.pickup_table.size), 0.0),
+        ),
     }
 
 
@@ -196,12 +204,18 @@ def load_calibration(path: str | os.PathLike) -> dict[str, TableCalibration]:
         raise TampError(f"{p}: cannot read the calibration file ({exc.strerror})") from None
     except yaml.YAMLError as exc:
         raise TampError(f"{p}: not valid YAML ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("version") != CALIBRATION_VERSION or not isinstance(doc.get("tables"), dict):
+    if (
+        not isinstance(doc, dict)
+        or doc.get("version") != CALIBRATION_VERSION
+        or not isinstance(doc.get("tables"), dict)
+    ):
         raise TampError(f"{p}: not a version-{CALIBRATION_VERSION} calibration file (needs 'version: 1' and 'tables:')")
     out: dict[str, TableCalibration] = {}
     for name, t in doc["tables"].items():
         if name not in TABLES:
-            raise TampError(f"{p}: tables.{name}: unknown table{did_you_mean(str(name), TABLES)}; known: {', '.join(TABLES)}")
+            raise TampError(
+                f"{p}: tables.{name}: unknown table{did_you_mean(str(name), TABLES)}; known: {', '.join(TABLES)}"
+            )
         try:
             out[name] = TableCalibration(
                 name=name,
@@ -230,7 +244,9 @@ def apply_calibration(scene: Scene, tables: Mapping[str, TableCalibration]) -> S
     if "place" in tables:
         scene = dataclasses.replace(scene, place_position=tables["place"].center)
     if "pickup" in tables:
-        scene = dataclasses.replace(scene, pickup_table=dataclasses.replace(scene.pickup_table, center=tables["pickup"].center))
+        scene = dataclasses.replace(
+            scene, pickup_table=dataclasses.replace(scene.pickup_table, center=tables["pickup"].center)
+        )
     return scene
 
 
@@ -276,16 +292,32 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=("ur10",), default="ur10", help="the robot to measure with (default: ur10)")
     p.add_argument("--host", default=None, help="UR controller address (overrides the config file and $TAMP_UR_HOST)")
-    p.add_argument("--robot-config", type=Path, default=None, metavar="PATH", help=f"robot config YAML (default: {default_config_path()})")
+    p.add_argument(
+        "--robot-config",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help=f"robot config YAML (default: {default_config_path()})",
+    )
     p.add_argument(
         "--gripper-driver",
         choices=GRIPPER_DRIVERS,
         default=None,
         help="gripper on the flange, for its TCP offset (default: the robot config's)",
     )
-    p.add_argument("--out", type=Path, default=None, metavar="PATH", help=f"calibration file (default: {default_calibration_path()})")
     p.add_argument(
-        "--table", action="append", choices=TABLES, default=None, help="table to calibrate; repeat for both (default: both)"
+        "--out",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help=f"calibration file (default: {default_calibration_path()})",
+    )
+    p.add_argument(
+        "--table",
+        action="append",
+        choices=TABLES,
+        default=None,
+        help="table to calibrate; repeat for both (default: both)",
     )
     p.add_argument(
         "--corner",
@@ -293,8 +325,19 @@ def make_parser() -> argparse.ArgumentParser:
         default="nearest",
         help="corner to hold the TCP above, by its signs along the table's axes (default: the one nearest the robot)",
     )
-    p.add_argument("--spec", default=None, metavar="SPEC", help="take the nominal tables from this spec's scene (default: the default scene)")
-    p.add_argument("--height-above", type=float, default=0.0, metavar="M", help="height of the TCP above the table top when recording (m, default 0)")
+    p.add_argument(
+        "--spec",
+        default=None,
+        metavar="SPEC",
+        help="take the nominal tables from this spec's scene (default: the default scene)",
+    )
+    p.add_argument(
+        "--height-above",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="height of the TCP above the table top when recording (m, default 0)",
+    )
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     return p
 
@@ -340,7 +383,8 @@ def _run(args: argparse.Namespace) -> int:
             results[name] = tc
             moved = np.asarray(tc.center) - np.asarray(center)
             print(
-                f"{name} table: corner {corner} at ({tc.measured[0]:.4f}, {tc.measured[1]:.4f}, {tc.measured[2]:.4f}) m; "
+                f"{name} table: corner {corner} "
+                f"at ({tc.measured[0]:.4f}, {tc.measured[1]:.4f}, {tc.measured[2]:.4f}) m; "
                 f"centre ({tc.center[0]:.4f}, {tc.center[1]:.4f}, {tc.center[2]:.4f}) m, "
                 f"{np.linalg.norm(moved) * 1000:.1f} mm from the nominal"
             )

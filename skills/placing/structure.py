@@ -57,7 +57,6 @@ STRUCTURE_GATE_MARGIN = 0.03
 """Extra distance (m) by which a residual policy's gate is moved out among placed blocks."""
 
 
-
 def support_block(structure: Structure, block_id: str, placed: dict[str, np.ndarray]) -> tuple[str | None, np.ndarray]:
     """The placed block the observation takes as the base, and its pose.
 
@@ -67,7 +66,7 @@ def support_block(structure: Structure, block_id: str, placed: dict[str, np.ndar
     """
     T_t = np.asarray(structure.world_pose(block_id), dtype=float)
     best: tuple[float, str] | None = None
-    for bid, T in placed.items():
+    for bid in placed:
         Tt = np.asarray(structure.world_pose(bid), dtype=float)
         d = float(np.linalg.norm(Tt[:3, 3] - T_t[:3, 3]))
         below = Tt[2, 3] < T_t[2, 3] - 1e-3
@@ -179,7 +178,7 @@ def placing_options(
             opts["approach_height"] = max(0.02, top - lo[2] + HOVER_MARGIN)
         opts["near_height"] = opts["approach_height"]
     if flush:
-        away = -sum(n * area for n, area in flush)
+        away = -cast(np.ndarray, sum(n * area for n, area in flush))  # flush is not empty: an array
         away[2] = 0.0
         norm = float(np.linalg.norm(away))
         if norm > 1e-9 and all(float(away @ n) / norm < -0.2 for n, _ in flush):

@@ -48,11 +48,28 @@ if TYPE_CHECKING:  # the planning world is only a type here (tamp.world imports 
 
 
 class TimedTrajectory(Protocol):
-    """What a backend needs of a trajectory (see ``skills.motion.Trajectory``)."""
+    """What a backend needs of a trajectory (see ``skills.motion.Trajectory``).
 
-    t: np.ndarray  # (N,) seconds from the start, increasing, t[0] == 0
-    q: np.ndarray  # (N, 6) joint positions, rad
-    qd: np.ndarray  # (N, 6) joint velocities, rad/s
+    Read-only, so frozen dataclasses such as ``skills.motion.Trajectory`` conform.
+    """
+
+    @property
+    def t(self) -> np.ndarray:
+        """(N,) seconds from the start, increasing, t[0] == 0."""
+        ...
+
+    @property
+    def q(self) -> np.ndarray:
+        """(N, 6) joint positions, rad."""
+        ...
+
+    @property
+    def qd(self) -> np.ndarray:
+        """(N, 6) joint velocities, rad/s."""
+        ...
+
+
+_B = TypeVar("_B", bound="Backend")
 
 
 class Backend(ABC):
@@ -60,7 +77,7 @@ class Backend(ABC):
 
     name: str = "backend"
 
-    def __enter__(self) -> Backend:
+    def __enter__(self: _B) -> _B:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -107,7 +124,7 @@ class Backend(ABC):
     def stop(self) -> None:
         """Stop all motion now (decelerating within the robot's limits)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook: a backend with nothing to release keeps this no-op
         """Release connections and simulators; idempotent."""
 
 
@@ -169,8 +186,15 @@ class GuardedMotion(Protocol):
     """A backend that can descend in a straight line until the wrist senses contact."""
 
     def descend_until_contact(
-        self, q_start: np.ndarray, q_contact: np.ndarray, *, held: Attachment | None = None, margin: float = 0.0,
-        force_threshold: float | None = None, max_push: float | None = None, speed: float | None = None,
+        self,
+        q_start: np.ndarray,
+        q_contact: np.ndarray,
+        *,
+        held: Attachment | None = None,
+        margin: float = 0.0,
+        force_threshold: float | None = None,
+        max_push: float | None = None,
+        speed: float | None = None,
     ) -> Contact:
         """From ``q_start`` (rad; the arm stands there) straight towards ``q_contact`` (the expected contact)
         and up to ``max_push`` m beyond it, stopping once the wrist force against the motion rose by
@@ -241,11 +265,16 @@ def require(backend: Backend, feature: type[F], what: str) -> F:
     """``backend`` as a ``feature``; :class:`NotSupported` naming both and ``what`` needs it otherwise."""
     if not isinstance(backend, feature):
         raise NotSupported(f"the {backend.name} backend has no {feature.__name__} feature, which {what} needs")
-    return backend  # type: ignore[return-value]
+    return backend
 
 
 FEATURES: tuple[type, ...] = (
-    ObservesBlocks, SensesWrench, SteppedPhysics, ValidatesTrajectories, Renders, GuardedMotion,
+    ObservesBlocks,
+    SensesWrench,
+    SteppedPhysics,
+    ValidatesTrajectories,
+    Renders,
+    GuardedMotion,
 )
 """Every named backend feature, for docs and tests."""
 

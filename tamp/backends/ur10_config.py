@@ -251,12 +251,13 @@ class _StrictLoader(yaml.SafeLoader):
         self.source = source
         self._depth = 0
 
-    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
         event = self.peek_event()
         line = event.start_mark.line + 1
         if isinstance(event, yaml.AliasEvent):
             raise TampError(
-                f"{self.source}:{line}: YAML alias *{event.anchor} is not allowed in the robot config; write the value out"
+                f"{self.source}:{line}: YAML alias *{event.anchor} is not allowed in the robot config; "
+                "write the value out"
             )
         self._depth += 1
         try:
@@ -269,7 +270,7 @@ class _StrictLoader(yaml.SafeLoader):
         finally:
             self._depth -= 1
 
-    def compose_mapping_node(self, anchor: str | None) -> yaml.MappingNode:
+    def compose_mapping_node(self, anchor: Any) -> yaml.MappingNode:  # a str | None (types-PyYAML: a dict)
         node = super().compose_mapping_node(anchor)
         first: dict[str, int] = {}
         for k, _ in node.value:
@@ -285,7 +286,7 @@ class _StrictLoader(yaml.SafeLoader):
         return node
 
 
-def _key_lines(node, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
+def _key_lines(node: yaml.Node | None, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
     """Line (1-based) of every mapping key in a composed YAML node tree."""
     out: dict[tuple[str, ...], int] = {}
     if isinstance(node, yaml.MappingNode):
@@ -343,7 +344,9 @@ def _coerce(value: Any, typ: Any, path: tuple[str, ...], where: Callable[[tuple[
     raise AssertionError(f"unhandled field type {typ}")  # pragma: no cover - programming error
 
 
-def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, ...]], str], base=None):
+def _build(
+    cls: type[Any], data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, ...]], str], base: Any = None
+) -> Any:
     """A frozen dataclass ``cls`` from a YAML mapping, every key checked."""
     if not isinstance(data, Mapping):
         raise TampError(f"{where(prefix) if prefix else where.source}: expected a mapping, got {_short(data)}")  # type: ignore[attr-defined]
@@ -366,7 +369,10 @@ def _build(cls, data: Any, prefix: tuple[str, ...], where: Callable[[tuple[str, 
             values[key] = _coerce(value, f.type, path, where)
     if "driver" in values and values["driver"] not in GRIPPER_DRIVERS:
         d = values["driver"]
-        raise TampError(f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}")
+        raise TampError(
+            f"{where(prefix + ('driver',))}: unknown gripper driver {d!r}{did_you_mean(d, GRIPPER_DRIVERS)}; "
+            f"known: {', '.join(GRIPPER_DRIVERS)}"
+        )
     return dataclasses.replace(base, **values) if base is not None else cls(**values)
 
 
@@ -483,9 +489,16 @@ def load_ur10_config(
         else:
             f = {f.name: f for f in dataclasses.fields(UR10Config)}.get(key)
             if f is None:
-                raise TampError(f"unknown robot setting {key!r}{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}")
+                raise TampError(
+                    f"unknown robot setting {key!r}"
+                    f"{did_you_mean(key, [x.name for x in dataclasses.fields(UR10Config)])}"
+                )
             flag = f"--{key.replace('_', '-')}"
-            value = _coerce(value, f.type, (key,), lambda _p, flag=flag: flag)
+
+            def flag_where(_p: tuple[str, ...], flag: str = flag) -> str:
+                return flag
+
+            value = _coerce(value, f.type, (key,), flag_where)
             if not cfg.allow_unsafe:
                 _check_safe(key, value, flag, "allow_unsafe")
             cfg = dataclasses.replace(cfg, **{key: value})
@@ -494,7 +507,10 @@ def load_ur10_config(
 
 def _with_driver(cfg: UR10Config, driver: str, where: str) -> UR10Config:
     if driver not in GRIPPER_DRIVERS:
-        raise TampError(f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; known: {', '.join(GRIPPER_DRIVERS)}")
+        raise TampError(
+            f"{where}: unknown gripper driver {driver!r}{did_you_mean(driver, GRIPPER_DRIVERS)}; "
+            f"known: {', '.join(GRIPPER_DRIVERS)}"
+        )
     return dataclasses.replace(cfg, gripper=dataclasses.replace(cfg.gripper, driver=driver))
 
 

@@ -1,5 +1,4 @@
-"""Showing a trajectory before it is sent: a PyBullet window and an operator's yes/no.
-"""
+"""Showing a trajectory before it is sent: a PyBullet window and an operator's yes/no."""
 
 from __future__ import annotations
 
@@ -15,8 +14,8 @@ import numpy as np
 from robots.models import GRIPPERS
 from tamp.backends.base import TimedTrajectory
 
-if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
-    pass
+if TYPE_CHECKING:  # a type only
+    from robots.assembly import RobotHandle
 from robots.assembly import load_robot
 from tamp.errors import (
     NotSupported,
@@ -45,14 +44,18 @@ class SimPreview:
         self.gripper = gripper if gripper in GRIPPERS else "schunk_egh"
         self.client = client
         self.speed = speed
-        self._robot = None
+        self._robot: RobotHandle | None = None
 
     def __call__(self, traj: TimedTrajectory) -> None:
         import pybullet as p
 
         if self.client is None:
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                raise NotSupported("--preview needs a display for the PyBullet window (DISPLAY is not set); run without --preview")
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):
+                raise NotSupported(
+                    "--preview needs a display for the PyBullet window (DISPLAY is not set); run without --preview"
+                )
             client = p.connect(p.GUI)
             if client < 0:
                 raise NotSupported("--preview could not open the PyBullet window; run without --preview")
