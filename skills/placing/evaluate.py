@@ -64,7 +64,7 @@ class Policy(Protocol):
 
 def _actor(policy: Policy | Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
     if hasattr(policy, "predict"):
-        return lambda obs: policy.predict(obs, deterministic=True)[0]  # type: ignore[union-attr]
+        return lambda obs: policy.predict(obs, deterministic=True)[0]
     if callable(policy):
         return policy
     raise TypeError("policy must have predict(obs, deterministic=True) or be callable(obs) -> action")
@@ -268,16 +268,34 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--action-space", choices=("joint", "cartesian"), default=None)
     ap.add_argument("--residual", action="store_true", help="the policy's action adds to the scripted controller's")
     ap.add_argument("--obs-noise", type=float, default=None, help="std of observation noise (obs units)")
-    ap.add_argument("--no-residual-gate", action="store_true",
-                    help="diagnostic: run a gated residual policy with its residual acting up to the target")
-    ap.add_argument("--uncertainty", type=_preset, default=None,
-                    help=f"the cell's errors, a preset: {', '.join(PRESETS)} (default none)")
-    ap.add_argument("--wrench-force-noise", type=float, default=None,
-                    help="std (N) of the wrist force noise (default 1; a CB3-like sensor: 3.6)")
-    ap.add_argument("--contact-stiffness", type=float, default=None,
-                    help="contact stiffness (N/m) of the blocks and the table (default: PyBullet's)")
-    ap.add_argument("--trust-policy", action="store_true",
-                    help="load an SB3 zip that cannot be read safely with TD3.load (this runs any code in the file)")
+    ap.add_argument(
+        "--no-residual-gate",
+        action="store_true",
+        help="diagnostic: run a gated residual policy with its residual acting up to the target",
+    )
+    ap.add_argument(
+        "--uncertainty",
+        type=_preset,
+        default=None,
+        help=f"the cell's errors, a preset: {', '.join(PRESETS)} (default none)",
+    )
+    ap.add_argument(
+        "--wrench-force-noise",
+        type=float,
+        default=None,
+        help="std (N) of the wrist force noise (default 1; a CB3-like sensor: 3.6)",
+    )
+    ap.add_argument(
+        "--contact-stiffness",
+        type=float,
+        default=None,
+        help="contact stiffness (N/m) of the blocks and the table (default: PyBullet's)",
+    )
+    ap.add_argument(
+        "--trust-policy",
+        action="store_true",
+        help="load an SB3 zip that cannot be read safely with TD3.load (this runs any code in the file)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 

@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 
 from skills.placing import PlaceBlockEnv, held_out_seeds
-from skills.placing.evaluate import evaluate
+from skills.placing.evaluate import Policy, evaluate
 from skills.placing.policies import POLICY_DIR, load_policy, shipped_files
 from skills.placing.policy_file import PolicyFileError, convert_sb3_zip, write_sha256sums
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
@@ -32,7 +32,7 @@ REFERENCE_EPISODES = 5
 """Held-out episodes whose first actions a shipped record keeps."""
 
 
-def reference_actions(predictor, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
+def reference_actions(predictor: Policy, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
     """The policy's deterministic actions on the first observation of the first held-out episodes."""
     import numpy as np
 
