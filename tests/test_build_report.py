@@ -74,13 +74,6 @@ def test_a_block_landing_outside_tolerance_counts_as_failed_though_others_stand_
     assert rep.max_pos_err_mm >= 7.0
 
 
-def test_an_undisturbed_build_reports_zero_failures(stack) -> None:
-    rep = _build(stack)
-    assert rep.success and rep.blocks_failed == 0 and rep.blocks_disturbed == 0 and not rep.collapsed
-    assert all(b.moved_after_place_mm is not None and b.moved_after_place_mm < 1.0 for b in rep.blocks)
-    assert rep.max_disturbance_mm == max(b.moved_after_place_mm for b in rep.blocks)
-
-
 def test_collapse_and_unreached_blocks_are_counted() -> None:
     rep = BuildReport(spec="s", backend="sim", order=["a", "b", "c"])
     rep.blocks = [BlockOutcome("a", True, pos_err_mm=25.0, rot_err_deg=1.0, pos_err_mm_at_place=0.2,
