@@ -7,9 +7,10 @@ It is :class:`skills.placing.scripted.ScriptedPlacer` with three changes
 - **guarded descent**: once aligned over the target, the block sinks at
   ``guard_speed`` from ``guard_height`` above its believed target to at most
   ``guard_depth`` below it, and the gripper lets go when the wrist says
-  contact: the wrench's z force (:data:`skills.placing.spaces.OBS_LAYOUT_WRENCH`)
-  rises more than ``contact_force`` above its free-air value (a running
-  mean taken during the carry, like zeroing the sensor before the place).
+  contact: the wrench's force against the approach (the z force for a
+  straight descent; :data:`skills.placing.spaces.OBS_LAYOUT_WRENCH`) rises
+  more than ``contact_force`` above its free-air value (a running mean taken
+  during the carry, like zeroing the sensor before the place).
   The believed height never decides the release (it is off by the table's
   error), so the block is neither pushed into the structure nor dropped;
   at ``guard_depth`` without contact it is let go all the same;
@@ -46,8 +47,9 @@ class GuardedPlacer(ScriptedPlacer):
     ``gain=4``, ``rot_gain=3``): ``guard_height`` (m) above the believed
     target where the guarded descent starts, ``guard_depth`` (m) how far
     below the believed target it goes at most, ``guard_speed`` (m/s) its
-    sinking speed, ``contact_force`` (N) the rise of the wrist's z force
-    over its free-air value that means contact, ``contact_steps`` how many
+    sinking speed, ``contact_force`` (N) the rise of the wrist's force against
+    the approach (its z force going straight down) over its free-air value
+    that means contact, ``contact_steps`` how many
     consecutive control steps must show it, ``baseline_rate`` (0..1) the
     weight of a new reading in the free-air running mean.  ``near_height``
     defaults to ``guard_height`` + 4 mm and ``near_speed`` to
@@ -115,7 +117,9 @@ class GuardedPlacer(ScriptedPlacer):
         if o.time <= 0.0:
             self.reset()
         assert o.wrench is not None
-        fz = float(o.wrench[2])
+        # The force against the motion: along -approach (straight down: the z force; a block slid in
+        # sideways feels the face it is slid against).
+        fz = -float(o.wrench[:3] @ self.approach)
         T_held, T_goal = o.pose("held"), o.pose("held_target")
         e_p = T_goal[:3, 3] - T_held[:3, 3]
         s = float(e_p @ self.approach)  # still to go along the approach (believed)
@@ -128,8 +132,12 @@ class GuardedPlacer(ScriptedPlacer):
                 self._over = 0
             else:
                 self._over = self._over + 1 if fz - self._baseline > self.contact_force else 0
+            # Slid in sideways, the block meets a neighbour's face that gives way below the contact
+            # force (a brick slides at about 2 N): there the believed position lets go too.
+            sideways = abs(float(self.approach[2])) < 0.999
             if (
                 self._over >= self.contact_steps
+                or (sideways and s <= 0.0)
                 or s < -self.guard_depth + 1e-4
                 or (self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS)
             ):
