@@ -4,6 +4,7 @@ where ``scripted`` does not; the release latch holds; the evaluation CLI writes 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,7 +12,9 @@ import pytest
 
 from skills.placing import OBS_LAYOUT, OBS_LAYOUT_WRENCH, GuardedPlacer, PlaceBlockEnv, ScriptedPlacer, Uncertainty
 from skills.placing import evaluate as evaluate_place
+from skills.placing.config import PlaceEnvConfig
 from skills.placing.env import GRAVITY
+from skills.placing.spaces import layout_for
 
 HOLD = np.array([0.0] * 6 + [1.0], dtype=np.float32)
 TABLE = Uncertainty(table_height=0.003)
@@ -158,3 +161,22 @@ def test_cli_guarded_under_cell_writes_the_new_keys(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         evaluate_place.main(["--policy", "scripted", "--uncertainty", "cel", "--episodes", "1"])
     assert exc.value.code == 2 and "did you mean 'cell'" in capsys.readouterr().err
+
+
+def test_a_block_slid_in_sideways_is_let_go_at_its_believed_target() -> None:
+    """Slid against a neighbour's face (mixed_plinth's plinth_b), the contact force may never come: a
+    brick gives way at ~2 N. Going straight down, the believed target never lets go (the wrist does)."""
+    env = PlaceBlockEnv(block="rect", wrench_obs=True)
+    try:
+        obs, _ = env.reset(seed=5000)
+        obs, *_ = env.step(np.array([0.0] * 6 + [1.0], dtype=np.float32))  # time > 0: not a new episode
+    finally:
+        env.close()
+    o = layout_for(obs.shape[0]).decode(obs)
+    at_target = dataclasses.replace(o, held_target_pos=o.held_pos.copy(), held_target_rot=o.held_rot.copy())
+    cfg = PlaceEnvConfig(block="rect", wrench_obs=True)
+    sideways = GuardedPlacer.for_config(cfg, approach=(0.0, -1.0, 0.0), approach_height=0.03)
+    down = GuardedPlacer.for_config(cfg)
+    sideways._act(at_target)
+    down._act(at_target)
+    assert sideways._latched and not down._latched
