@@ -26,7 +26,6 @@ from tqdm import tqdm
 
 from skills.base import SkillResult
 from skills.grasp import GraspSkill
-from skills.motion import Trajectory
 from skills.place import PlaceSkill
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
@@ -216,7 +215,9 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         pr = place.execute(pp, backend) if pp else pp
         out.skills.append(_skill_outcome("place", pr, time.perf_counter() - t0))
         out.skills[-1].controller = pr.data.get("controller")
-        T_obs = _observed_pose(backend, structure, bid, observe)
+        # One look at the blocks after the placement serves the new block's error and the build state.
+        poses = backend.block_poses() if observe and isinstance(backend, ObservesBlocks) else {}
+        T_obs = np.asarray(poses[bid]) if bid in poses else np.asarray(structure.world_pose(bid))
         if observe:
             out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
             out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
@@ -229,8 +230,8 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             out.success = bool(pr)
             out.reason = "" if pr else f"place: {pr.reason}"
         new = state.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
-        if observe and isinstance(backend, ObservesBlocks):
-            new = _with_observed(new, backend.block_poses())
+        if observe:  # (observe is set only for a backend that ObservesBlocks)
+            new = _with_observed(new, poses)
         world.sync(new)  # placed where observed (at its target where nothing is observed), nothing held
         return new
     out.success = False
@@ -249,14 +250,6 @@ def _with_observed(state: BuildState, poses: dict[str, np.ndarray]) -> BuildStat
     return BuildState(placed, None, state.q, None)
 
 
-def _observed_pose(backend: Backend, structure: Structure, bid: str, observe: bool) -> np.ndarray:
-    if observe and isinstance(backend, ObservesBlocks):
-        poses = backend.block_poses()
-        if bid in poses:
-            return np.asarray(poses[bid])
-    return np.asarray(structure.world_pose(bid))
-
-
 def _put_back(backend: Backend, grasp_result: SkillResult, world: PlanningWorld, state: BuildState) -> None:
     """Release a block that cannot be transported back into its pocket and back off to the pre-grasp.
 
@@ -269,12 +262,7 @@ def _put_back(backend: Backend, grasp_result: SkillResult, world: PlanningWorld,
     retreat = grasp_result.data.get("retreat")
     for traj in reversed(grasp_result.trajectories):
         if traj is not retreat:
-            backend.execute_trajectory(_reversed(traj))
-
-
-def _reversed(traj: Trajectory) -> Trajectory:
-    """The trajectory backwards in time, keeping how it was checked (``Trajectory.backwards``)."""
-    return traj.backwards()
+            backend.execute_trajectory(traj.backwards())  # keeps how it was checked
 
 
 def _final_errors(

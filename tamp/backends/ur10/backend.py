@@ -338,18 +338,9 @@ class UR10Backend(Backend):
         than ``tol`` rad meanwhile, ``ConnectionFailed`` when no data arrives
         within ``timeout`` s.
         """
-        readings: list[np.ndarray] = []
-        last = self._call("_r", "getTimestamp")
-        deadline = time.monotonic() + timeout
-        while len(readings) < samples:
-            stamp = self._call("_r", "getTimestamp")
-            if stamp != last:
-                last = stamp
-                readings.append(self.joint_positions())
-            elif time.monotonic() > deadline:
-                raise self._lost("a measurement", f"no RTDE data for {timeout:g} s")
-            else:
-                time.sleep(0.2 / self.config.frequency)
+        readings = [
+            self.joint_positions() for _ in self._fresh_packages(samples, during="a measurement", timeout=timeout)
+        ]
         q = np.array(readings)
         spread = q.max(axis=0) - q.min(axis=0)
         if np.any(spread > tol):
@@ -688,16 +679,19 @@ class UR10Backend(Backend):
             )
         # The reading arrives on the receive stream, a package or two after the command took
         # effect: wait for two fresh packages so that the next wrist_wrench() is relative to now.
-        self._fresh_packages(2, during="zeroing the force/torque sensor")
+        for _ in self._fresh_packages(2, during="zeroing the force/torque sensor"):
+            pass
 
-    def _fresh_packages(self, n: int, *, during: str, timeout: float = 1.0) -> None:
-        """Wait until ``n`` RTDE packages newer than now have arrived; ``ConnectionFailed`` after ``timeout`` s."""
+    def _fresh_packages(self, n: int, *, during: str, timeout: float = 1.0) -> Iterator[None]:
+        """Yield once as each of the next ``n`` RTDE packages (newer than now, distinct timestamps) arrives;
+        ``ConnectionFailed`` when none arrives within ``timeout`` s of the call."""
         last = self._call("_r", "getTimestamp", during=during)
         deadline = time.monotonic() + timeout
         while n > 0:
             stamp = self._call("_r", "getTimestamp", during=during)
             if stamp != last:
                 last, n = stamp, n - 1
+                yield
             elif time.monotonic() > deadline:
                 raise self._lost(during, f"no RTDE data for {timeout:g} s")
             else:
