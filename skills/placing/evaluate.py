@@ -4,6 +4,7 @@
     python -m skills.evaluate_place --policy td3 --block sl          # skills/policies/place_sl.pt
     python -m skills.evaluate_place --policy runs/x/best.zip --residual
     python -m skills.evaluate_place --policy guarded --block sl --uncertainty cell --episodes 1000 --json out.json
+    python -m skills.evaluate_place --policy guarded --block sl --episodes 1000 --workers 2   # on a local Ray
 
 ``--policy``: ``scripted`` (:class:`skills.placing.scripted.ScriptedPlacer`),
 ``guarded`` (:class:`skills.placing.guarded.GuardedPlacer`; its env gets
@@ -13,6 +14,11 @@ is refused unless ``--trust-policy``), or the safe format's ``.pt`` /
 ``.policy.json`` (:mod:`skills.placing.policy_file`).
 ``--uncertainty``: a preset of :mod:`skills.placing.uncertainty` (``none``,
 ``cell``, ``cell_camera``), for any policy; scoring uses the true poses.
+``--workers N [--address auto|HOST:PORT]``: the episodes spread over Ray
+workers (:func:`tamp.parallel.map_ordered`), with the serial run's numbers:
+every episode runs on a simulation rebuilt at its reset (``exact_reset``,
+the default here for serial runs too; ``--no-exact-reset`` keeps one
+simulation, serial only).
 
 The episodes are ``seed, seed + 1, ...`` (default from
 :data:`skills.placing.TEST_SEED_START`: configurations never drawn in
@@ -29,11 +35,12 @@ env from them.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -54,6 +61,7 @@ from skills.placing.policy_file import SUMS_NAME, verify_sha256sums
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.uncertainty import PRESETS, Uncertainty
 from tamp.errors import TampError
+from tamp.parallel import map_ordered
 
 
 class Policy(Protocol):
@@ -81,11 +89,21 @@ def evaluate(
     progress: bool = True,
     policy_name: str | None = None,
     per_episode: bool = False,
+    workers: int = 1,
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` test episodes (seeds ``seed`` ...) and summarize them.
 
     ``env_kwargs`` are :class:`PlaceBlockEnv` options (their ``block``, if
     any, must equal ``block``); alternatively pass a ready ``env`` to reuse.
+    ``workers`` > 1 or an ``address`` spread the episodes over Ray workers
+    (:func:`tamp.parallel.map_ordered`: a local Ray with this machine's cores,
+    or the cluster at ``address``), in contiguous chunks, each on an env of
+    its own; those envs rebuild their simulation at every reset
+    (``exact_reset=True``, set here), so every episode's numbers depend on its
+    seed alone and equal a serial run's with ``exact_reset=True`` (only
+    ``wall_time_s`` and ``workers`` differ).  The policy is pickled to the
+    workers; a stateful one must reset itself at an episode's first step.
     Returns a JSON-able dict: ``episodes``, ``block``, ``mean_pos_err_mm``,
     ``median_pos_err_mm``, ``p95_pos_err_mm``, ``mean_rot_err_deg``,
     ``mean_base_disp_mm``, ``success_rate`` (released, within 5 mm and 3 deg,
@@ -94,51 +112,90 @@ def evaluate(
     force, N, on the base block and the table per episode: mean and 95th percentile),
     ``mean_episode_steps``, ``per_target``, per-episode lists (``returns``,
     ``pos_errs_mm``, ``rot_errs_deg``, ``base_disps_mm``, ``successes``), the
-    ``env_kwargs`` used and ``policy`` (``policy_name``, default the policy's
-    class name).
-    Raises ValueError for inconsistent options.
+    ``env_kwargs`` used, ``policy`` (``policy_name``, default the policy's
+    class name) and ``workers``.
+    Raises ValueError for inconsistent options,
+    :class:`tamp.parallel.ParallelError` when Ray is missing or unreachable.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
-    own_env = env is None
-    if env is None:
-        kw = dict(env_kwargs or {})
-        if kw.setdefault("block", block) != block:
-            raise ValueError(f"env_kwargs say block '{kw['block']}' but block is '{block}'")
-        env = PlaceBlockEnv(**kw)
-    elif env.config.block != block:
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    parallel = workers > 1 or address is not None
+    if env is not None and parallel:
+        raise ValueError("a ready env cannot go to workers; pass env_kwargs instead of env")
+    if env is not None and env.config.block != block:
         raise ValueError(f"env places '{env.config.block}' blocks but block is '{block}'")
-    act = _actor(policy)
-    rows: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-    steps = 0
+    kw = dict(env_kwargs or {})
+    if kw.setdefault("block", block) != block:
+        raise ValueError(f"env_kwargs say block '{kw['block']}' but block is '{block}'")
     seeds = range(seed, seed + episodes)
-    try:
+    t0 = time.perf_counter()
+    if parallel:
+        kw["exact_reset"] = True
+        config = PlaceEnvConfig.from_dict(kw)  # a bad option fails here, not on a worker
+        # A few chunks per worker: short tasks even out the load, and each builds its env once.
+        chunks = [c.tolist() for c in np.array_split(np.array(seeds), min(episodes, 4 * workers))]
+        run = functools.partial(_rollouts, policy=policy, env_kwargs=kw)
+        desc = f"evaluate {block} ({workers} workers)" if progress else None
+        parts = map_ordered(run, chunks, workers=workers, address=address, desc=desc)
+        rows = [r for part, _ in parts for r in part]
+        steps = sum(n for _, n in parts)
+    else:
+        own_env = env is None
+        run_env = PlaceBlockEnv(**kw) if env is None else env
+        config = run_env.config
         it: Any = seeds
         if progress:
             from tqdm import tqdm
 
             it = tqdm(seeds, desc=f"evaluate {block}", unit="ep", file=sys.stderr)
-        for s in it:
-            obs, info = env.reset(seed=s)
+        try:
+            rows, steps = _rollouts(it, policy=policy, env=run_env)
+        finally:
+            if own_env:
+                run_env.close()
+    wall = time.perf_counter() - t0
+    summary = _summary(rows, block=block, env_config=config, seed=seed, wall=wall, steps=steps)
+    summary["policy"] = policy_name or type(policy).__name__
+    summary["workers"] = workers
+    if per_episode:  # for training curves (percentile bands)
+        keys = ("episode_seed", "target", "pos_err", "rot_err", "base_disp", "peak_force_n", "is_success", "return")
+        summary["per_episode"] = [{k: r[k] for k in keys} for r in rows]
+    return summary
+
+
+def _rollouts(
+    seeds: Iterable[int],
+    *,
+    policy: Policy | Callable[[np.ndarray], np.ndarray],
+    env: PlaceBlockEnv | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> tuple[list[dict[str, Any]], int]:
+    """The final ``info`` (plus ``return``) of each seed's episode, and the env steps taken.
+
+    On ``env``, or on an env made from ``env_kwargs`` and closed afterwards
+    (what a worker runs: module level, so it pickles).
+    """
+    act = _actor(policy)
+    run_env = PlaceBlockEnv(**dict(env_kwargs or {})) if env is None else env
+    rows: list[dict[str, Any]] = []
+    steps = 0
+    try:
+        for s in seeds:
+            obs, info = run_env.reset(seed=s)
             ret = 0.0
             while True:
-                obs, r, terminated, truncated, info = env.step(act(obs))
+                obs, r, terminated, truncated, info = run_env.step(act(obs))
                 ret += r
                 steps += 1
                 if terminated or truncated:
                     break
             rows.append({**info, "return": ret})
     finally:
-        if own_env:
-            env.close()
-    wall = time.perf_counter() - t0
-    summary = _summary(rows, block=block, env_config=env.config, seed=seed, wall=wall, steps=steps)
-    summary["policy"] = policy_name or type(policy).__name__
-    if per_episode:  # for training curves (percentile bands)
-        keys = ("episode_seed", "target", "pos_err", "rot_err", "base_disp", "peak_force_n", "is_success", "return")
-        summary["per_episode"] = [{k: r[k] for k in keys} for r in rows]
-    return summary
+        if env is None:
+            run_env.close()
+    return rows, steps
 
 
 def _summary(
@@ -296,6 +353,24 @@ def _build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="load an SB3 zip that cannot be read safely with TD3.load (this runs any code in the file)",
     )
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="spread the episodes over N Ray workers (a local Ray with this machine's cores, or --address);"
+        " the numbers are the serial run's (needs pip install '.[scale]')",
+    )
+    ap.add_argument(
+        "--address",
+        default=None,
+        help="a running Ray cluster: auto (the one this node is in) or HOST:PORT of its head (default: a local Ray)",
+    )
+    ap.add_argument(
+        "--no-exact-reset",
+        action="store_true",
+        help="serial only: keep one simulation for all episodes instead of rebuilding it per episode (~10 ms"
+        " faster each; an episode's numbers then depend, at solver precision, on the episodes before it)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -304,6 +379,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
     args = _build_parser().parse_args(argv)
     try:
+        if args.workers < 1:
+            raise _UsageError(f"--workers must be at least 1, got {args.workers}")
+        if args.no_exact_reset and (args.workers > 1 or args.address is not None):
+            raise _UsageError(
+                "--no-exact-reset needs --workers 1 and no --address: on workers each episode gets a rebuilt simulation"
+            )
         if args.seed < TEST_SEED_START:
             print(
                 f"warning: seed {args.seed} < {TEST_SEED_START}: these episodes may have been seen in training",
@@ -336,6 +417,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 kw["block"] = block_hint
             # read without unpickling; checked against the env's observation and action sizes
             policy = load_learned(zip_path, PlaceEnvConfig.from_dict(kw), trust=args.trust_policy)
+        # Rebuilt per episode, an episode's numbers depend on its seed alone: any
+        # split over workers gives the serial run's numbers.
+        kw["exact_reset"] = not args.no_exact_reset
         summary = evaluate(
             policy,
             block=kw["block"],
@@ -344,6 +428,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             env_kwargs=kw,
             progress=not args.no_progress,
             policy_name=args.policy,
+            workers=args.workers,
+            address=args.address,
         )
     except (TampError, ValueError, KeyError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
