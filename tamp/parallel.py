@@ -63,7 +63,7 @@ def init_ray(address: str | None = None) -> bool:
             ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, **options)
         else:
             ray.init(address=address, **options)
-    except (ConnectionError, ValueError, RuntimeError) as exc:
+    except Exception as exc:  # Ray raises plain Exception too (a node that times out starting)
         where = "a local Ray" if address is None else f"the Ray cluster at {address!r}"
         hint = "" if address is None else " (start one with `ray start --head`, or check --address)"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
