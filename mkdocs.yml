@@ -16,6 +16,7 @@ nav:
   - Pipeline and skills: pipeline.md
   - Placing environment: placing.md
   - Training policies: training.md
+  - Scaling out: scaling.md
   - The real cell: real_cell.md
   - Results: results.md
   - API reference: api.md

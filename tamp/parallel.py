@@ -64,6 +64,7 @@ def init_ray(address: str | None = None) -> bool:
         else:
             ray.init(address=address, **options)
     except Exception as exc:  # Ray raises plain Exception too (a node that times out starting)
+        ray.shutdown()  # stops what Ray knows it started (a node that failed to start may leave processes)
         where = "a local Ray" if address is None else f"the Ray cluster at {address!r}"
         hint = "" if address is None else " (start one with `ray start --head`, or check --address)"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
