@@ -209,7 +209,8 @@ class PlaceSkill(Skill):
         # episode it knows.
         cfg = PlaceEnvConfig.from_dict(env_kwargs)
         episodes: list[tuple[Any, Any]]
-        placer = GuardedPlacer if name == "guarded" else ScriptedPlacer
+        guarded = name == "guarded" or (cfg.residual and cfg.residual_base == "guarded")
+        placer = GuardedPlacer if guarded else ScriptedPlacer
         if name in ("scripted", "guarded") or cfg.residual:
             # Each further episode doubles the alignment tolerances: a block that will not
             # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.

@@ -16,6 +16,8 @@ from skills.placing.uncertainty import Uncertainty
 from tamp.errors import did_you_mean
 
 ACTION_SPACES = ("joint", "cartesian")
+RESIDUAL_BASES = ("scripted", "guarded")
+"""What a residual action can be added to: the scripted controller or the force-guarded one."""
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,9 @@ class PlaceEnvConfig:
     residual: bool = False
     residual_scale: float = 1.0
     residual_gate: tuple[float, float] | None = None
+    residual_base: str = "scripted"
+    residual_release: bool = False
+    prev_action_obs: bool = False
     obs_noise: float = 0.0
     max_joint_velocity: float = 1.0
     max_joint_acceleration: float = 10.0
@@ -75,6 +80,15 @@ class PlaceEnvConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.obs_noise < 0:
             raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if self.residual_base not in RESIDUAL_BASES:
+            raise ValueError(
+                f"unknown residual_base '{self.residual_base}'{did_you_mean(self.residual_base, RESIDUAL_BASES)};"
+                f" known: {', '.join(RESIDUAL_BASES)}"
+            )
+        if self.residual_base == "guarded" and not self.wrench_obs:
+            raise ValueError("residual_base 'guarded' reads the wrist wrench: set wrench_obs=True too")
+        if self.residual_release and not (self.residual and self.residual_base == "guarded"):
+            raise ValueError("residual_release needs residual=True and residual_base='guarded'")
         if self.residual_gate is not None:
             g = tuple(self.residual_gate)
             if len(g) != 2 or not 0.0 <= g[0] < g[1]:

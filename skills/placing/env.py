@@ -37,7 +37,17 @@ velocity in the world frame, turned into joint velocities through the
 Jacobian.  ``residual=True`` adds the action's first 6 entries, times
 ``residual_scale``, to :class:`skills.placing.scripted.ScriptedPlacer`'s (or to those
 of the controller set as :attr:`PlaceBlockEnv.residual_base`); the gripper
-command is the base controller's (the 7th entry is ignored).  ``residual_gate=(inner, outer)``
+command is the base controller's (the 7th entry is ignored, unless
+``residual_release``).  ``residual_base`` picks that controller:
+``"scripted"`` (:class:`skills.placing.scripted.ScriptedPlacer`, the
+default) or ``"guarded"`` (:class:`skills.placing.guarded.GuardedPlacer`;
+needs ``wrench_obs``).  ``residual_release=True`` (guarded base only) gives
+the policy a say on letting go through its 7th entry: below 0.25 it lets go
+at once, above 0.75 it vetoes letting go this step (not at the time limit),
+between (0.5 is a zero-initialised actor's output) the base decides.
+``prev_action_obs=True`` appends the policy's previous action to the
+observation (:data:`skills.placing.spaces.OBS_LAYOUT_RESIDUAL` with the
+wrench).  ``residual_gate=(inner, outer)``
 (m) fades the residual out near the target: it is multiplied by
 ``clip((d - inner) / (outer - inner), 0, 1)``, ``d`` the observed distance
 of the held block's centre from its target, so that within ``inner`` the
@@ -128,8 +138,9 @@ from robots.kinematics import ik_tcp
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
 from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
+from skills.placing.guarded import NO_SAY, RELEASE_NOW, VETO_RELEASE, GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, OBS_LAYOUT_WRENCH, ObsLayout, rot6
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, ObsLayout, layout_of, rot6
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
 from skills.placing.task import (
     AREA_CENTER,
@@ -231,6 +242,9 @@ class PlaceBlockEnv(gymnasium.Env):
         residual: bool = False,
         residual_scale: float = 1.0,
         residual_gate: Sequence[float] | None = None,
+        residual_base: str = "scripted",
+        residual_release: bool = False,
+        prev_action_obs: bool = False,
         obs_noise: float = 0.0,
         max_joint_velocity: float = 1.0,
         max_joint_acceleration: float = 10.0,
@@ -261,6 +275,9 @@ class PlaceBlockEnv(gymnasium.Env):
             residual_gate=None
             if residual_gate is None
             else cast("tuple[float, float]", tuple(float(x) for x in residual_gate)),
+            residual_base=str(residual_base),
+            residual_release=bool(residual_release),
+            prev_action_obs=bool(prev_action_obs),
             obs_noise=float(obs_noise),
             max_joint_velocity=float(max_joint_velocity),
             max_joint_acceleration=float(max_joint_acceleration),
@@ -281,7 +298,7 @@ class PlaceBlockEnv(gymnasium.Env):
         )
         cfg = self.config
         self.uncertainty: Uncertainty = cfg.uncertainty_model
-        self.obs_layout: ObsLayout = OBS_LAYOUT_WRENCH if cfg.wrench_obs else OBS_LAYOUT
+        self.obs_layout: ObsLayout = layout_of(wrench=cfg.wrench_obs, prev_action=cfg.prev_action_obs)
         self._noise_std = _noise_std(self.uncertainty)
         self._draw: UncertaintyDraw | None = None
         self.block_type = block_type(cfg.block)
@@ -299,9 +316,11 @@ class PlaceBlockEnv(gymnasium.Env):
 
         self._client = p.connect(p.DIRECT)
         self._build_world()
-        self._scripted = None
+        self._scripted: Any = None
         if cfg.residual:
-            self._scripted = ScriptedPlacer.for_config(cfg)
+            base = GuardedPlacer if cfg.residual_base == "guarded" else ScriptedPlacer
+            self._scripted = base.for_config(cfg)
+        self._prev_action = np.zeros(7)
         self._ep: _Episode | None = None
         self._attached: tuple[Any, ...] | None = None
         self._t = 0
@@ -511,6 +530,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._ep = ep
         self._reset_sim(ep)
         self._t = 0
+        self._prev_action = np.zeros(7)
         self._done = False
         if self._scripted is not None and hasattr(self._scripted, "reset"):
             self._scripted.reset()
@@ -722,11 +742,22 @@ class PlaceBlockEnv(gymnasium.Env):
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         a = np.asarray(action, dtype=float).reshape(7)
-        if self._scripted is not None:
-            base = np.asarray(self._scripted(self._last_obs), dtype=float).reshape(7)
-            # The residual steers the arm; when to let go stays the base controller's call.
-            a = np.append(base[:6] + self.residual_weight(self._last_obs) * a[:6], base[6])
         box = cast(spaces.Box, self.action_space)
+        self._prev_action = np.clip(np.nan_to_num(a), box.low, box.high)
+        if self._scripted is not None:
+            if self.config.residual_release:
+                # The policy's 7th entry, 0.5 meaning "no say": below 0.25 it lets go now, above
+                # 0.75 it vetoes letting go this step; the base controller decides in between.
+                u = float(self._prev_action[6])
+                say = RELEASE_NOW if u < 0.25 else VETO_RELEASE if u > 0.75 else NO_SAY
+                if not isinstance(self._scripted, GuardedPlacer):
+                    raise TypeError("residual_release needs a GuardedPlacer as the residual base")
+                base = np.asarray(self._scripted.act(self._last_obs, release=say), dtype=float).reshape(7)
+            else:
+                base = np.asarray(self._scripted(self._last_obs), dtype=float).reshape(7)
+            # The residual steers the arm; when to let go stays the base controller's call
+            # (with residual_release, after the policy's say).
+            a = np.append(base[:6] + self.residual_weight(self._last_obs) * a[:6], base[6])
         a = np.clip(np.nan_to_num(a), box.low, box.high)
         if self._pending is not None:
             # Actuation latency: what runs now was decided latency_steps control steps ago.
@@ -984,6 +1015,8 @@ class PlaceBlockEnv(gymnasium.Env):
         ]
         if self.config.wrench_obs:
             parts.append(self._wrench)
+        if self.config.prev_action_obs:
+            parts.append(self._prev_action)
         o = np.concatenate(parts)
         n = OBS_LAYOUT.slices["held_target_pos"].start
         if self._noise_std is not None:
@@ -1075,6 +1108,7 @@ class PlaceBlockEnv(gymnasium.Env):
         )  # fmt: skip
         self._prev_tcp_vel = (self._tcp_v.copy(), self._tcp_w.copy())
         self._t, self._done = 0, False
+        self._prev_action = np.zeros(7)
         if isinstance(uncertainty, UncertaintyDraw):
             draw: UncertaintyDraw | None = uncertainty
         else:

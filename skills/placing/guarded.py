@@ -39,6 +39,9 @@ from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import PlaceObs, layout_for
 from skills.placing.task import MAX_STEPS
 
+NO_SAY, RELEASE_NOW, VETO_RELEASE = 0, -1, 1
+"""What a residual policy says on letting go (:meth:`GuardedPlacer.act`): nothing, now, not now."""
+
 
 class GuardedPlacer(ScriptedPlacer):
     """Guarded descent, release latch, latency-tuned gains; see the module docstring.
@@ -102,6 +105,20 @@ class GuardedPlacer(ScriptedPlacer):
         self._latched = False
         self._baseline: float | None = None
         self._over = 0
+        self._say = NO_SAY
+
+    def act(self, obs: np.ndarray, *, release: int = NO_SAY) -> np.ndarray:
+        """Like calling it, with a say on letting go (a residual policy's, :class:`PlaceBlockEnv`'s
+        ``residual_release``): :data:`RELEASE_NOW` latches the release at once,
+        :data:`VETO_RELEASE` keeps the block this step whatever the wrist says (not at the time
+        limit of a last episode), :data:`NO_SAY` leaves it to the controller."""
+        if release not in (NO_SAY, RELEASE_NOW, VETO_RELEASE):
+            raise ValueError(f"release must be NO_SAY, RELEASE_NOW or VETO_RELEASE, got {release!r}")
+        self._say = release
+        try:
+            return self(obs)
+        finally:
+            self._say = NO_SAY
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for one observation (90 entries: with the wrench); stateful, so no batches."""
@@ -135,12 +152,11 @@ class GuardedPlacer(ScriptedPlacer):
             # Slid in sideways, the block meets a neighbour's face that gives way below the contact
             # force (a brick slides at about 2 N): there the believed position lets go too.
             sideways = abs(float(self.approach[2])) < 0.999
-            if (
-                self._over >= self.contact_steps
-                or (sideways and s <= 0.0)
-                or s < -self.guard_depth + 1e-4
-                or (self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS)
-            ):
+            at_limit = self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS
+            wants = self._over >= self.contact_steps or (sideways and s <= 0.0) or s < -self.guard_depth + 1e-4
+            if self._say == VETO_RELEASE:
+                wants = False
+            if wants or at_limit or self._say == RELEASE_NOW:
                 self._latched = True
         if not self._latched:
             return super()._act(o)

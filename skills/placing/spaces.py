@@ -58,6 +58,8 @@ class PlaceObs:
     time: float
     wrench: np.ndarray | None = None
     """Wrist force (N) and torque (N m) at the flange, world axes (layouts with ``wrench`` only)."""
+    prev_action: np.ndarray | None = None
+    """The action of the previous control step (7; zeros at the first; layouts with ``prev_action`` only)."""
 
     def pose(self, name: str) -> np.ndarray:
         """4x4 pose of ``tcp``, ``held``, ``base``, ``held_target`` or ``base_target``."""
@@ -81,7 +83,11 @@ class ObsLayout:
     ``wrench_obs=True``) appends ``wrench`` 6: the wrist's force (N) and
     torque (N m, about the flange origin) in world axes, as
     :class:`skills.placing.env.PlaceBlockEnv` reports it in ``info["wrench"]``;
-    every other field keeps its place.
+    every other field keeps its place.  ``prev_action=True``
+    (:data:`OBS_LAYOUT_RESIDUAL`, the env's ``prev_action_obs=True``) appends
+    ``prev_action`` 7 after that: the action the policy gave at the previous
+    control step (zeros at an episode's first), as the env received it, clipped
+    to the action space.
     """
 
     FIELDS: tuple[tuple[str, int], ...] = (
@@ -108,9 +114,11 @@ class ObsLayout:
         ("time", 1),
     )
 
-    def __init__(self, *, wrench: bool = False) -> None:
+    def __init__(self, *, wrench: bool = False, prev_action: bool = False) -> None:
         self.wrench = wrench
-        self.fields = self.FIELDS + ((("wrench", 6),) if wrench else ())
+        self.prev_action = prev_action
+        extra = ((("wrench", 6),) if wrench else ()) + ((("prev_action", 7),) if prev_action else ())
+        self.fields = self.FIELDS + extra
         self.slices: dict[str, slice] = {}
         i = 0
         for name, n in self.fields:
@@ -135,6 +143,7 @@ class ObsLayout:
             "gripper_rate": float(g[1]),
             "time": float(o[s["time"]][0]),
             "wrench": o[s["wrench"]] if self.wrench else None,
+            "prev_action": o[s["prev_action"]] if self.prev_action else None,
         }
         for name in ("tcp", "held", "base", "held_target", "base_target"):
             kw[f"{name}_pos"] = o[s[f"{name}_pos"]]
@@ -152,11 +161,30 @@ OBS_LAYOUT_WRENCH = ObsLayout(wrench=True)
 """The layout with the wrist wrench appended (``wrench_obs=True``; 90 entries)."""
 
 
+OBS_LAYOUT_PREV = ObsLayout(prev_action=True)
+"""The layout with the previous action appended (``prev_action_obs=True``; 91 entries)."""
+
+OBS_LAYOUT_RESIDUAL = ObsLayout(wrench=True, prev_action=True)
+"""The wrench, then the previous action (``wrench_obs=True, prev_action_obs=True``; 97 entries):
+what the residual policy over the guarded controller observes."""
+
+LAYOUTS = (OBS_LAYOUT, OBS_LAYOUT_WRENCH, OBS_LAYOUT_PREV, OBS_LAYOUT_RESIDUAL)
+
+
 def layout_for(size: int) -> ObsLayout:
-    """The layout of an observation of ``size`` entries (84 or 90); ValueError otherwise."""
-    for layout in (OBS_LAYOUT, OBS_LAYOUT_WRENCH):
+    """The layout of an observation of ``size`` entries (84, 90, 91 or 97); ValueError otherwise."""
+    for layout in LAYOUTS:
         if layout.size == size:
             return layout
     raise ValueError(
-        f"observation must have {OBS_LAYOUT.size} entries (or {OBS_LAYOUT_WRENCH.size} with the wrench), got {size}"
+        f"observation must have {OBS_LAYOUT.size} entries (or {OBS_LAYOUT_WRENCH.size} with the wrench,"
+        f" {OBS_LAYOUT_PREV.size} with the previous action, {OBS_LAYOUT_RESIDUAL.size} with both), got {size}"
     )
+
+
+def layout_of(*, wrench: bool, prev_action: bool) -> ObsLayout:
+    """The layout of an env with these observation options."""
+    for layout in LAYOUTS:
+        if layout.wrench == wrench and layout.prev_action == prev_action:
+            return layout
+    raise AssertionError("unreachable: every combination has a layout")

@@ -14,6 +14,13 @@ end-effector-velocity actions, 2x128 networks, the paper's learning-rate
 step-down, wide exploration noise (0.5) and a small training-only cost on
 the residual (0.005).  ``--paper`` switches to the paper's formulation
 (joint-velocity actions, no residual, 256x256 networks) for comparison.
+
+``--over guarded`` (issue 13) trains a residual over the force-guarded
+controller instead, for an uncertain cell (use it with ``--uncertainty
+cell``): no gate (a small constant scale, 0.05), the policy's 7th action
+entry has a say on letting go (env option ``residual_release``), and it
+observes the wrist wrench and its previous action.  ``--n-envs K`` steps K
+environments in parallel processes (stable-baselines3's ``SubprocVecEnv``).
 """
 
 from __future__ import annotations
@@ -62,6 +69,8 @@ class TrainConfig:
     gradient_steps: int = 1
     policy_delay: int = 2
     action_noise: float = 0.5  # wide exploration: the critics see what large residuals cost
+    release_noise: float | None = None  # noise std of the 7th (release) entry; None: action_noise
+    n_envs: int = 1
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
     actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
@@ -80,6 +89,17 @@ class TrainConfig:
 
 
 PAPER_ENV = {"action_space": "joint", "residual": False}
+
+OVER_GUARDED_ENV = {
+    "action_space": "cartesian",
+    "residual": True,
+    "residual_base": "guarded",
+    "residual_release": True,
+    "residual_scale": 0.05,
+    "wrench_obs": True,
+    "prev_action_obs": True,
+}
+"""``--over guarded``: the residual over the force-guarded controller (no gate; a say on letting go)."""
 
 
 def paper_lr_schedule(lr0: float) -> Callable[[float], float]:
@@ -100,6 +120,9 @@ def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
 
     torch.set_num_threads(1)
     n = cast("tuple[int, ...]", env.action_space.shape)[0]  # a Box: the shape is set
+    sigma = cfg.action_noise * np.ones(n)
+    if cfg.release_noise is not None:
+        sigma[-1] = cfg.release_noise
     lr = paper_lr_schedule(cfg.learning_rate) if cfg.lr_schedule == "paper" else cfg.learning_rate
     model = TD3(
         "MlpPolicy",
@@ -113,7 +136,7 @@ def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
         train_freq=cfg.train_freq,
         gradient_steps=cfg.gradient_steps,
         policy_delay=cfg.policy_delay,
-        action_noise=NormalActionNoise(np.zeros(n), cfg.action_noise * np.ones(n)),
+        action_noise=NormalActionNoise(np.zeros(n), sigma),
         policy_kwargs={"net_arch": list(cfg.net_arch)},
         seed=cfg.seed,
         device="cpu",
@@ -299,19 +322,38 @@ def save_checkpoint(model: TD3, out: Path, wall_s: float) -> None:
     (out / "checkpoint.json").write_text(json.dumps({"steps": int(model.num_timesteps), "wall_s": wall_s}))
 
 
-def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
-    """Train (or resume) and return the path of the final model zip."""
+def make_training_env(cfg: TrainConfig, rank: int, out: Path) -> gym.Env:
+    """The training env number ``rank``: the placing env, the residual penalty, a Monitor log."""
     import gymnasium as gym
-    from stable_baselines3 import TD3
+    import torch
     from stable_baselines3.common.monitor import Monitor
 
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    torch.set_num_threads(1)  # one core per environment process
     env = gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs)
     if cfg.residual_penalty > 0 and cfg.env_kwargs.get("residual"):
         env = residual_penalty_wrapper(env, cfg.residual_penalty)
-    env = Monitor(env, str(out / "monitor"))
-    env.reset(seed=cfg.seed)
+    return Monitor(env, str(out / (f"monitor_{rank}" if cfg.n_envs > 1 else "monitor")))
+
+
+def _training_envs(cfg: TrainConfig, out: Path) -> Any:
+    """``n_envs`` training envs as one SB3 VecEnv (in subprocesses when more than one), seeded."""
+    import functools
+
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns: list[Callable[[], gym.Env]] = [functools.partial(make_training_env, cfg, k, out) for k in range(cfg.n_envs)]
+    venv = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(cfg.seed)
+    return venv
+
+
+def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
+    """Train (or resume) and return the path of the final model zip."""
+    from stable_baselines3 import TD3
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    env = _training_envs(cfg, out)
     ckpt = out / "checkpoint.zip"
     wall_before = 0.0
     if ckpt.exists():
@@ -395,6 +437,20 @@ def _parser() -> argparse.ArgumentParser:
         help="training-only cost on the residual: this * mean(a^2) per episode step / T (default 0.005)",
     )
     ap.add_argument("--actor-warmup", type=int, default=d.actor_warmup, help="steps with the actor frozen")
+    ap.add_argument(
+        "--over",
+        choices=["scripted", "guarded"],
+        default="scripted",
+        help="the controller the residual adds to: 'scripted' (gated near the target; the default) or"
+        " 'guarded' (force-guarded, no gate, a say on letting go, wrench and previous action observed)",
+    )
+    ap.add_argument(
+        "--uncertainty",
+        choices=["none", "cell", "cell_camera"],
+        help="train in a cell with these errors, drawn per episode (default: none)",
+    )
+    ap.add_argument("--release-noise", type=float, help="exploration noise std of the release entry")
+    ap.add_argument("--n-envs", type=int, default=d.n_envs, help="environments stepped in parallel processes")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -404,6 +460,10 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
     net = (256, 256) if a.paper else TrainConfig().net_arch
     if a.paper:
         env_kwargs = dict(PAPER_ENV)
+    elif a.over == "guarded":
+        env_kwargs = dict(OVER_GUARDED_ENV)
+    if a.uncertainty:
+        env_kwargs["uncertainty"] = a.uncertainty
     if a.action_space:
         env_kwargs["action_space"] = a.action_space
     if a.no_residual:
@@ -425,7 +485,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         gradient_steps=a.gradient_steps, action_noise=noise, policy_delay=a.policy_delay, net_arch=net,
         eval_every=a.eval_every, eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every,
         env_kwargs=env_kwargs, actor_warmup=0 if a.paper else a.actor_warmup,
-        residual_penalty=a.residual_penalty if residual else 0.0,
+        residual_penalty=a.residual_penalty if residual else 0.0, n_envs=a.n_envs,
+        release_noise=a.release_noise if a.release_noise is not None else (0.15 if a.over == "guarded" else None),
     )  # fmt: skip
 
 
@@ -433,6 +494,12 @@ def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
     if a.steps <= 0:
         print("error: --steps must be positive", file=sys.stderr)
+        return 2
+    if a.n_envs < 1:
+        print("error: --n-envs must be at least 1", file=sys.stderr)
+        return 2
+    if a.paper and a.over != "scripted":
+        print("error: --paper learns the action directly: it takes no --over", file=sys.stderr)
         return 2
     try:
         path = train(config_from_args(a), a.out, progress=not a.no_progress)
