@@ -17,12 +17,16 @@ def tcp_jacobian(q: np.ndarray, tcp_offset: float) -> np.ndarray:
     """
     frames = fk_all(q, UR10)
     p_tcp = frames[-1][:3, 3] + tcp_offset * frames[-1][:3, 2]
-    J = np.zeros((6, 6))
-    z, o = np.array([0.0, 0.0, 1.0]), np.zeros(3)
-    for i in range(6):
-        J[:3, i] = np.cross(z, p_tcp - o)
-        J[3:, i] = z
-        z, o = frames[i][:3, 2], frames[i][:3, 3]
+    # Joint i turns about the z axis of frame i-1 (the base frame for i = 0), through its origin.
+    Z = np.empty((6, 3))
+    origins = np.empty((6, 3))
+    Z[0], origins[0] = (0.0, 0.0, 1.0), 0.0
+    for i in range(5):
+        Z[i + 1] = frames[i][:3, 2]
+        origins[i + 1] = frames[i][:3, 3]
+    J = np.empty((6, 6))
+    J[:3] = np.cross(Z, p_tcp - origins).T  # one vectorised cross for all six columns
+    J[3:] = Z.T
     return J
 
 

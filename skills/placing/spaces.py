@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -20,11 +21,22 @@ def rot6(R: np.ndarray) -> np.ndarray:
 
 def rot_from6(v: np.ndarray) -> np.ndarray:
     """Rotation matrix from two (possibly noisy) columns, by Gram-Schmidt (Zhou et al.)."""
-    a, b = np.asarray(v[:3], dtype=float), np.asarray(v[3:6], dtype=float)
-    x = a / max(np.linalg.norm(a), 1e-12)
-    b = b - (x @ b) * x
-    y = b / max(np.linalg.norm(b), 1e-12)
-    return np.column_stack([x, y, np.cross(x, y)])
+    # Scalar arithmetic: this runs several times per control step, where numpy's per-call
+    # overhead on 3-vectors (norm, cross) cost more than the arithmetic.
+    a0, a1, a2, b0, b1, b2 = (float(c) for c in v[:6])
+    n = max(math.sqrt(a0 * a0 + a1 * a1 + a2 * a2), 1e-12)
+    x0, x1, x2 = a0 / n, a1 / n, a2 / n
+    d = x0 * b0 + x1 * b1 + x2 * b2
+    b0, b1, b2 = b0 - d * x0, b1 - d * x1, b2 - d * x2
+    n = max(math.sqrt(b0 * b0 + b1 * b1 + b2 * b2), 1e-12)
+    y0, y1, y2 = b0 / n, b1 / n, b2 / n
+    return np.array(
+        [
+            [x0, y0, x1 * y2 - x2 * y1],
+            [x1, y1, x2 * y0 - x0 * y2],
+            [x2, y2, x0 * y1 - x1 * y0],
+        ]
+    )
 
 
 @dataclass(frozen=True)
