@@ -42,9 +42,11 @@ command is the base controller's (the 7th entry is ignored, unless
 ``"scripted"`` (:class:`skills.placing.scripted.ScriptedPlacer`, the
 default) or ``"guarded"`` (:class:`skills.placing.guarded.GuardedPlacer`;
 needs ``wrench_obs``).  ``residual_release=True`` (guarded base only) gives
-the policy a say on letting go through its 7th entry: below 0.25 it lets go
-at once, above 0.75 it vetoes letting go this step (not at the time limit),
-between (0.5 is a zero-initialised actor's output) the base decides.
+the policy a say on letting go through its 7th entry: below
+:data:`RELEASE_BELOW` (0.1) it lets go at once (heard only during the guarded
+descent, within ``guard_height`` of the believed target), above
+:data:`VETO_ABOVE` (0.9) it vetoes letting go this step (not at the time
+limit), between (0.5 is a zero-initialised actor's output) the base decides.
 ``prev_action_obs=True`` appends the policy's previous action to the
 observation (:data:`skills.placing.spaces.OBS_LAYOUT_RESIDUAL` with the
 wrench).  ``residual_gate=(inner, outer)``
@@ -746,10 +748,10 @@ class PlaceBlockEnv(gymnasium.Env):
         self._prev_action = np.clip(np.nan_to_num(a), box.low, box.high)
         if self._scripted is not None:
             if self.config.residual_release:
-                # The policy's 7th entry, 0.5 meaning "no say": below 0.25 it lets go now, above
-                # 0.75 it vetoes letting go this step; the base controller decides in between.
+                # The policy's 7th entry, 0.5 meaning "no say": near 0 it lets go now, near 1 it
+                # vetoes letting go this step; the base controller decides in between.
                 u = float(self._prev_action[6])
-                say = RELEASE_NOW if u < 0.25 else VETO_RELEASE if u > 0.75 else NO_SAY
+                say = RELEASE_NOW if u < RELEASE_BELOW else VETO_RELEASE if u > VETO_ABOVE else NO_SAY
                 if not isinstance(self._scripted, GuardedPlacer):
                     raise TypeError("residual_release needs a GuardedPlacer as the residual base")
                 base = np.asarray(self._scripted.act(self._last_obs, release=say), dtype=float).reshape(7)
@@ -1279,6 +1281,12 @@ def _tune_fingers(client: int, robot: RobotHandle) -> None:
 
 def _nothing(fraction: float = 1.0) -> None:
     return None
+
+
+RELEASE_BELOW = 0.1
+"""``residual_release``: a 7th action entry below this lets go now (during the guarded descent)."""
+VETO_ABOVE = 0.9
+"""``residual_release``: a 7th action entry above this vetoes letting go this step."""
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

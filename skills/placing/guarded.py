@@ -109,7 +109,8 @@ class GuardedPlacer(ScriptedPlacer):
 
     def act(self, obs: np.ndarray, *, release: int = NO_SAY) -> np.ndarray:
         """Like calling it, with a say on letting go (a residual policy's, :class:`PlaceBlockEnv`'s
-        ``residual_release``): :data:`RELEASE_NOW` latches the release at once,
+        ``residual_release``): :data:`RELEASE_NOW` latches the release at once if the block is
+        in its guarded descent (within ``guard_height`` of its believed target; ignored before),
         :data:`VETO_RELEASE` keeps the block this step whatever the wrist says (not at the time
         limit of a last episode), :data:`NO_SAY` leaves it to the controller."""
         if release not in (NO_SAY, RELEASE_NOW, VETO_RELEASE):
@@ -156,7 +157,7 @@ class GuardedPlacer(ScriptedPlacer):
             wants = self._over >= self.contact_steps or (sideways and s <= 0.0) or s < -self.guard_depth + 1e-4
             if self._say == VETO_RELEASE:
                 wants = False
-            if wants or at_limit or self._say == RELEASE_NOW:
+            if wants or at_limit or (self._say == RELEASE_NOW and guarding):
                 self._latched = True
         if not self._latched:
             return super()._act(o)

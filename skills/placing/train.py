@@ -154,8 +154,11 @@ def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
     return model
 
 
-def residual_penalty_wrapper(env: gym.Env, weight: float) -> gym.Wrapper:
+def residual_penalty_wrapper(env: gym.Env, weight: float, *, release: bool = False) -> gym.Wrapper:
     """Training-only reward shaping: ``-weight * mean(a[:6]^2) / T`` per step.
+
+    With ``release`` (the env's ``residual_release``) the 7th entry counts too, as its distance
+    from "no say" (0.5), doubled to the motion entries' range: ``(2 a[6] - 1)^2``.
 
     In the residual mode the paper's cost is nearly flat in the residual (the
     script corrects what it adds), so the critics' action gradients are
@@ -169,7 +172,8 @@ def residual_penalty_wrapper(env: gym.Env, weight: float) -> gym.Wrapper:
     class ResidualPenalty(gym.Wrapper):
         def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
             obs, reward, terminated, truncated, info = self.env.step(action)
-            a = np.asarray(action, dtype=float).ravel()[:6]
+            a = np.asarray(action, dtype=float).ravel()
+            a = np.append(a[:6], 2.0 * a[6] - 1.0) if release else a[:6]
             return obs, cast(float, reward) - weight * float(np.mean(a * a)) / MAX_STEPS, terminated, truncated, info
 
     return ResidualPenalty(env)
@@ -331,7 +335,7 @@ def make_training_env(cfg: TrainConfig, rank: int, out: Path) -> gym.Env:
     torch.set_num_threads(1)  # one core per environment process
     env = gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs)
     if cfg.residual_penalty > 0 and cfg.env_kwargs.get("residual"):
-        env = residual_penalty_wrapper(env, cfg.residual_penalty)
+        env = residual_penalty_wrapper(env, cfg.residual_penalty, release=bool(cfg.env_kwargs.get("residual_release")))
     return Monitor(env, str(out / (f"monitor_{rank}" if cfg.n_envs > 1 else "monitor")))
 
 

@@ -52,14 +52,18 @@ def test_a_zero_residual_is_the_guarded_controller_itself() -> None:
     assert infos[-1]["is_success"]  # a seed the guarded controller places
 
 
-def test_the_policy_lets_go_at_once_or_vetoes_letting_go() -> None:
+def test_the_policy_lets_go_early_or_vetoes_letting_go() -> None:
     env = _env()
     guarded, _ = _rollout(env, _say(0.5))
     released_at = next(i for i, inf in enumerate(guarded) if inf["released"])
-    now, _ = _rollout(env, _say(0.0))  # "let go now" from the first step: the block falls at once
+    # "Let go now" far from the target is not heard: the first steps' say changes nothing.
+    early, _ = _rollout(env, lambda t: np.array([0.0] * 6 + [0.0 if t < 5 else 0.5], dtype=np.float32))
+    assert next(i for i, inf in enumerate(early) if inf["released"]) == released_at
+    assert early[-1]["pos_err"] == guarded[-1]["pos_err"]
+    # Said every step, it is heard once the guarded descent begins: before the wrist feels contact.
+    now, _ = _rollout(env, _say(0.0))
     assert now[-1]["released"]
-    assert next(i for i, inf in enumerate(now) if inf["released"]) < released_at // 2
-    assert not now[-1]["is_success"]
+    assert next(i for i, inf in enumerate(now) if inf["released"]) < released_at
     never, _ = _rollout(env, _say(1.0))  # "not now", every step: the guard never lets go
     assert not any(inf["released"] for inf in never)
     assert never[-1]["time_limit"]
