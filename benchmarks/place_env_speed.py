@@ -14,7 +14,11 @@ clock; the machine may be shared) and counting resets:
   opens: the first phase of training).
 
 Also the mean reset time (ms) and the mean episode length.  The process is
-pinned to one core where the OS allows it.
+pinned to one core where the OS allows it.  Each rate is given twice: per
+wall-clock second (``*_steps_per_s``) and per second of the process's own CPU
+time (``*_steps_per_cpu_s``, user + system): on a shared machine the wall
+clock counts the time other processes held the core, the CPU time much less
+so (what is left: cache and memory-bandwidth contention).
 """
 
 from __future__ import annotations
@@ -45,13 +49,15 @@ def _pin() -> int | None:
         return None
 
 
-def _timed(fn: Callable[[], int], repeats: int) -> tuple[float, int]:
-    best, steps = float("inf"), 0
+def _timed(fn: Callable[[], int], repeats: int) -> tuple[float, float, int]:
+    """Best wall-clock and best CPU (this process's user + system) seconds of ``repeats`` runs."""
+    best, best_cpu, steps = float("inf"), float("inf"), 0
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         steps = fn()
         best = min(best, time.perf_counter() - t)
-    return best, steps
+        best_cpu = min(best_cpu, time.process_time() - c)
+    return best, best_cpu, steps
 
 
 def bench(block: str, episodes: int, repeats: int, env_kwargs: dict | None = None) -> dict[str, float]:
@@ -108,11 +114,13 @@ def bench(block: str, episodes: int, repeats: int, env_kwargs: dict | None = Non
 
     out: dict[str, float] = {}
     for name, fn in (("replay", replay), ("scripted", scripted), ("random", random)):
-        dt, n = _timed(fn, repeats)
+        dt, cpu, n = _timed(fn, repeats)
         out[f"{name}_steps_per_s"] = round(n / dt, 1)
+        out[f"{name}_steps_per_cpu_s"] = round(n / cpu, 1)
         out[f"{name}_mean_episode_steps"] = round(n / len(seeds), 2)
-    dt, n = _timed(resets, repeats)
+    dt, cpu, n = _timed(resets, repeats)
     out["reset_ms"] = round(dt / n * 1000.0, 3)
+    out["reset_cpu_ms"] = round(cpu / n * 1000.0, 3)
     env.close()
     return out
 
