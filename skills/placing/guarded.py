@@ -54,7 +54,10 @@ class GuardedPlacer(ScriptedPlacer):
     the approach (its z force going straight down) over its free-air value
     that means contact, ``contact_steps`` how many
     consecutive control steps must show it, ``baseline_rate`` (0..1) the
-    weight of a new reading in the free-air running mean.  ``near_height``
+    weight of a new reading in the free-air running mean (``contact_force`` 2 N: on 100
+    training episodes under ``cell`` it placed as often as 3 N, rect 99 % and SL 97 %, and pushed
+    the block below less, SL p95 0.82 mm instead of 1.14 mm; in a build of ``sl_tower`` under
+    ``cell`` 3 N had moved placed blocks up to 2.8 mm).  ``near_height``
     defaults to ``guard_height`` + 4 mm and ``near_speed`` to
     ``guard_speed``: the block brakes to the guarded speed before it can
     touch (the table may be 3 mm higher than believed).
@@ -68,7 +71,7 @@ class GuardedPlacer(ScriptedPlacer):
         guard_height: float = 0.006,
         guard_depth: float = 0.005,
         guard_speed: float = 0.012,
-        contact_force: float = 3.0,
+        contact_force: float = 2.0,
         contact_steps: int = 1,
         baseline_rate: float = 0.3,
         **options: Any,
