@@ -402,6 +402,7 @@ class GraspSkill(Skill):
         retreat_height: float = 0.08,
         seed: int = 0,
         among_placed: bool = False,
+        regrasp: bool = False,
     ) -> None:
         self.d_min = d_min
         self.d_min_approach = d_min_approach
@@ -419,6 +420,7 @@ class GraspSkill(Skill):
         self.retreat_height = retreat_height
         self.seed = seed
         self.among_placed = among_placed
+        self.regrasp = regrasp
 
     # -- planning -------------------------------------------------------------------
     def plan(
@@ -434,7 +436,8 @@ class GraspSkill(Skill):
             bt = world.block_type(block_id)
         except KeyError as exc:
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc).strip("\"'"))
-        cands, why = grasps_for_target(world.structure, block_id, dict(state.placed),
+        neighbours = {k: v for k, v in state.placed.items() if k != block_id}
+        cands, why = grasps_for_target(world.structure, block_id, neighbours,
                                        place_grasp_candidates(bt, world.robot.gripper))  # fmt: skip
         if not cands:
             return SkillResult.fail(self.name, Failure.NO_GRASP, why, at_target=True)
@@ -471,8 +474,10 @@ class GraspSkill(Skill):
             bt = world.block_type(block_id)
         except KeyError as exc:
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc).strip("\"'"))
-        if block_id in state.placed:
+        if block_id in state.placed and not self.regrasp:
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, f"block {block_id!r} is already placed")
+        if block_id not in state.placed and self.regrasp:
+            return SkillResult.fail(self.name, Failure.BAD_REQUEST, f"block {block_id!r} is not placed: no regrasp")
         if state.held is not None:
             return SkillResult.fail(
                 self.name, Failure.BAD_REQUEST, f"the gripper already holds block {state.held!r}; place it first"

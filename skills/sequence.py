@@ -34,7 +34,8 @@ class AddBlockSkills(NamedTuple):
     place: PlaceSkill
 
 
-def add_block_skills(*, seed: int, place: PlaceSkill) -> AddBlockSkills:
+def add_block_skills(*, seed: int, place: PlaceSkill, regrasp: bool = False) -> AddBlockSkills:
     """The skills for one attempt, planning with ``seed``; ``place`` is shared across attempts (its policy
-    is loaded once)."""
-    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True), TransportSkill(seed=seed), place)
+    is loaded once).  ``regrasp``: the block is picked up from where it was placed, to be re-placed
+    (:class:`~skills.grasp.GraspSkill`'s ``regrasp``)."""
+    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), TransportSkill(seed=seed), place)

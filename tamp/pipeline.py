@@ -29,6 +29,7 @@ from skills.grasp import GraspSkill
 from skills.place import PlaceSkill
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
+from tamp.analysis import Layout, supports
 from tamp.backends.base import Backend, ObservesBlocks, Renders, ValidatesTrajectories, require
 from tamp.errors import BackendError, BuildStopped, Interrupted, TampError
 from tamp.graph import AddBlock
@@ -39,6 +40,8 @@ from tamp.world import BuildState, PlanningWorld
 
 SUCCESS_POS_MM = 5.0
 SUCCESS_ROT_DEG = 3.0
+GRIP_LOST_M = 0.003
+"""Fingers closed this much (m) past the grasp's width hold nothing."""
 
 
 def rotation_error_deg(A: np.ndarray, B: np.ndarray) -> float:
@@ -62,6 +65,10 @@ class BuildOptions:
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
     uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
     trust_policy: bool = False  # load a user's SB3 zip that can only be unpickled (it may run code)
+    tolerance_mm: float = SUCCESS_POS_MM  # a block placed farther (mm) from its target is outside tolerance
+    tolerance_deg: float = SUCCESS_ROT_DEG  # ... or turned more (deg)
+    max_repairs: int = 2  # re-placements per build step before the build stops (see build)
+    grip_check: bool = False  # stop when the closed fingers hold nothing (a gripper that measures its width)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -112,6 +119,7 @@ def build(
     if isinstance(backend, ValidatesTrajectories):
         backend.use_planning_world(world)  # the ur10 backend validates every trajectory against it
     stopped: BuildStopped | None = None
+    resting_on = _resting_on(structure)
     try:
         for i, bid in enumerate(ids):
             out = BlockOutcome(bid)
@@ -119,10 +127,18 @@ def build(
             state = _add_block(backend, world, state, bid, out, place, opt, bar, observe)
             if out.pos_err_mm is not None:
                 at_place[bid] = np.asarray(state.placed[bid], dtype=float)
+            if observe and bid in at_place:
+                state = _check_and_repair(backend, world, state, bid, report, at_place, resting_on, place, opt,
+                                          bar)  # fmt: skip
             if renderer:
                 renderer.step_png(i, bid)
+            if report.check_stop is not None:
+                _stop(backend)
+                break
             if not out.success and out.pos_err_mm is None:
                 report.message = f"stopped at block {bid!r}: {out.reason}"
+                report.check_stop = {"block": bid, "placing": bid, "pos_err_mm": None, "rot_err_deg": None,
+                                     "moved_mm": None, "repairs": 0, "reason": out.reason}  # fmt: skip
                 break
         else:
             report.message = ""
@@ -175,16 +191,23 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
     opt: BuildOptions,
     bar: _progress,
     observe: bool,
+    *,
+    regrasp: bool = False,
 ) -> BuildState:
-    """Grasp, transport and place one block; returns the new build state."""
+    """Grasp, transport and place one block; returns the new build state.
+
+    ``regrasp``: the block is placed already (``state.placed``, where it was
+    observed) and is picked up from there to be placed again (a repair).
+    """
     structure = world.structure
+    others = BuildState({k: v for k, v in state.placed.items() if k != bid}, None, state.q, None)
     for attempt in range(opt.max_attempts):
-        out.attempts = attempt + 1
-        seed = opt.seed + 101 * attempt
+        out.attempts += 1
+        seed = opt.seed + 101 * attempt + (7919 * (out.repairs + 1) if regrasp else 0)
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
         _announce(bar, opt, bid, "grasp")
-        grasp_skill, transport, place = add_block_skills(seed=seed, place=place)
+        grasp_skill, transport, place = add_block_skills(seed=seed, place=place, regrasp=regrasp)
         g = grasp_skill.plan(world, state, bid)
         out.skills.append(_skill_outcome("grasp", g))
         if not g:
@@ -194,8 +217,15 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             continue
         grasp_skill.execute(g, backend)
         out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
-        held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
+        held = GraspSkill.next_state(g)
+        # Held, the block is no longer where it was placed (a regrasp) or in its pocket.
+        held_state = BuildState(others.placed, held.held, tuple(backend.joint_positions()), held.T_tcp_held)
         world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
+        lost = _grip_lost(backend, g, opt)
+        if lost:
+            out.reason = f"grasp: {lost}"
+            _put_back(backend, g, world, state)
+            continue
         _announce(bar, opt, bid, "transport")
         tr = transport.plan(world, held_state, bid, grasp=g)
         out.skills.append(_skill_outcome("transport", tr))
@@ -209,7 +239,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         t0 = time.perf_counter()
         # The placed blocks as observed (the grasp's state), the arm where transport left it.
         at_preplace = TransportSkill.next_state(tr)
-        at_preplace = BuildState(dict(state.placed), at_preplace.held, tuple(backend.joint_positions()),
+        at_preplace = BuildState(dict(others.placed), at_preplace.held, tuple(backend.joint_positions()),
                                  at_preplace.T_tcp_held)  # fmt: skip
         pp = place.plan(world, at_preplace, bid, grasp=g.data["grasp"])
         pr = place.execute(pp, backend) if pp else pp
@@ -218,24 +248,166 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         # One look at the blocks after the placement serves the new block's error and the build state.
         poses = backend.block_poses() if observe and isinstance(backend, ObservesBlocks) else {}
         T_obs = np.asarray(poses[bid]) if bid in poses else np.asarray(structure.world_pose(bid))
+        tol_mm, tol_deg = opt.tolerance_mm, opt.tolerance_deg
         if observe:
             out.pos_err_mm = round(float(np.linalg.norm(T_obs[:3, 3] - structure.world_pose(bid)[:3, 3])) * 1000, 3)
             out.rot_err_deg = round(rotation_error_deg(T_obs, structure.world_pose(bid)), 3)
             out.pos_err_mm_at_place, out.rot_err_deg_at_place = out.pos_err_mm, out.rot_err_deg
-            out.success = bool(pr) and out.pos_err_mm <= SUCCESS_POS_MM and out.rot_err_deg <= SUCCESS_ROT_DEG
-            out.reason = "" if out.success else (f"place: {pr.reason}" if not pr else "placed outside 5 mm / 3 deg")
+            out.success = bool(pr) and out.pos_err_mm <= tol_mm and out.rot_err_deg <= tol_deg
+            out.reason = "" if out.success else (f"place: {pr.reason}" if not pr else
+                                                 f"placed outside {tol_mm:g} mm / {tol_deg:g} deg")  # fmt: skip
         else:
             # Nothing can be measured (the real arm cannot see blocks): the errors stay None
-            # and the block counts as placed when every skill ran without an error.
+            # and the block counts as placed when every skill ran without an error and what the
+            # arm can feel agrees (the contact at release, see _release_check).
             out.success = bool(pr)
             out.reason = "" if pr else f"place: {pr.reason}"
-        new = state.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
+            if pr:
+                off = _release_check(pr, opt)
+                if off:
+                    out.success, out.reason = False, off
+        new = others.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
         if observe:  # (observe is set only for a backend that ObservesBlocks)
             new = _with_observed(new, poses)
         world.sync(new)  # placed where observed (at its target where nothing is observed), nothing held
         return new
     out.success = False
     return state
+
+
+def _grip_lost(backend: Backend, grasp: SkillResult, opt: BuildOptions) -> str:
+    """Why the gripper, closed on the block, holds nothing (its fingers closed past the block), or "".
+
+    Only with ``opt.grip_check`` (a gripper that measures its fingers: not
+    the ur10 backend's ``fake`` one, which reports the commanded width).
+    """
+    if not opt.grip_check:
+        return ""
+    width = float(grasp.data["grasp"].width)
+    now = float(backend.gripper_width())
+    if now < width - GRIP_LOST_M:
+        return (f"the gripper closed to {now * 1000:.1f} mm on a {width * 1000:.1f} mm grasp: the block is not "
+                "in the fingers")  # fmt: skip
+    return ""
+
+
+def _release_check(pr: SkillResult, opt: BuildOptions) -> str:
+    """What the arm felt at release, where it cannot see the block: contact farther from where the block
+    should touch down than the tolerance means it lands on something else or is not where planned."""
+    push = pr.data.get("contact_push")
+    if push is None:
+        return ""
+    if abs(float(push)) * 1000 > opt.tolerance_mm:
+        where = "above" if push < 0 else "below"
+        return (
+            f"released with contact {abs(float(push)) * 1000:.1f} mm {where} where the block touches down "
+            f"(force {float(pr.data.get('contact_force') or 0.0):.1f} N; limit {opt.tolerance_mm:g} mm)"
+        )
+    return ""
+
+
+def _resting_on(structure: Structure) -> dict[str, set[str]]:
+    """Block id -> the blocks that rest on it (support relations at the targets)."""
+    out: dict[str, set[str]] = {}
+    for sup in supports(Layout(structure)):
+        out.setdefault(sup.lower, set()).add(sup.upper)
+    return out
+
+
+@dataclass(frozen=True)
+class _Deviation:
+    """A placed block that the post-placement check finds wrong: which, how far, why."""
+
+    block: str
+    pos_err_mm: float
+    rot_err_deg: float
+    moved_mm: float | None
+    reason: str
+
+
+def _deviation(
+    structure: Structure, state: BuildState, bid: str, at_place: dict[str, np.ndarray], opt: BuildOptions
+) -> _Deviation | None:
+    """The first problem after ``bid`` was placed: ``bid`` outside tolerance, else an earlier placed block
+    that moved more than :data:`DISTURBED_MM` since its own placement (the one that moved most); None if
+    all is well.  ``state.placed`` holds the observed poses."""
+
+    def errs(k: str) -> tuple[float, float]:
+        T, T0 = np.asarray(state.placed[k], dtype=float), structure.world_pose(k)
+        return float(np.linalg.norm(T[:3, 3] - T0[:3, 3])) * 1000, rotation_error_deg(T, T0)
+
+    pos, rot = errs(bid)
+    if pos > opt.tolerance_mm or rot > opt.tolerance_deg:
+        return _Deviation(bid, round(pos, 3), round(rot, 3), None,
+                          f"placed {pos:.1f} mm / {rot:.1f} deg from its target "
+                          f"(tolerance {opt.tolerance_mm:g} mm / {opt.tolerance_deg:g} deg)")  # fmt: skip
+    worst: tuple[float, str] | None = None
+    for k, T0 in at_place.items():
+        if k == bid or k not in state.placed:
+            continue
+        corners = structure.block(k).type.bbox_vertices()
+        moved = _corner_motion(corners, T0, np.asarray(state.placed[k], dtype=float)) * 1000
+        if moved > DISTURBED_MM and (worst is None or moved > worst[0]):
+            worst = (moved, k)
+    if worst is None:
+        return None
+    moved, k = worst
+    pos, rot = errs(k)
+    return _Deviation(k, round(pos, 3), round(rot, 3), round(moved, 3),
+                      f"moved {moved:.1f} mm (limit {DISTURBED_MM:g} mm) while {bid!r} was placed; "
+                      f"now {pos:.1f} mm / {rot:.1f} deg from its target")  # fmt: skip
+
+
+def _check_and_repair(  # noqa: PLR0913 - the build's working set, passed explicitly
+    backend: Backend,
+    world: PlanningWorld,
+    state: BuildState,
+    bid: str,
+    report: BuildReport,
+    at_place: dict[str, np.ndarray],
+    resting_on: dict[str, set[str]],
+    place: PlaceSkill,
+    opt: BuildOptions,
+    bar: _progress,
+) -> BuildState:
+    """Never build on a failed block: after ``bid`` was placed, look at every placed block and repair
+    (pick the wrong block up again and re-place it, at most ``opt.max_repairs`` times) or stop.
+
+    A block that another placed block rests on is not picked up (the build stops).  A stop sets
+    ``report.check_stop`` and ``report.message``, naming the block, its deviation and the reason.
+    Returns the build state (the observed poses after any repair).
+    """
+    structure = world.structure
+    outcomes = {b.id: b for b in report.blocks}
+    repairs = 0
+    while True:
+        dev = _deviation(structure, state, bid, at_place, opt)
+        if dev is None:
+            return state
+        out = outcomes[dev.block]
+        on_top = sorted(resting_on.get(dev.block, set()) & set(state.placed))
+        why = ""
+        if on_top:
+            why = f"not repaired: {', '.join(repr(b) for b in on_top)} rest on it"
+        elif repairs >= opt.max_repairs:
+            why = f"not repaired after {repairs} re-placement{'s' * (repairs != 1)}"
+        if why:
+            out.success = False
+            out.reason = f"{dev.reason}; {why}"
+            report.message = f"stopped after placing {bid!r}: block {dev.block!r} {out.reason}"
+            report.check_stop = {"block": dev.block, "placing": bid, "pos_err_mm": dev.pos_err_mm,
+                                 "rot_err_deg": dev.rot_err_deg, "moved_mm": dev.moved_mm, "repairs": repairs,
+                                 "reason": out.reason}  # fmt: skip
+            return state
+        repairs += 1
+        out.repairs += 1
+        out.repair_reasons.append(dev.reason)
+        state = _add_block(backend, world, state, dev.block, out, place, opt, bar, True, regrasp=True)
+        if out.pos_err_mm is not None and dev.block in state.placed:
+            at_place[dev.block] = np.asarray(state.placed[dev.block], dtype=float)
+            out.moved_after_place_mm = None
+        if dev.block not in state.placed:  # pragma: no cover - a regrasp leaves the block placed or stops
+            return state
 
 
 def _announce(bar: _progress, opt: BuildOptions, bid: str, skill: str) -> None:

@@ -21,7 +21,15 @@ Top level
     ``plan_time_s``, ``exec_time_s`` (simulated or robot time), ``wall_s``,
     ``stopped`` (null, or where a fault or the operator stopped the build:
     ``block``, ``skill``, ``fault``, ``fault_type``, ``q`` the arm's joints in
-    rad, ``exit_status``).
+    rad, ``exit_status``), ``check_stop`` (null, or where the check after each
+    placement stopped the build -- a block outside tolerance or moved more
+    than :data:`DISTURBED_MM` that could not be repaired, or on a backend
+    that cannot see blocks a placement that failed or felt wrong: ``block``
+    (the wrong block), ``placing`` (the block whose placement was checked),
+    ``pos_err_mm`` / ``rot_err_deg`` (its deviation from its target, null
+    where nothing is measured), ``moved_mm`` (how far it moved since its
+    own placement, null for the block just placed), ``repairs`` (re-placements
+    tried), ``reason``).
 
 Per block (``blocks``)
     ``id``, ``success``, ``attempts``, ``reason``; ``pos_err_mm_at_place`` /
@@ -29,7 +37,9 @@ Per block (``blocks``)
     ``pos_err_mm`` / ``rot_err_deg`` (at the end of the build),
     ``moved_after_place_mm`` (the largest displacement of a corner of its
     bounding box between its placement and the end), ``disturbed``
-    (moved more than :data:`DISTURBED_MM`); ``skills``: one entry per skill
+    (moved more than :data:`DISTURBED_MM`), ``repairs`` (times it was picked
+    up again and re-placed by the check after a placement) and
+    ``repair_reasons`` (why, one per repair); ``skills``: one entry per skill
     run (``name``, ``success``, ``reason``, ``plan_s``, ``exec_s``,
     ``controller`` for place).  Errors are of the block frame against its
     target pose in the spec (mm, degrees); null for a block that was never
@@ -43,9 +53,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-REPORT_VERSION = 2
+REPORT_VERSION = 3
 """Version of the JSON format; 2 added the at-placement errors, the disturbance of every block,
-``blocks_failed``, ``blocks_disturbed`` and ``collapsed``."""
+``blocks_failed``, ``blocks_disturbed`` and ``collapsed``; 3 added ``check_stop`` and the blocks'
+``repairs`` and ``repair_reasons``."""
 DISTURBED_MM = 1.0
 """A placed block that moves more than this (mm) after its own placement is disturbed."""
 COLLAPSED_MM = 20.0
@@ -84,6 +95,8 @@ class BlockOutcome:
     rot_err_deg_at_place: float | None = None
     moved_after_place_mm: float | None = None
     disturbed: bool = False
+    repairs: int = 0
+    repair_reasons: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -114,6 +127,8 @@ class BuildReport:
     stopped: dict[str, Any] | None = None
     """Where a build stopped early: ``block``, ``skill``, ``fault``, ``fault_type``, ``q`` (rad or null),
     ``exit_status``; None for a build that ran to its end."""
+    check_stop: dict[str, Any] | None = None
+    """Where the check after a placement stopped the build (see the module docstring); None otherwise."""
 
     def finish(self) -> None:
         """Fill the summary fields from the blocks; ``success`` is false for any failed or disturbed block."""
@@ -129,7 +144,8 @@ class BuildReport:
         self.blocks_failed = sum(not b.success for b in self.blocks) + not_reached
         self.blocks_disturbed = sum(b.disturbed for b in self.blocks)
         self.collapsed = any(e > COLLAPSED_MM for e in pos)
-        self.success = self.blocks_failed == 0 and self.blocks_disturbed == 0 and not self.message
+        self.success = (self.blocks_failed == 0 and self.blocks_disturbed == 0 and not self.message
+                        and self.check_stop is None)  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

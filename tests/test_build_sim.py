@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from tamp.build import main
+from tamp.report import REPORT_VERSION
 
 POS_MM, ROT_DEG = 5.0, 3.0
 
@@ -41,7 +42,7 @@ def test_builds_within_tolerance(tmp_path: Path, spec: str) -> None:
         assert [s["name"] for s in b["skills"]][-3:] == ["grasp", "transport", "place"]
     assert rep["max_disturbance_mm"] is not None and rep["max_disturbance_mm"] <= 2.0
     # report format 2: nothing failed, nothing moved after its placement, nothing collapsed
-    assert rep["report_version"] == 2 and rep["blocks_failed"] == 0 and rep["blocks_disturbed"] == 0
+    assert rep["report_version"] == REPORT_VERSION and rep["blocks_failed"] == 0 and rep["blocks_disturbed"] == 0
     assert not rep["collapsed"] and rep["stopped"] is None and rep["uncertainty"] == "none"
     assert all(b["moved_after_place_mm"] is not None and b["moved_after_place_mm"] <= 1.0 for b in rep["blocks"])
     assert rep["max_disturbance_mm"] == max(b["moved_after_place_mm"] for b in rep["blocks"])
