@@ -133,6 +133,8 @@ def _layout(
     """Random (x, y, yaw deg) for each motif, their footprint circles ``min_gap`` apart; None if none fits."""
     placed: list[tuple[float, float, float]] = []
     for mo in motifs:
+        if mo.radius > min(half_extent):
+            return None
         for _ in range(200):
             x = float(rng.uniform(-half_extent[0] + mo.radius, half_extent[0] - mo.radius))
             y = float(rng.uniform(-half_extent[1] + mo.radius, half_extent[1] - mo.radius))
