@@ -114,7 +114,10 @@ def run_structure(
     rec["message"] = report.message
     rec["blocks"] = [{"id": b.id, "type": types[b.id], "success": b.success, "pos_err_mm": b.pos_err_mm,
                       "rot_err_deg": b.rot_err_deg, "moved_after_place_mm": b.moved_after_place_mm,
-                      "attempts": b.attempts, "repairs": b.repairs, "reason": b.reason}
+                      "attempts": b.attempts, "repairs": b.repairs, "reason": b.reason,
+                      "repair_reasons": b.repair_reasons,
+                      "skills": [] if b.success and not b.repairs else
+                      [f"{s.name}: {'ok' if s.success else s.reason}" for s in b.skills]}
                      for b in report.blocks]  # fmt: skip
     strict = len(report.blocks) == len(types) and not report.message
     for b in report.blocks:

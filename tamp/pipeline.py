@@ -24,8 +24,10 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
+from robots.kinematics import fk, ik
 from skills.base import SkillResult
 from skills.grasp import GraspSkill
+from skills.motion import time_parameterize
 from skills.place import PlaceSkill
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
@@ -40,6 +42,8 @@ from tamp.world import BuildState, PlanningWorld
 
 SUCCESS_POS_MM = 5.0
 SUCCESS_ROT_DEG = 3.0
+UNSTICK_M = 0.006
+"""A block picked up again is first eased this far (m) straight up off what it stands on."""
 GRIP_LOST_M = 0.003
 """Fingers closed this much (m) past the grasp's width hold nothing."""
 
@@ -222,6 +226,12 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         held_state = BuildState(others.placed, held.held, tuple(backend.joint_positions()), held.T_tcp_held)
         world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
         lost = _grip_lost(backend, g, opt)
+        if regrasp and not lost:
+            # A placed block rests on its support (and may touch its neighbours): ease it up first,
+            # so that transport's lift starts clear of what it stood on.
+            lost = _unstick(backend, world)
+            held_state = held_state.with_q(tuple(backend.joint_positions()))
+            world.sync(held_state)
         if lost:
             out.reason = f"grasp: {lost}"
             _put_back(backend, g, world, state)
@@ -288,6 +298,24 @@ def _grip_lost(backend: Backend, grasp: SkillResult, opt: BuildOptions) -> str:
     if now < width - GRIP_LOST_M:
         return (f"the gripper closed to {now * 1000:.1f} mm on a {width * 1000:.1f} mm grasp: the block is not "
                 "in the fingers")  # fmt: skip
+    return ""
+
+
+def _unstick(backend: Backend, world: PlanningWorld, lift: float = UNSTICK_M) -> str:
+    """Lift the held block straight up by ``lift`` (m), slowly; why not, or "".
+
+    Nothing rests on a block that is picked up again (see :func:`_check_and_repair`), and the
+    grasp's approach came straight down to it, so the straight line back up is the way it came.
+    """
+    q = np.asarray(backend.joint_positions(), dtype=float)
+    T = fk(q)
+    T[2, 3] += lift
+    q_up = ik(T, seed=q).nearest(q)
+    if q_up is None or float(np.max(np.abs(q_up - q))) > 0.2:
+        return f"no straight lift of {lift * 1000:.0f} mm from where the block stands"
+    model = world.robot.robot
+    traj = time_parameterize([q, q_up], np.asarray(model.vel_max) * 0.05, np.asarray(model.acc_max) * 0.1)
+    backend.execute_trajectory(traj.checked_with(margin=0.0))
     return ""
 
 
