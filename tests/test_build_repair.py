@@ -4,6 +4,8 @@ with the arm at rest and the report naming the block, its deviation and the reas
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pybullet as p
 import pytest
@@ -58,12 +60,15 @@ def test_a_knocked_block_is_picked_up_again_and_re_placed(one_brick):
     report, _qd, T = _build(one_brick)
     a = report.blocks[0]
     assert a.repairs == 1 and len(a.repair_reasons) == 1
-    assert "placed 20.0 mm" in a.repair_reasons[0] or "mm / " in a.repair_reasons[0]
+    found = re.match(r"placed (\d+\.\d) mm / ", a.repair_reasons[0])
+    assert found and float(found.group(1)) == pytest.approx(KNOCK_M * 1000, abs=3.0), a.repair_reasons
     assert report.check_stop is None and report.success, report.table()
     # It ends at its target again, not where the knock left it.
     target = one_brick.world_pose("a")
     assert np.linalg.norm(T[:3, 3] - target[:3, 3]) < 0.005
-    assert [s.name for s in a.skills] == ["grasp", "transport", "place"] * 2
+    # Placed twice (a planning attempt that runs out of time on a loaded machine may come between).
+    assert [s.name for s in a.skills if s.success].count("place") == 2
+    assert [(s.name, s.success) for s in a.skills[-3:]] == [("grasp", True), ("transport", True), ("place", True)]
     assert report.to_dict()["blocks"][0]["repairs"] == 1
 
 

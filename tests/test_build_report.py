@@ -24,8 +24,8 @@ def _shift(backend: SimBackend, bid: str, dx: float) -> None:
     p.resetBasePositionAndOrientation(body, (pos[0] + dx, pos[1], pos[2]), quat, physicsClientId=backend.client)
 
 
-def _build(structure, on_step=None):  # noqa: ANN001, ANN202
-    opts = BuildOptions(place_policy="scripted", progress=False, on_step=on_step)
+def _build(structure, on_step=None, max_repairs=2):  # noqa: ANN001, ANN202
+    opts = BuildOptions(place_policy="scripted", progress=False, on_step=on_step, max_repairs=max_repairs)
     with SimBackend(scene_builder=lambda c: build_sim_scene(c, structure)) as backend:
         holder["backend"] = backend
         return build(structure, backend, options=opts)
@@ -56,7 +56,7 @@ def test_a_block_pushed_off_after_its_placement_is_disturbed_and_fails_the_build
     assert d["report_version"] == REPORT_VERSION and d["blocks_disturbed"] >= 1
 
 
-def test_a_block_landing_outside_tolerance_counts_as_failed_though_others_stand_on_it(stack, monkeypatch) -> None:
+def test_a_block_landing_outside_tolerance_fails_and_nothing_is_built_on_it(stack, monkeypatch) -> None:
     original = PlaceSkill.execute
 
     def bad_landing(self, result, backend):  # noqa: ANN001, ANN202
@@ -66,11 +66,11 @@ def test_a_block_landing_outside_tolerance_counts_as_failed_though_others_stand_
         return out
 
     monkeypatch.setattr(PlaceSkill, "execute", bad_landing)
-    rep = _build(stack)
-    base, top = rep.blocks
+    rep = _build(stack, max_repairs=0)  # (tests/test_build_repair.py re-places a block that landed off)
+    (base,) = rep.blocks  # the build stopped: the top block is not placed on a failed block (issue 14)
     assert base.pos_err_mm_at_place == pytest.approx(8.0, abs=1.0) and not base.success
-    assert top.pos_err_mm_at_place is not None  # the build went on and placed the top block on it
-    assert rep.blocks_failed >= 1 and not rep.success
+    assert rep.check_stop is not None and rep.check_stop["block"] == "base" and "'base'" in rep.message
+    assert rep.blocks_failed == 2 and not rep.success
     assert rep.max_pos_err_mm >= 7.0
 
 
