@@ -32,6 +32,8 @@ _METHOD_OPS = {
     "set_data_delay",
     "suspend_data",
     "resume_data",
+    "stall",
+    "unstall",
     "move_by_hand",
     "load_script",
     "set_contact_surfaces",

@@ -67,6 +67,8 @@ class _Conn:
     outbuf: bytearray = field(default_factory=bytearray)
     inbuf: bytearray = field(default_factory=bytearray)
     closed: bool = False
+    stalled: bool = False  # open but silent: what it sends is read and dropped, nothing goes back
+    stall_at: str = ""  # RTDE stage (package type or "data") at which it goes silent; "" never
 
 
 @dataclass(eq=False)
@@ -201,6 +203,7 @@ class URControllerEmulator:
         self._pending_drop: float | None = None
         self._drop_requested = False
         self._input_owner: dict[str, _RTDEConn] = {}
+        self._stalls: dict[str, str | None] = {}  # service -> stage where its new connections go silent
         self._started = threading.Event()
         #: Set by the control service's ``shutdown`` request (the CLI exits on it).
         self.shutdown_requested = threading.Event()
@@ -556,6 +559,33 @@ class URControllerEmulator:
         with self.core.lock:
             self._data_suspended_until = None
 
+    def stall(self, service: str, at: str | None = None) -> None:
+        """Make the new connections of ``service`` go silent at stage ``at`` (a peer that stalls).
+
+        The connection stays open; from that stage on, what the client sends
+        is read and dropped and nothing is sent back.  ``service``:
+        ``rtde`` (``at``: the package type where it stalls -- ``V`` protocol
+        version, ``v`` controller version, ``O`` output setup, ``I`` input
+        setup, ``S`` start -- or ``data``: ``S`` is answered and then no data
+        package is sent; None: from the first package), ``dashboard`` (no
+        banner, no replies), or a script port (``primary``, ``secondary``,
+        ``realtime``: the script is received and never runs).  Connections
+        made before the call are not affected; :meth:`unstall` ends it.
+        """
+        stages = {"rtde": (None, "V", "v", "O", "I", "S", "data")}
+        if service not in self.ports:
+            raise ValueError(f"unknown service {service!r}; known: {', '.join(self.ports)}")
+        if at not in stages.get(service, (None,)):
+            raise ValueError(f"unknown stage {at!r} for {service}; known: {stages.get(service, (None,))}")
+        with self.core.lock:
+            self._stalls[service] = at
+            self.core.event(f"fault injected: {service} connections stall at {at or 'accept'}")
+
+    def unstall(self) -> None:
+        """New connections answer again (those already stalled stay silent)."""
+        with self.core.lock:
+            self._stalls.clear()
+
     def move_by_hand(self, q: Sequence[float]) -> None:
         """Move the arm by hand (teach / freedrive mode only)."""
         with self.core.lock:
@@ -655,10 +685,15 @@ class URControllerEmulator:
             conn = _Conn(sock, service, peer)
         else:
             conn = _ScriptConn(sock, service, peer, last_rx=time.monotonic())
+        if service in self._stalls:
+            at = self._stalls[service]
+            conn.stalled, conn.stall_at = at is None, at or ""
         self._conns.append(conn)
         self._sel.register(sock, selectors.EVENT_READ, ("conn", conn))
         log.debug("%s client %s connected", service, peer)
-        if service == "dashboard":
+        if conn.stalled:
+            self.core.event(f"{service} client {peer} stalled at accept")
+        elif service == "dashboard":
             self._send(conn, b"Connected: Universal Robots Dashboard Server\n")
 
     def _close(self, conn: _Conn) -> None:
@@ -711,6 +746,8 @@ class URControllerEmulator:
         if not data:
             self._close(conn)
             return
+        if conn.stalled:
+            return  # silent: read and dropped
         if isinstance(conn, _RTDEConn):
             conn.inbuf += data
             try:
@@ -720,8 +757,16 @@ class URControllerEmulator:
                 self._close(conn)
                 return
             for ptype, payload in packages:
+                if conn.stall_at == chr(ptype):
+                    conn.stalled = True
+                    self.core.event(f"RTDE client {conn.peer} stalled at package {chr(ptype)!r}")
+                    return
                 self._handle_rtde(conn, ptype, payload)
                 if conn.closed:
+                    return
+                if conn.stall_at == "data" and conn.started:
+                    conn.stalled = True
+                    self.core.event(f"RTDE client {conn.peer} stalled after start: no data")
                     return
         elif isinstance(conn, _ScriptConn):
             conn.last_rx = time.monotonic()
@@ -752,7 +797,7 @@ class URControllerEmulator:
                 self.core.load_program(text, source=f"port {self.ports[c.service]}")
 
     def _send(self, conn: _Conn, data: bytes) -> None:
-        if conn.closed:
+        if conn.closed or conn.stalled:
             return
         if len(conn.outbuf) > _MAX_OUTBUF:
             return  # the client does not read; drop rather than grow without bound

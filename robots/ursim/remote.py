@@ -364,6 +364,13 @@ class EmulatorProcess:
     def resume_data(self) -> None:
         self.call("resume_data")
 
+    def stall(self, service: str, at: str | None = None) -> None:
+        """New connections of ``service`` go silent at stage ``at`` (see ``URControllerEmulator.stall``)."""
+        self.call("stall", service=service, at=at)
+
+    def unstall(self) -> None:
+        self.call("unstall")
+
     def move_by_hand(self, q: Sequence[float]) -> None:
         self.call("move_by_hand", q=list(q))
 

@@ -100,6 +100,7 @@ from tamp.backends.ur10.connection import (
     SAFETY_MODES,
     SCRIPT_STOP_GRACE,
     RtdeInterfaces,
+    bounded_wait,
     connect_rtde,
     pose_vector_to_matrix,
     set_speed_slider,
@@ -126,6 +127,9 @@ class _Segment:
     q: np.ndarray  # (N, 6) rad
     qd: np.ndarray  # (N, 6) rad/s
 
+
+GRIPPER_CONNECT_TIMEOUT = 5.0
+"""How long (s) the gripper driver may take to connect before the gripper counts as stalled."""
 
 _NOTHING: Any = object()  # "nothing held" for UR10Backend.validate (None there means the world's attachment)
 _DEFAULT: Any = object()
@@ -180,7 +184,14 @@ class UR10Backend(Backend):
                     raise self._lost("setting the speed slider", str(exc).strip()) from None
                 finally:
                     self._io = self._rtde.io = None
-            self.gripper = make_gripper_driver(config) if gripper is _DEFAULT else gripper
+            if gripper is _DEFAULT:
+                g = config.gripper
+                who = f"the {g.driver} gripper of the UR10 at {self.host}"
+                hint = "check the gripper's power, cable and the gripper section of the robot config"
+                with bounded_wait(GRIPPER_CONNECT_TIMEOUT, f"connecting the gripper ({g.driver})", who=who, hint=hint):
+                    self.gripper = make_gripper_driver(config)
+            else:
+                self.gripper = gripper
         except BaseException:
             self._rtde.disconnect()
             raise

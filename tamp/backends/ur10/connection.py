@@ -6,21 +6,20 @@ from __future__ import annotations
 
 import contextlib
 import math
+import signal
 import socket
 import struct
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from tamp.backends.ur10_config import (  # re-exported (see __all__): the CLI imports them from here
     UR10Config,
 )
-
-if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
-    pass
 from tamp.errors import (
     ConnectionFailed,
     TampError,
@@ -30,6 +29,11 @@ RTDE_PORT = 30004
 
 
 DASHBOARD_PORT = 29999
+
+
+SETUP_TIMEOUT = 5.0
+"""How long (s) ur_rtde may take to set up its interfaces after the probe (handshakes, the control
+script's upload and start) before the connection counts as stalled."""
 
 
 SCRIPT_STOP_GRACE = 0.1
@@ -89,41 +93,143 @@ class RtdeInterfaces:
                     iface.disconnect()
 
 
-def probe_controller(host: str, *, timeout: float, hint: str) -> None:
-    """Check within ``timeout`` s that ``host`` answers RTDE on port 30004 and the dashboard on 29999.
+def _package(s: socket.socket, want: int, *, stage: str, what: str, check: str) -> bytes:
+    """Read RTDE packages from ``s`` until one of type ``want`` (skipping text messages); its payload."""
+    while True:
+        head = _exactly(s, 3, stage=stage, what=what, check=check)
+        size, kind = struct.unpack(">HB", head)
+        if size < 3:
+            raise ConnectionFailed(f"{what}: a malformed RTDE package during {stage} — {check}")
+        body = _exactly(s, size - 3, stage=stage, what=what, check=check)
+        if kind == want:
+            return body
+        if kind != ord("M"):  # text messages may come at any time; anything else is wrong
+            raise ConnectionFailed(f"{what}: port {RTDE_PORT} does not speak RTDE protocol 2 — {check}")
 
-    Opens the RTDE port and negotiates the protocol version (RTDE package
-    ``V``, version 2), because ur_rtde's constructors block without a
-    timeout (and hold the GIL) on a port that accepts but does not speak
-    RTDE.  Raises ``ConnectionFailed`` naming the host and what to check.
+
+def _exactly(s: socket.socket, n: int, *, stage: str, what: str, check: str) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = s.recv(n - len(data))
+        if not chunk:
+            raise ConnectionFailed(f"{what}: the connection closed during {stage} — {check}")
+        data += chunk
+    return data
+
+
+def probe_controller(host: str, *, timeout: float, hint: str) -> None:
+    """Check within ``timeout`` s that ``host`` speaks RTDE on port 30004 and the dashboard on 29999.
+
+    Goes through every stage of the RTDE handshake that ur_rtde's receive
+    interface goes through -- protocol version (package ``V``, version 2),
+    controller version (``v``), an output recipe (``O``), start (``S``) and
+    a first data package -- and reads the dashboard server's banner, because
+    ur_rtde's constructors block without a timeout (holding the GIL) on a
+    peer that stops answering at any of these stages.  Raises
+    ``ConnectionFailed`` naming the host, the stage and what to check.
     """
-    deadline = time.monotonic() + timeout
+    end = time.monotonic() + timeout
     what = f"cannot reach UR controller at {host}:{RTDE_PORT}"
     check = f"check the robot is on, the network cable and {hint}"
+    stage = "the TCP connection"
+
+    def left() -> float:
+        return max(0.05, end - time.monotonic())
+
+    def ask(s: socket.socket, kind: str, payload: bytes, name: str) -> bytes:
+        nonlocal stage
+        stage = f"the RTDE handshake ({name})"
+        s.settimeout(left())
+        s.sendall(struct.pack(">HB", 3 + len(payload), ord(kind)) + payload)
+        return _package(s, ord(kind), stage=stage, what=what, check=check)
+
     try:
         with socket.create_connection((host, RTDE_PORT), timeout=timeout) as s:
-            s.settimeout(max(0.05, deadline - time.monotonic()))
-            s.sendall(struct.pack(">HBH", 5, ord("V"), 2))
-            reply = b""
-            while len(reply) < 4:
-                chunk = s.recv(4 - len(reply))
-                if not chunk:
-                    raise ConnectionFailed(f"{what}: the connection closed during the RTDE handshake — {check}")
-                reply += chunk
+            if ask(s, "V", struct.pack(">H", 2), "protocol version")[:1] != b"\x01":
+                raise ConnectionFailed(f"{what}: port {RTDE_PORT} does not speak RTDE protocol 2 — {check}")
+            ask(s, "v", b"", "controller version")
+            recipe = ask(s, "O", struct.pack(">d", 10.0) + b"timestamp", "output setup")
+            if recipe[:1] == b"\x00" or b"NOT_FOUND" in recipe:
+                raise ConnectionFailed(f"{what}: the controller refused an RTDE output recipe — {check}")
+            ask(s, "S", b"", "start")
+            stage = "the first RTDE data package"
+            s.settimeout(left())
+            _package(s, ord("U"), stage=stage, what=what, check=check)
+            with contextlib.suppress(OSError):
+                s.sendall(struct.pack(">HB", 3, ord("P")))
     except TimeoutError:
-        raise ConnectionFailed(f"{what}: no answer within {timeout:g} s — {check}") from None
+        raise ConnectionFailed(f"{what}: no answer within {timeout:g} s (during {stage}) — {check}") from None
     except OSError as exc:
         raise ConnectionFailed(f"{what} ({exc.strerror or exc}) — {check}") from None
-    _size, kind, accepted = struct.unpack(">HBB", reply)
-    if kind != ord("V") or not accepted:
-        raise ConnectionFailed(f"{what}: port {RTDE_PORT} does not speak RTDE protocol 2 — {check}")
+    dash = f"UR controller at {host} answers RTDE but not the dashboard server on port {DASHBOARD_PORT}"
     try:
-        socket.create_connection((host, DASHBOARD_PORT), timeout=max(0.05, deadline - time.monotonic())).close()
-    except OSError as exc:
+        with socket.create_connection((host, DASHBOARD_PORT), timeout=left()) as s:
+            s.settimeout(left())
+            if not s.recv(64):
+                raise ConnectionFailed(f"{dash} (it closed the connection) — is this a UR controller? check {hint}")
+    except TimeoutError:
         raise ConnectionFailed(
-            f"UR controller at {host} answers RTDE but not the dashboard server on port {DASHBOARD_PORT} "
-            f"({exc.strerror or exc}) — is this a UR controller? check {hint}"
+            f"{dash}: no banner within {timeout:g} s — is the controller booting? check {hint}"
         ) from None
+    except OSError as exc:
+        raise ConnectionFailed(f"{dash} ({exc.strerror or exc}) — is this a UR controller? check {hint}") from None
+
+
+class _Stalled(ConnectionFailed):
+    """Raised by the alarm of :func:`bounded_wait` into the code it bounds."""
+
+
+@dataclass
+class Stage:
+    """What a :func:`bounded_wait` block is doing now, for its error message."""
+
+    what: str
+
+
+@contextlib.contextmanager
+def bounded_wait(seconds: float, what: str, *, who: str, hint: str) -> Iterator[Stage]:
+    """Bound the block to ``seconds`` s, even inside a native call that blocks (and holds the GIL).
+
+    ur_rtde's constructors wait for the controller's answers without a
+    timeout, holding the GIL, so no Python thread can watch them.  A
+    ``SIGALRM`` interval timer can: the signal interrupts the blocking
+    system call (Python installs its handlers without ``SA_RESTART``), ur_rtde
+    raises ``RuntimeError`` ("Interrupted system call"), and the handler,
+    run as soon as control is back in Python, raises.  The alarm repeats every
+    0.25 s until then, in case the native code retries an interrupted call.
+    When the time runs out the block raises ``ConnectionFailed`` naming
+    ``who`` (the peer) and the stage (the yielded :class:`Stage`, which the block
+    updates; ``what`` at first), whatever the bounded code raised then.
+    Outside the main thread (where signals cannot be handled) the block is
+    not bounded.
+    """
+    stage = Stage(what)
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        yield stage
+        return
+    fired = False
+
+    def message() -> str:
+        return f"{who}: no answer within {seconds:g} s while {stage.what} — {hint}"
+
+    def alarm(signum: int, frame: object) -> None:
+        nonlocal fired
+        fired = True
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        raise _Stalled(message())
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, max(seconds, 1e-3), 0.25)
+    try:
+        yield stage
+    except (RuntimeError, OSError):
+        if not fired:
+            raise
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+    if fired:  # the bounded code swallowed the alarm's exception, or ur_rtde's came first
+        raise _Stalled(message())
 
 
 def set_speed_slider(io: Any, config: UR10Config) -> None:
@@ -159,19 +265,34 @@ def connect_rtde(config: UR10Config) -> RtdeInterfaces:
     host = config.host
     probe_controller(host, timeout=config.connect_timeout, hint=config.host_hint)
     made = RtdeInterfaces(None, None, None)
+    check = (
+        "check the robot is powered on with brakes released, in remote control, and that no other "
+        f"program holds it; {config.host_hint}"
+    )
     try:
-        made.receive = rtde_receive.RTDEReceiveInterface(host, config.frequency)
-        made.control = rtde_control.RTDEControlInterface(host, config.frequency)
-        if config.speed_scaling is not None:
-            set_speed_slider(rtde_io.RTDEIOInterface(host), config)
+        with bounded_wait(SETUP_TIMEOUT, "opening ur_rtde's receive interface (RTDE handshake and data)",
+                      who=f"UR controller at {host}", hint=check) as stage:  # fmt: skip
+            made.receive = rtde_receive.RTDEReceiveInterface(host, config.frequency)
+            stage.what = "opening ur_rtde's control interface (RTDE handshake, control script upload and start)"
+            made.control = rtde_control.RTDEControlInterface(host, config.frequency)
+            if config.speed_scaling is not None:
+                stage.what = "setting the speed slider through ur_rtde's I/O interface"
+                set_speed_slider(rtde_io.RTDEIOInterface(host), config)
+    except ConnectionFailed:
+        _disconnect_bounded(made)
+        raise
     except RuntimeError as exc:
-        made.disconnect()
+        _disconnect_bounded(made)
         raise ConnectionFailed(
-            f"UR controller at {host}: ur_rtde could not connect ({str(exc).strip() or type(exc).__name__}) — "
-            "check the robot is powered on with brakes released, in remote control, and that no other "
-            f"program holds it; {config.host_hint}"
+            f"UR controller at {host}: ur_rtde could not connect ({str(exc).strip() or type(exc).__name__}) — {check}"
         ) from None
     return made
+
+
+def _disconnect_bounded(made: RtdeInterfaces) -> None:
+    """Disconnect what was opened, within 1 s (a stalled peer may not answer the pause request either)."""
+    with contextlib.suppress(ConnectionFailed), bounded_wait(1.0, "disconnecting", who="", hint=""):
+        made.disconnect()
 
 
 def pose_vector_to_matrix(pose: Sequence[float] | np.ndarray) -> np.ndarray:
