@@ -12,6 +12,7 @@ current directory.  A ``TampError`` becomes one line on stderr starting with
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import signal
@@ -26,6 +27,7 @@ from skills.placing.policies import load_policy
 from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
 from tamp.backends.ur10_config import add_ur10_arguments
+from tamp.calibration import TableCalibration, apply_calibration, default_calibration_path, load_calibration
 from tamp.errors import BuildStopped, Interrupted, SpecError, TampError, did_you_mean
 from tamp.pipeline import BuildOptions, build
 from tamp.plan import PlanOutcome, plan_structure, write_outputs
@@ -128,6 +130,14 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="simulated seconds each intermediate structure must stand still (default: 1.0)",
     )
+    parser.add_argument(
+        "--calibration",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="table calibration written by python -m tamp.calibrate (default with --backend ur10: "
+        f"{default_calibration_path()} if it exists)",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing --report file or --render folder")
     parser.add_argument("-q", "--quiet", action="store_true", help="print only the order, one block id a line")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
@@ -202,11 +212,41 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise SpecError(f"--max-attempts must be between 1 and 100, got {args.max_attempts}")
 
 
+def _load_calibration(args: argparse.Namespace) -> tuple[Path | None, dict[str, TableCalibration]]:
+    """The calibration file a build uses (``--calibration``, else on ur10 the default file if it exists)."""
+    path = args.calibration
+    if path is None and args.backend == "ur10" and default_calibration_path().is_file():
+        path = default_calibration_path()
+    return path, (load_calibration(path) if path is not None else {})
+
+
+def _calibrated(
+    outcome: PlanOutcome, path: Path | None, tables: dict[str, TableCalibration], *, quiet: bool
+) -> PlanOutcome:
+    """The outcome with its scene's tables moved to the calibration, saying which one is used.
+
+    The construction order stays: moving a table moves its blocks with it (the place
+    table carries the place frame), which changes no support, approach or stability.
+    """
+    if path is None:
+        if not quiet:
+            print("calibration: none (the spec's nominal table poses; python -m tamp.calibrate measures them)")
+        return outcome
+    s = outcome.structure
+    moved = dataclasses.replace(s, scene=apply_calibration(s.scene, tables))
+    if not quiet:
+        said = ", ".join(f"{n} table centre ({', '.join(f'{v:.4f}' for v in t.center)}) m" for n, t in tables.items())
+        print(f"calibration: {path} ({said or 'no tables'})")
+    return dataclasses.replace(outcome, structure=moved)
+
+
 def run(args: argparse.Namespace) -> int:
     """Plan the spec; then, unless ``--plan-only``, build it on the chosen backend."""
     _check_numbers(args)
     check_outputs(args)
+    calibration = _load_calibration(args)
     outcome = plan_structure(resolve_spec(args.spec), settle_s=args.settle_s)
+    outcome = _calibrated(outcome, *calibration, quiet=args.quiet or args.backend != "ur10" and calibration[0] is None)
     out_dir = args.out if args.out is not None else Path("out") / outcome.structure.name
     paths = write_outputs(outcome, out_dir)
     _print_plan(outcome, paths, quiet=args.quiet)

@@ -7,6 +7,7 @@ import builtins
 import gc
 import math
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -145,3 +146,67 @@ def test_calibrating_a_table_in_teach_mode_on_the_emulator(tmp_path, monkeypatch
     assert np.allclose(cal.center, (tcp[0] - 0.4, tcp[1] - 0.25, tcp[2]), atol=1e-5)
     stdout = capsys.readouterr().out
     assert "pickup table: corner +x+y" in stdout and f"wrote {out}" in stdout
+
+
+# -- builds use the calibration (issue 19 item 7) ------------------------------------
+
+
+def _place_moved(tmp_path, shift, name="cal.yaml"):
+    """A calibration file whose place table is the nominal one moved by ``shift`` (m, world)."""
+    (center, size, yaw) = nominal_tables(Scene())["place"]
+    corner = nearest_corner(center, size, yaw)
+    measured = corner_position(np.add(center, shift), corner, size, yaw=yaw)
+    tc = TableCalibration("place", corner, tuple(float(v) for v in measured), size, yaw)
+    return save_calibration(tmp_path / name, {"place": tc}, robot="127.0.0.1", tcp="schunk_egh")
+
+
+def test_a_calibration_that_moves_the_place_table_10_mm_moves_every_planned_target_10_mm(tmp_path):
+    from skills.grasp import grasp_candidates
+    from skills.transport import TransportSkill
+    from tamp import build as build_cli
+    from tamp.plan import plan_structure
+
+    shift = np.array([0.010, 0.0, 0.0])
+    path = _place_moved(tmp_path, shift)
+    nominal = plan_structure(build_cli.resolve_spec("rect_stack_2"))
+    moved = build_cli._calibrated(nominal, path, load_calibration(path), quiet=True)
+    assert [s.block_id for s in moved.order.order] == [s.block_id for s in nominal.order.order]
+    for b in nominal.structure.blocks:
+        a, c = nominal.structure.world_pose(b.id), moved.structure.world_pose(b.id)
+        assert np.allclose(c[:3, 3] - a[:3, 3], shift, atol=1e-6) and np.allclose(c[:3, :3], a[:3, :3])
+        # the pickup pockets did not move (only the place table was calibrated)
+        assert np.allclose(nominal.structure.pocket_pose(b.id), moved.structure.pocket_pose(b.id))
+    # the transport's goal (the TCP above the target, for every grasp the planner may pick) moves too
+    for b in nominal.structure.blocks:
+        for grasp in grasp_candidates(b.type)[:3]:
+            ends = [TransportSkill().preplace_tcp(SimpleNamespace(structure=o.structure), b.id, grasp)
+                    for o in (nominal, moved)]  # fmt: skip
+            assert np.allclose(ends[1][:3, 3] - ends[0][:3, 3], shift, atol=1e-9)
+
+
+def test_the_build_says_which_calibration_it_uses(tmp_path, capsys):
+    from tamp import build as build_cli
+
+    path = _place_moved(tmp_path, [0.0, 0.01, 0.0])
+    argv = ["rect_stack_2", "--plan-only", "--out", str(tmp_path / "o")]
+    assert build_cli.main([*argv, "--calibration", str(path)]) == 0
+    assert f"calibration: {path} (place table centre (" in capsys.readouterr().out
+    # sim without --calibration: no file is read; ur10: the default file where it exists
+    default = tmp_path / "config" / "tamp" / "calibration.yaml"
+    _place_moved(default.parent, [0.0, 0.0, 0.0], name=default.name)
+    args = build_cli.make_parser().parse_args(["rect_stack_2"])
+    assert build_cli._load_calibration(args) == (None, {})
+    args = build_cli.make_parser().parse_args(["rect_stack_2", "--backend", "ur10"])
+    used, tables = build_cli._load_calibration(args)
+    assert used == default and set(tables) == {"place"}
+
+
+def test_a_bad_calibration_file_is_one_line_before_any_planning(tmp_path, capsys):
+    from tamp import build as build_cli
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("version: 7\n")
+    rc = build_cli.main(["rect_stack_2", "--plan-only", "--out", str(tmp_path / "o"), "--calibration", str(bad)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and str(bad) in err[0] and "calibration file" in err[0]
+    assert not (tmp_path / "o").exists()
