@@ -26,7 +26,7 @@ from pathlib import Path
 from skills.placing.policies import load_policy
 from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
-from tamp.backends.ur10_config import add_ur10_arguments
+from tamp.backends.ur10_config import add_ur10_arguments, planning_gripper
 from tamp.calibration import TableCalibration, apply_calibration, default_calibration_path, load_calibration
 from tamp.errors import BuildStopped, Interrupted, SpecError, TampError, did_you_mean
 from tamp.pipeline import BuildOptions, build
@@ -269,7 +269,8 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     )  # fmt: skip
     try:
         with open_backend(args.backend, outcome.structure, args) as backend:
-            report = build(outcome.structure, backend, order=outcome.order.order, options=opts)
+            report = build(outcome.structure, backend, order=outcome.order.order, options=opts,
+                           gripper=planning_gripper(args))  # fmt: skip
     except BuildStopped as exc:
         # The arm is stopped; keep the record and say in one line what stopped where.
         partial: BuildReport = exc.report  # type: ignore[assignment]

@@ -16,6 +16,7 @@ from typing import Any
 from tamp.backends.base import Backend
 from tamp.backends.sim import SimBackend
 from tamp.backends.ur10 import open_ur10_backend
+from tamp.backends.ur10_config import planning_gripper
 from tamp.errors import TampError, did_you_mean
 from tamp.sim_scene import build_sim_scene
 from tamp.structure import Structure
@@ -24,9 +25,12 @@ Opener = Callable[[Any, argparse.Namespace], Backend]
 
 
 def _open_sim(structure: Structure, args: argparse.Namespace) -> Backend:
-    """The PyBullet backend with ``structure``'s tables, pockets and blocks (``--gui`` shows it)."""
+    """The PyBullet backend with ``structure``'s tables, pockets and blocks (``--gui`` shows it), and the
+    gripper ``--gripper-driver`` names (default ``rh_p12_rn``)."""
     return SimBackend(
-        gui=bool(getattr(args, "gui", False)), scene_builder=lambda client: build_sim_scene(client, structure)
+        gui=bool(getattr(args, "gui", False)),
+        scene_builder=lambda client: build_sim_scene(client, structure),
+        gripper=planning_gripper(args),
     )
 
 

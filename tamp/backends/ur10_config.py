@@ -48,6 +48,7 @@ from typing import Any, cast
 
 import yaml
 
+from robots.models import GRIPPERS
 from tamp.backends.grippers import SchunkRegisterMap
 from tamp.errors import TampError, did_you_mean
 
@@ -554,3 +555,18 @@ def ur10_config_from_args(args: argparse.Namespace, *, env: Mapping[str, str] = 
         "yes": True if getattr(args, "yes", False) else None,
     }
     return load_ur10_config(getattr(args, "robot_config", None), env=env, overrides=overrides)
+
+
+def planning_gripper(args: argparse.Namespace, env: Mapping[str, str] = os.environ) -> str:
+    """The gripper model (a key of :data:`robots.models.GRIPPERS`) a build plans with.
+
+    ``--backend ur10``: the gripper the robot config (or ``--gripper-driver``)
+    names, ``rh_p12_rn`` for the ``fake`` driver (the fake gripper's model) and
+    ``none``.  Other backends: ``--gripper-driver`` where it names a gripper
+    model, else ``rh_p12_rn``.
+    """
+    if getattr(args, "backend", None) == "ur10":
+        driver = ur10_config_from_args(args, env=env).gripper.driver
+    else:
+        driver = getattr(args, "gripper_driver", None) or "rh_p12_rn"
+    return driver if driver in GRIPPERS else "rh_p12_rn"
