@@ -48,6 +48,26 @@ def rotation_error_deg(A: np.ndarray, B: np.ndarray) -> float:
     return math.degrees(math.acos(c))
 
 
+@dataclass(frozen=True)
+class BuildEvent:
+    """What :func:`build` tells ``BuildOptions.on_event`` as it goes (a viewer, a recorder).
+
+    ``kind`` and its ``data``: ``"plan"`` (``order``: the block ids), ``"skill"``
+    (``block``'s ``skill`` is about to run), ``"trajectory"`` (a
+    :class:`skills.motion.Trajectory` ``trajectory`` of ``block``'s ``skill`` is
+    about to be executed), ``"placed"`` (``pose``: 4x4 world pose of ``block``
+    as observed, its target where nothing is observed; ``outcome``: its
+    :class:`tamp.report.BlockOutcome`; ``q``: the arm's joints, rad),
+    ``"done"`` (``report``: the finished :class:`tamp.report.BuildReport`).
+    The callback runs in the build's thread and must not raise.
+    """
+
+    kind: str
+    block: str | None = None
+    skill: str | None = None
+    data: dict[str, Any] = field(default_factory=dict)
+
+
 @dataclass
 class BuildOptions:
     """Knobs of :func:`build` (all have working defaults)."""
@@ -59,6 +79,7 @@ class BuildOptions:
     render_dir: Path | None = None
     gif_every_s: float = 0.25
     on_step: Callable[[str, str], None] | None = None  # (block id, skill name) before each skill
+    on_event: Callable[[BuildEvent], None] | None = None  # plan, skill, trajectory, placed, done (BuildEvent)
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
     uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
     trust_policy: bool = False  # load a user's SB3 zip that can only be unpickled (it may run code)
@@ -112,6 +133,7 @@ def build(
     if isinstance(backend, ValidatesTrajectories):
         backend.use_planning_world(world)  # the ur10 backend validates every trajectory against it
     stopped: BuildStopped | None = None
+    _emit(opt, "plan", order=list(ids))
     try:
         for i, bid in enumerate(ids):
             out = BlockOutcome(bid)
@@ -139,6 +161,7 @@ def build(
             renderer.finish()
         report.finish()
         report.wall_s = round(time.perf_counter() - t_wall, 2)
+        _emit(opt, "done", report=report)
     if stopped is not None:
         raise stopped
     return report
@@ -192,6 +215,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             if g.data.get("at_target"):
                 break  # no grasp fits among the placed blocks: another seed will not change that
             continue
+        _emit_trajectories(opt, bid, "grasp", g)
         grasp_skill.execute(g, backend)
         out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
         held_state = GraspSkill.next_state(g).with_q(tuple(backend.joint_positions()))
@@ -203,6 +227,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             out.reason = f"transport: {tr.reason}"
             _put_back(backend, g, world, state)
             continue
+        _emit_trajectories(opt, bid, "transport", tr)
         transport.execute(tr, backend)
         out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
         _announce(bar, opt, bid, "place")
@@ -232,6 +257,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         new = state.with_placed(bid, T_obs, q=tuple(backend.joint_positions()))
         if observe:  # (observe is set only for a backend that ObservesBlocks)
             new = _with_observed(new, poses)
+        _emit(opt, "placed", bid, pose=T_obs, outcome=out, q=new.q)
         world.sync(new)  # placed where observed (at its target where nothing is observed), nothing held
         return new
     out.success = False
@@ -243,6 +269,17 @@ def _announce(bar: _progress, opt: BuildOptions, bid: str, skill: str) -> None:
     bar.set(bid, skill)
     if opt.on_step is not None:
         opt.on_step(bid, skill)
+    _emit(opt, "skill", bid, skill)
+
+
+def _emit(opt: BuildOptions, kind: str, block: str | None = None, skill: str | None = None, **data: Any) -> None:
+    if opt.on_event is not None:
+        opt.on_event(BuildEvent(kind, block, skill, data))
+
+
+def _emit_trajectories(opt: BuildOptions, bid: str, skill: str, res: SkillResult) -> None:
+    for traj in res.trajectories if res else ():
+        _emit(opt, "trajectory", bid, skill, trajectory=traj)
 
 
 def _with_observed(state: BuildState, poses: dict[str, np.ndarray]) -> BuildState:
