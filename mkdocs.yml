@@ -18,6 +18,7 @@ nav:
   - Training policies: training.md
   - The real cell: real_cell.md
   - Results: results.md
+  - Browser viewer: viewer.md
   - API reference: api.md
   - Contributing: contributing.md
 

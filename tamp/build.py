@@ -30,6 +30,7 @@ from tamp.errors import BuildStopped, Interrupted, SpecError, TampError, did_you
 from tamp.pipeline import BuildOptions, build
 from tamp.plan import PlanOutcome, plan_structure, write_outputs
 from tamp.report import BuildReport
+from tamp.view.live import LiveSession, replay_path
 
 DEFAULT_SPEC = "sl_tower.yaml"
 
@@ -128,6 +129,13 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="simulated seconds each intermediate structure must stand still (default: 1.0)",
     )
+    parser.add_argument("--view", action="store_true", help="show the build live in the browser (prints the URL)")
+    parser.add_argument("--view-port", type=int, default=8080, metavar="P", help="port of --view (default: 8080)")
+    parser.add_argument(
+        "--record",
+        action="store_true",
+        help="write a replay file next to --report (NAME.replay.json; python -m tamp.view)",
+    )
     parser.add_argument("--force", action="store_true", help="overwrite an existing --report file or --render folder")
     parser.add_argument("-q", "--quiet", action="store_true", help="print only the order, one block id a line")
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
@@ -192,6 +200,12 @@ def check_outputs(args: argparse.Namespace) -> None:
         _writable_dir(d, "--render")
         if d.is_dir() and any(d.glob("step_*.png")) and not args.force:
             raise SpecError(f"--render {d}: holds another run's pictures; pass --force to overwrite or choose another")
+    if args.record:
+        if args.report is None:
+            raise SpecError("--record writes the replay file next to the report: give --report PATH too")
+        rp = replay_path(args.report)
+        if rp.exists() and not args.force:
+            raise SpecError(f"--record: {rp} exists (another run's?); pass --force to overwrite it or choose another")
     _writable_dir(Path(args.out) if args.out is not None else Path("out"), "--out")
 
 
@@ -227,6 +241,16 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
     )  # fmt: skip
+    live = LiveSession(outcome.structure, view=args.view, record=replay_path(args.report) if args.record else None,
+                       port=args.view_port)  # fmt: skip
+    opts.on_event = live.on_event if live.active else None
+    try:
+        return _build_and_report(outcome, args, opts)
+    finally:
+        live.close()
+
+
+def _build_and_report(outcome: PlanOutcome, args: argparse.Namespace, opts: BuildOptions) -> int:
     try:
         with open_backend(args.backend, outcome.structure, args) as backend:
             report = build(outcome.structure, backend, order=outcome.order.order, options=opts)

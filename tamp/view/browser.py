@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tamp.errors import SpecError
+from tamp.errors import SpecError, TampError
 
 CHROMIUM_ARGS = ("--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist", "--no-sandbox")
 INSTALL_HINT = 'install one: apt-get install chromium, and pip install -e ".[view]"'
@@ -36,11 +36,12 @@ def find_chromium() -> str | None:
 class Browser:
     """A headless Chromium page on ``url`` (a context manager); ``errors`` collects what the page logs as errors."""
 
-    def __init__(self, url: str, *, width: int = 1280, height: int = 800, timeout_s: float = 20.0) -> None:
+    def __init__(self, url: str, *, width: int = 1280, height: int = 800, timeout_s: float = 120.0) -> None:
         exe = find_chromium()
         if exe is None:
             raise SpecError(f"no Chromium found for a screenshot; {INSTALL_HINT}")
         try:
+            from playwright.sync_api import Error as PlaywrightError
             from playwright.sync_api import sync_playwright
         except ImportError:
             raise SpecError(f"playwright is not installed; {INSTALL_HINT}") from None
@@ -55,7 +56,10 @@ class Browser:
             self.page.wait_for_selector("canvas", timeout=timeout_s * 1000)
             # The client's "software WebGL detected" toast would sit on every picture.
             self.page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
-        except Exception:
+        except PlaywrightError as exc:
+            self.close()
+            raise TampError(f"the browser did not load the viewer at {url}: {str(exc).splitlines()[0]}") from None
+        except BaseException:
             self.close()
             raise
 

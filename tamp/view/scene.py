@@ -48,7 +48,8 @@ TABLE_RGB = (150, 150, 150)
 RED_AT_MM = 5.0
 """A measured block this far (mm) from its target, or a failed one, is drawn red; on target green."""
 EDGE_RGB = {"support": (40, 90, 220), "approach": (200, 60, 160), "after": (30, 160, 60)}
-PATH_RGB = {"grasp": (30, 170, 90), "transport": (40, 90, 220), "place": (200, 60, 60)}
+PATH_RGB = {"grasp": (150, 60, 210), "transport": (40, 90, 220)}
+"""TCP path colours per skill (purple, blue: apart from the blocks' greens, yellows, reds and oranges)."""
 GRIPPER = "rh_p12_rn"
 
 
@@ -129,8 +130,7 @@ class BuildScene:
         self.data = data
         self.lock = threading.RLock()
         s = data.structure
-        server.gui.configure_theme(control_layout="fixed", control_width="large", dark_mode=False,
-                                   show_share_button=False)  # fmt: skip
+        server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         server.scene.set_up_direction("+z")
         # No image-based lighting and no shadows: a software WebGL (a headless browser, a VM) renders in seconds.
         server.scene.configure_environment_map(hdri=None)
@@ -306,7 +306,7 @@ class BuildScene:
         text = f"step {k}/{len(d.order)}: **{bid}** ({t}); after: {', '.join(preds) or 'nothing'}"
         if st is not None and st.segments:
             dur = sum(float(s.t[-1]) for s in st.segments)
-            text += f"  \narm: {len(st.segments)} trajectories, {dur:.1f} s (grasp green, transport blue)"
+            text += f"  \narm: {len(st.segments)} trajectories, {dur:.1f} s (grasp purple, transport blue)"
         return text
 
     def refresh(self, latest: str | None = None) -> None:
