@@ -50,6 +50,7 @@ class Browser:
         try:
             self._browser = self._pw.chromium.launch(executable_path=exe, headless=True, args=list(CHROMIUM_ARGS))
             self.page: Any = self._browser.new_page(viewport={"width": width, "height": height})
+            self.page.set_default_timeout(timeout_s * 1000)  # a software renderer on a busy machine is slow
             self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
             self.page.on("pageerror", lambda e: self.errors.append(str(e)))
             self.page.goto(url, timeout=timeout_s * 1000)
