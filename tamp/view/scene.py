@@ -45,6 +45,8 @@ PLANNED_ALT_RGB = (206, 104, 28)
 PENDING_RGB = (196, 186, 170)
 """Colour of a block still waiting in its pickup pocket."""
 TABLE_RGB = (150, 150, 150)
+TARGET_RGB = (90, 100, 125)
+"""Colour of the wireframe outline of a target not yet reached (a slate grey, apart from the blocks' colours)."""
 RED_AT_MM = 5.0
 """A measured block this far (mm) from its target, or a failed one, is drawn red; on target green."""
 EDGE_RGB = {"support": (40, 90, 220), "approach": (200, 60, 160), "after": (30, 160, 60)}
@@ -145,7 +147,7 @@ class BuildScene:
                                                             color=PLANNED_RGB, flat_shading=True)  # fmt: skip
             T = s.world_pose(bid)
             self.ghosts[bid] = server.scene.add_mesh_simple(
-                f"/targets/{bid}", mesh.vertices, mesh.faces, color=PLANNED_RGB, wireframe=True,
+                f"/targets/{bid}", mesh.vertices, mesh.faces, color=TARGET_RGB, wireframe=True,
                 position=T[:3, 3], wxyz=_wxyz(T),
             )  # fmt: skip
         self.arm = _Arm(server)
