@@ -70,6 +70,7 @@ class TrainConfig:
     policy_delay: int = 2
     action_noise: float = 0.5  # wide exploration: the critics see what large residuals cost
     release_noise: float | None = None  # noise std of the 7th (release) entry; None: action_noise
+    anchor: float | None = None  # TD3+BC-style alpha: the actor is pulled toward "add nothing"; None: off
     n_envs: int = 1
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
@@ -113,6 +114,41 @@ def paper_lr_schedule(lr0: float) -> Callable[[float], float]:
     return schedule
 
 
+def anchored_td3() -> type[TD3]:
+    """TD3 whose actor loss also pulls the action toward the residual's "add nothing" (issue 13).
+
+    The residual's neutral action is 0 in the actor's normalised space (motion 0, the release
+    entry's 0.5).  As in TD3+BC (Fujimoto & Gu 2021), the actor minimises
+    ``-Q(s, pi(s)) + mean|Q| / anchor * mean((pi(s) - 0)^2)``, so the pull is scale-free: with
+    ``anchor`` alpha small the policy leaves "add nothing" only where the critic sees a clear gain.
+    Everything else is stable-baselines3's TD3 as it is; only the critic's ``q1_forward``, which
+    TD3 uses for the actor loss alone, gets the penalty added.
+    """
+    import torch
+    from stable_baselines3 import TD3
+
+    class AnchoredTD3(TD3):
+        def __init__(self, *args: Any, anchor: float = 1.0, **kwargs: Any) -> None:
+            self.anchor = float(anchor)
+            super().__init__(*args, **kwargs)
+
+        def _setup_model(self) -> None:
+            super()._setup_model()
+            critic = self.critic
+            q1 = type(critic).q1_forward.__get__(critic)
+
+            def q1_anchored(obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+                q: torch.Tensor = q1(obs, actions)
+                pull = q.abs().mean().detach() / self.anchor  # read at each call: set after a load
+                return q - pull * (actions**2).mean(dim=1, keepdim=True)
+
+            # An instance attribute, not saved (SB3 saves the networks' weights): load() calls
+            # _setup_model again, which puts it back.
+            critic.q1_forward = q1_anchored  # type: ignore[method-assign]
+
+    return AnchoredTD3
+
+
 def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
     import torch
     from stable_baselines3 import TD3
@@ -124,7 +160,9 @@ def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
     if cfg.release_noise is not None:
         sigma[-1] = cfg.release_noise
     lr = paper_lr_schedule(cfg.learning_rate) if cfg.lr_schedule == "paper" else cfg.learning_rate
-    model = TD3(
+    algo: Any = TD3 if cfg.anchor is None else anchored_td3()
+    extra: dict[str, Any] = {} if cfg.anchor is None else {"anchor": cfg.anchor}
+    model = algo(
         "MlpPolicy",
         env,
         learning_rate=lr,
@@ -141,17 +179,25 @@ def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
         seed=cfg.seed,
         device="cpu",
         verbose=0,
+        **extra,
     )
     if cfg.zero_init_actor and cfg.env_kwargs.get("residual"):
         # The actor's last layer starts at zero, so the residual is zero and
         # the first policy is the scripted controller itself; learning starts
         # from its accuracy instead of from a random perturbation of it.
-        with torch.no_grad():
-            for net in (model.actor.mu, model.actor_target.mu):
-                last = [m for m in net if isinstance(m, torch.nn.Linear)][-1]
-                last.weight.zero_()
-                last.bias.zero_()
-    return model
+        zero_actor_output(model)
+    return cast("TD3", model)
+
+
+def zero_actor_output(model: TD3) -> None:
+    """Zero the last layer of the actor and its target: the policy outputs the residual's "add nothing"."""
+    import torch
+
+    with torch.no_grad():
+        for net in (model.actor.mu, model.actor_target.mu):
+            last = [m for m in net if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.zero_()
+            last.bias.zero_()
 
 
 def residual_penalty_wrapper(env: gym.Env, weight: float, *, release: bool = False) -> gym.Wrapper:
@@ -351,8 +397,11 @@ def _training_envs(cfg: TrainConfig, out: Path) -> Any:
     return venv
 
 
-def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
-    """Train (or resume) and return the path of the final model zip."""
+def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bool = False) -> Path:
+    """Train (or resume) and return the path of the final model zip.
+
+    ``reset_actor``: resuming, zero the actor's output layer again (keep the critics and the replay
+    buffer: a restart of the actor from "add nothing" after it went astray)."""
     from stable_baselines3 import TD3
 
     out.mkdir(parents=True, exist_ok=True)
@@ -361,7 +410,10 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
     ckpt = out / "checkpoint.zip"
     wall_before = 0.0
     if ckpt.exists():
-        model = TD3.load(ckpt, env=env, device="cpu")
+        algo = TD3 if cfg.anchor is None else anchored_td3()
+        model = algo.load(ckpt, env=env, device="cpu")
+        if cfg.anchor is not None:
+            model.anchor = cfg.anchor  # type: ignore[attr-defined]  # an AnchoredTD3
         if cfg.lr_schedule == "paper":
             model.learning_rate = paper_lr_schedule(cfg.learning_rate)
             model._setup_lr_schedule()
@@ -369,6 +421,9 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True) -> Path:
             model.load_replay_buffer(out / "replay_buffer.pkl")
         wall_before = json.loads((out / "checkpoint.json").read_text())["wall_s"]
         print(f"resuming from {ckpt} at step {model.num_timesteps}", file=sys.stderr)
+        if reset_actor:
+            zero_actor_output(model)
+            print("actor reset to 'add nothing'", file=sys.stderr)
     else:
         model = _make_model(cfg, env)
     remaining = max(0, cfg.steps - int(model.num_timesteps))
@@ -454,6 +509,13 @@ def _parser() -> argparse.ArgumentParser:
         help="train in a cell with these errors, drawn per episode (default: none)",
     )
     ap.add_argument("--release-noise", type=float, help="exploration noise std of the release entry")
+    ap.add_argument(
+        "--anchor",
+        type=float,
+        help="TD3+BC-style alpha pulling the actor toward 'add nothing' (default 1.0 with --over guarded; off"
+        " otherwise; 0 turns it off)",
+    )
+    ap.add_argument("--reset-actor", action="store_true", help="on resume, zero the actor's last layer again")
     ap.add_argument("--n-envs", type=int, default=d.n_envs, help="environments stepped in parallel processes")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -491,6 +553,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs=env_kwargs, actor_warmup=0 if a.paper else a.actor_warmup,
         residual_penalty=a.residual_penalty if residual else 0.0, n_envs=a.n_envs,
         release_noise=a.release_noise if a.release_noise is not None else (0.15 if a.over == "guarded" else None),
+        anchor=(a.anchor or None) if a.anchor is not None else (1.0 if a.over == "guarded" else None),
     )  # fmt: skip
 
 
@@ -506,7 +569,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --paper learns the action directly: it takes no --over", file=sys.stderr)
         return 2
     try:
-        path = train(config_from_args(a), a.out, progress=not a.no_progress)
+        path = train(config_from_args(a), a.out, progress=not a.no_progress, reset_actor=a.reset_actor)
     except TampError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

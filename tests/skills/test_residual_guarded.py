@@ -112,3 +112,23 @@ def test_train_place_over_guarded_configures_the_env(tmp_path) -> None:
     assert env.residual_gate is None and env.uncertainty == "cell"
     assert train_place.main(["--paper", "--over", "guarded", "--out", str(tmp_path)]) == 2
     assert train_place.main(["--n-envs", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_the_anchored_actor_loss_pulls_toward_add_nothing() -> None:
+    """The critic's q1_forward (TD3's actor loss alone uses it) is Q minus mean|Q|/alpha * mean(a^2)."""
+    import torch
+
+    env = _env()
+    model = train_place.anchored_td3()("MlpPolicy", env, anchor=0.5, learning_starts=0, device="cpu", seed=0)
+    obs = torch.as_tensor(np.stack([env.reset(seed=SEED + k)[0] for k in range(4)]))
+    zero, some = torch.zeros((4, 7)), torch.full((4, 7), 0.6)
+    plain = type(model.critic).q1_forward
+    with torch.no_grad():
+        for a in (zero, some):
+            q = plain(model.critic, obs, a)
+            expected = q - q.abs().mean() / 0.5 * (a**2).mean(dim=1, keepdim=True)
+            torch.testing.assert_close(model.critic.q1_forward(obs, a), expected)
+        assert torch.equal(model.critic.q1_forward(obs, zero), plain(model.critic, obs, zero))
+    # The critics' own loss (their forward) is untouched.
+    with torch.no_grad():
+        torch.testing.assert_close(model.critic(obs, some)[0], plain(model.critic, obs, some))
