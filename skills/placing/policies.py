@@ -35,7 +35,7 @@ from skills.placing.policy_file import (
     verify_sha256sums,
 )
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, OBS_LAYOUT_WRENCH
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, layout_of
 from tamp.errors import TampError
 
 POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
@@ -75,7 +75,7 @@ def _load_safe(path: str, sha256: str) -> ActorPredictor:
 
 
 def _check_fits(predictor: Any, cfg: PlaceEnvConfig, path: Path) -> None:
-    obs = (OBS_LAYOUT_WRENCH if cfg.wrench_obs else OBS_LAYOUT).size
+    obs = layout_of(wrench=cfg.wrench_obs, prev_action=cfg.prev_action_obs).size
     o_shape, a_shape = tuple(predictor.observation_space.shape), tuple(predictor.action_space.shape)
     if o_shape != (obs,) or a_shape != (len(ACTION_LOW),):
         raise PolicyFileError(
