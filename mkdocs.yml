@@ -19,6 +19,7 @@ nav:
   - Scaling out: scaling.md
   - The real cell: real_cell.md
   - Results: results.md
+  - Browser viewer: viewer.md
   - API reference: api.md
   - Contributing: contributing.md
 

@@ -39,6 +39,9 @@ from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import PlaceObs, layout_for
 from skills.placing.task import MAX_STEPS
 
+NO_SAY, RELEASE_NOW, VETO_RELEASE = 0, -1, 1
+"""What a residual policy says on letting go (:meth:`GuardedPlacer.act`): nothing, now, not now."""
+
 
 class GuardedPlacer(ScriptedPlacer):
     """Guarded descent, release latch, latency-tuned gains; see the module docstring.
@@ -51,7 +54,10 @@ class GuardedPlacer(ScriptedPlacer):
     the approach (its z force going straight down) over its free-air value
     that means contact, ``contact_steps`` how many
     consecutive control steps must show it, ``baseline_rate`` (0..1) the
-    weight of a new reading in the free-air running mean.  ``near_height``
+    weight of a new reading in the free-air running mean (``contact_force`` 2 N: on 100
+    training episodes under ``cell`` it placed as often as 3 N, rect 99 % and SL 97 %, and pushed
+    the block below less, SL p95 0.82 mm instead of 1.14 mm; in a build of ``sl_tower`` under
+    ``cell`` 3 N had moved placed blocks up to 2.8 mm).  ``near_height``
     defaults to ``guard_height`` + 4 mm and ``near_speed`` to
     ``guard_speed``: the block brakes to the guarded speed before it can
     touch (the table may be 3 mm higher than believed).
@@ -65,7 +71,7 @@ class GuardedPlacer(ScriptedPlacer):
         guard_height: float = 0.006,
         guard_depth: float = 0.005,
         guard_speed: float = 0.012,
-        contact_force: float = 3.0,
+        contact_force: float = 2.0,
         contact_steps: int = 1,
         baseline_rate: float = 0.3,
         **options: Any,
@@ -102,6 +108,21 @@ class GuardedPlacer(ScriptedPlacer):
         self._latched = False
         self._baseline: float | None = None
         self._over = 0
+        self._say = NO_SAY
+
+    def act(self, obs: np.ndarray, *, release: int = NO_SAY) -> np.ndarray:
+        """Like calling it, with a say on letting go (a residual policy's, :class:`PlaceBlockEnv`'s
+        ``residual_release``): :data:`RELEASE_NOW` latches the release at once if the block is
+        in its guarded descent (within ``guard_height`` of its believed target; ignored before),
+        :data:`VETO_RELEASE` keeps the block this step whatever the wrist says (not at the time
+        limit of a last episode), :data:`NO_SAY` leaves it to the controller."""
+        if release not in (NO_SAY, RELEASE_NOW, VETO_RELEASE):
+            raise ValueError(f"release must be NO_SAY, RELEASE_NOW or VETO_RELEASE, got {release!r}")
+        self._say = release
+        try:
+            return self(obs)
+        finally:
+            self._say = NO_SAY
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for one observation (90 entries: with the wrench); stateful, so no batches."""
@@ -135,12 +156,11 @@ class GuardedPlacer(ScriptedPlacer):
             # Slid in sideways, the block meets a neighbour's face that gives way below the contact
             # force (a brick slides at about 2 N): there the believed position lets go too.
             sideways = abs(float(self.approach[2])) < 0.999
-            if (
-                self._over >= self.contact_steps
-                or (sideways and s <= 0.0)
-                or s < -self.guard_depth + 1e-4
-                or (self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS)
-            ):
+            at_limit = self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS
+            wants = self._over >= self.contact_steps or (sideways and s <= 0.0) or s < -self.guard_depth + 1e-4
+            if self._say == VETO_RELEASE:
+                wants = False
+            if wants or at_limit or (self._say == RELEASE_NOW and guarding):
                 self._latched = True
         if not self._latched:
             return super()._act(o)
