@@ -3,22 +3,28 @@
 The search is depth-first over topological orders, trying the ready steps in
 spec order, so the first order tried is the spec's own order wherever the
 graph allows it.  Each new prefix is checked with
-:func:`tamp.stability.check_stable`.  Stability depends only on which blocks
-are placed, not on the order they came in, so within one search a set's
-result is computed once and a set from which no completion exists is never
-explored twice.  Nothing is kept between calls.
+:func:`tamp.stability.check_addition`: the previous prefix was stable, so
+only the part of the structure the new block can affect is looked at (a
+static-equilibrium test, and a settle simulation where that is not
+conclusive), which keeps the time per block from growing with the size of
+the structure.  Stability depends only on which blocks are placed, not on
+the order they came in, so within one search a set's result is computed
+once, a check of the same region (the same free and fixed blocks) reached
+from another prefix is reused, and a set from which no completion exists is
+never explored twice.  Nothing is kept between calls.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import dataclasses
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import networkx as nx
 
 from tamp.errors import OrderError, SpecError
 from tamp.graph import AddBlock, compile_graph
-from tamp.stability import StabilityResult, check_stable
+from tamp.stability import ContactModel, StabilityResult, check_addition
 from tamp.structure import Structure
 
 
@@ -44,9 +50,10 @@ class OrderResult:
     """A construction order and how it was found.
 
     ``checks``: the stability result of each prefix of ``order`` (the i-th
-    after adding ``order[i]``).  ``n_checks``: settle simulations run in all.
-    ``first_failure``: why the spec's own order (the first one tried) failed,
-    when it did.
+    after adding ``order[i]``).  ``n_checks``: stability checks run in all
+    (each of one region of the structure), ``n_settles`` of them needed a
+    settle simulation.  ``first_failure``: why the spec's own order (the
+    first one tried) failed, when it did.
     """
 
     order: tuple[AddBlock, ...]
@@ -54,6 +61,7 @@ class OrderResult:
     n_checks: int
     backtracks: int
     first_failure: Failure | None = None
+    n_settles: int = 0
 
 
 def construction_order(
@@ -74,18 +82,23 @@ def find_order(
     *,
     settle_s: float = 1.0,
     max_checks: int | None = None,
+    progress: Callable[[int, int, int], None] | None = None,
 ) -> OrderResult:
     """Like :func:`construction_order`, with the stability results and search statistics.
 
-    ``max_checks`` bounds the settle simulations (default ``max(200, 20 n)``
+    ``max_checks`` bounds the stability checks (default ``max(200, 20 n)``
     for ``n`` blocks); past it the search gives up with an ``UnbuildableError``.
+    ``progress(placed, n, checks)`` is called after every check: the length
+    of the stable prefix so far, the number of blocks, the checks run.
     """
     g = compile_graph(structure) if graph is None else graph
     steps = sorted(g.nodes, key=lambda s: s.index)
     n = len(steps)
     budget = max(200, 20 * n) if max_checks is None else max_checks
     preds = {s: frozenset(p.block_id for p in g.predecessors(s)) for s in steps}
+    model = ContactModel(structure)
     cache: dict[frozenset[str], StabilityResult] = {}
+    regional: dict[tuple[frozenset[str], frozenset[str]], StabilityResult] = {}
     dead: set[frozenset[str]] = set()
     failures: list[Failure] = []
     placed: list[AddBlock] = []
@@ -98,7 +111,7 @@ def find_order(
     backtracks = 0
     while len(placed) < n:
         if not stack:
-            raise UnbuildableError(_no_order_message(structure, failures, len(cache)))
+            raise UnbuildableError(_no_order_message(structure, failures, len(regional)))
         cand = next(stack[-1], None)
         if cand is None:
             dead.add(frozenset(s.block_id for s in placed))
@@ -112,9 +125,14 @@ def find_order(
         if key in dead:
             continue
         if key not in cache:
-            if len(cache) >= budget:
-                raise UnbuildableError(_no_order_message(structure, failures, len(cache), gave_up=True))
-            cache[key] = check_stable(structure, ids, settle_s=settle_s)
+            region = model.region(key, cand.block_id)
+            if region not in regional:
+                if len(regional) >= budget:
+                    raise UnbuildableError(_no_order_message(structure, failures, len(regional), gave_up=True))
+                regional[region] = check_addition(model, ids[:-1], cand.block_id, settle_s=settle_s)
+                if progress is not None:
+                    progress(len(placed), n, len(regional))
+            cache[key] = _named(regional[region], ids)
         result = cache[key]
         if not result.stable:
             failures.append(Failure(ids[:-1], cand.block_id, result))
@@ -124,7 +142,13 @@ def find_order(
     order = tuple(placed)
     checks = tuple(cache[frozenset(s.block_id for s in order[: i + 1])] for i in range(n))
     first = failures[0] if failures else None
-    return OrderResult(order, checks, len(cache), backtracks, first)
+    settles = sum(1 for r in regional.values() if r.method == "settle")
+    return OrderResult(order, checks, len(regional), backtracks, first, settles)
+
+
+def _named(result: StabilityResult, ids: tuple[str, ...]) -> StabilityResult:
+    """A region's result reused for the prefix ``ids`` (the same region reached another way)."""
+    return result if result.block_ids == ids else dataclasses.replace(result, block_ids=ids)
 
 
 def _no_order_message(structure: Structure, failures: list[Failure], n_checks: int, *, gave_up: bool = False) -> str:

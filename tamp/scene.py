@@ -5,10 +5,20 @@ z = 0).  The place frame has its origin on the place table's top surface, z
 up; by default it is 0.7 m in front of the robot (+x) at z = 0.  Blocks wait
 on the pickup table in pockets, one block per pocket, in the orientation of
 their target pose.  Units: metres, degrees where a name ends in ``_deg``.
+
+A structure with more blocks than pockets is built in *batches*: the blocks,
+in the order they are picked (:attr:`Scene.pickup_order`, the spec order
+unless the planner sets the construction order), fill the pockets; when the
+pockets are full the next block starts the next batch, in the same pockets,
+and the table is refilled between batches (by the simulation, or by the
+operator on the real arm).  A scene with :attr:`Scene.loaded_batch` set shows
+the table with that batch on it: the blocks of the other batches are in the
+*store*, off the cell (:data:`STORE_Y`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -19,6 +29,11 @@ import numpy as np
 from tamp.geometry import Convex, Vec3, pose_matrix
 
 XY = tuple[float, float]
+
+STORE_Y = -20.0
+"""y (m, world) of the store: blocks not on the pickup table wait in a row at x = 0, y <= this, far from the arm."""
+STORE_PITCH = 0.5
+"""Distance (m) between neighbouring blocks in the store."""
 
 
 @dataclass(frozen=True)
@@ -76,8 +91,12 @@ class Scene:
     yaw, extrinsic x-y-z; only yaw may be non-zero) give the place frame.
     ``place_table_size`` (m) is centred on the place frame's origin, top at
     its z.  ``pickup_table`` is in the world frame.  ``block_ids`` is the
-    order of the structure's blocks (the spec loader fills it in), used to
-    assign pockets.
+    order of the structure's blocks (the spec loader fills it in).
+    ``pickup_order`` is the order the blocks are picked in (empty: the
+    spec order); it splits them into batches and assigns the pockets.
+    ``loaded_batch``: the batch on the pickup table (its blocks in their
+    pockets, the others in the store); ``None`` shows every block in its
+    pocket, which is the whole picture only when there is one batch.
     """
 
     place_position: Vec3 = (0.7, 0.0, 0.0)
@@ -87,6 +106,8 @@ class Scene:
     pickup_table: Table = field(default_factory=lambda: Table((0.0, -0.75, 0.0), (0.8, 0.5)))
     pickup: Pickup = field(default_factory=Pickup)
     block_ids: tuple[str, ...] = ()
+    pickup_order: tuple[str, ...] = ()
+    loaded_batch: int | None = None
 
     @property
     def T_world_place(self) -> np.ndarray:
@@ -114,40 +135,94 @@ class Scene:
         n = math.floor(usable / p.pitch + 1e-9) + 1
         return [(i - (n - 1) / 2.0) * p.pitch for i in range(n)]
 
-    def pocket_assignment(self) -> dict[str, XY]:
-        """Pocket (x, y, world, m) of every block in ``block_ids``.
-
-        Explicit pockets are kept; the rest take, in spec order, the grid slots
-        farther than one pitch from every explicit pocket.  Raises
-        ``ValueError`` when there are not enough slots.
-        """
-        return dict(self._assignment)
+    @property
+    def picked(self) -> tuple[str, ...]:
+        """The blocks in the order they are picked: :attr:`pickup_order`, else :attr:`block_ids`."""
+        return self.pickup_order or self.block_ids
 
     @cached_property
-    def _assignment(self) -> dict[str, XY]:
+    def _free_slots(self) -> tuple[XY, ...]:
+        explicit = dict(self.pickup.pockets)
+        return tuple(
+            s for s in self.slots() if all(math.dist(s, e) >= self.pickup.pitch * (1 - 1e-9) for e in explicit.values())
+        )
+
+    @property
+    def capacity(self) -> int:
+        """How many blocks without an explicit pocket one batch holds: the grid slots left free by explicit pockets."""
+        return len(self._free_slots)
+
+    @cached_property
+    def _batches(self) -> tuple[tuple[tuple[str, ...], ...], dict[str, int], dict[str, XY]]:
         # Derived from this scene's own fields only, so caching it on the
         # instance cannot make one structure's result depend on another's.
         explicit = dict(self.pickup.pockets)
-        free = [
-            s for s in self.slots() if all(math.dist(s, e) >= self.pickup.pitch * (1 - 1e-9) for e in explicit.values())
-        ]
-        out: dict[str, XY] = {}
-        todo = [b for b in self.block_ids if b not in explicit]
-        if len(todo) > len(free):
+        free = self._free_slots
+        todo = [b for b in self.picked if b not in explicit]
+        if todo and not free:
             raise ValueError(
-                f"{len(self.block_ids)} blocks but only {len(free) + len(explicit)} pickup pockets; "
+                f"{len(self.block_ids)} blocks but no free pickup pocket; "
                 "lower scene.pickup.pitch or margin, enlarge scene.pickup_table.size, "
                 "or give positions under scene.pickup.pockets"
             )
-        free_iter = iter(free)
-        for b in self.block_ids:
-            out[b] = explicit[b] if b in explicit else next(free_iter)
-        return out
+        batches: list[list[str]] = [[]]
+        batch_of: dict[str, int] = {}
+        xy: dict[str, XY] = {}
+        used = 0
+        for b in self.picked:
+            if b in explicit:
+                xy[b] = explicit[b]
+            else:
+                if used == len(free):
+                    batches.append([])
+                    used = 0
+                xy[b] = free[used]
+                used += 1
+            batches[-1].append(b)
+            batch_of[b] = len(batches) - 1
+        return tuple(tuple(x) for x in batches), batch_of, xy
+
+    def batches(self) -> tuple[tuple[str, ...], ...]:
+        """The blocks of each batch, in pickup order; one batch when every block has a pocket of its own.
+
+        Raises ``ValueError`` when a block has no explicit pocket and there is no free grid slot.
+        """
+        return self._batches[0]
+
+    def batch_of(self, block_id: str) -> int:
+        """Index of the batch a block is picked in (0 when there is one batch)."""
+        return self._batches[1][block_id]
+
+    def with_batch(self, batch: int | None) -> Scene:
+        """This scene with batch ``batch`` on the pickup table (``None``: every block in its pocket)."""
+        return dataclasses.replace(self, loaded_batch=batch)
+
+    def pocket_assignment(self) -> dict[str, XY]:
+        """Pocket (x, y, world, m) of every block in ``block_ids``.
+
+        Explicit pockets are kept; the rest take, in pickup order, the grid
+        slots farther than one pitch from every explicit pocket, batch after
+        batch (blocks of different batches share slots).  Raises
+        ``ValueError`` when there is no free slot.
+        """
+        return dict(self._batches[2])
+
+    def pocket_index(self, block_id: str) -> int | None:
+        """Number of a block's grid slot in :meth:`slots` (``None`` for an explicit pocket)."""
+        if block_id in dict(self.pickup.pockets):
+            return None
+        return self.slots().index(self._batches[2][block_id])
+
+    def stored(self, block_id: str) -> bool:
+        """Whether a block waits in the store (its batch is not on the table) rather than in its pocket."""
+        return self.loaded_batch is not None and self.batch_of(block_id) != self.loaded_batch
 
     def pocket_xy(self, key: str | int) -> XY:
         """Pocket (x, y, world, m) of a block given by id or by index in ``block_ids``."""
         block_id = self.block_ids[key] if isinstance(key, int) else key
-        return self._assignment[block_id]
+        if self.stored(block_id):
+            return (0.0, STORE_Y - STORE_PITCH * self.picked.index(block_id))
+        return self._batches[2][block_id]
 
     def pocket_pose(
         self, key: str | int, R_world_block: np.ndarray, bbox_vertices: Sequence[Sequence[float]] | np.ndarray
@@ -157,6 +232,8 @@ class Scene:
         ``R_world_block`` is the block's orientation (that of its target pose)
         and ``bbox_vertices`` its bounding-box corners in the block frame; the
         block's lowest corner ends up ``pocket_depth`` below the table top.
+        A block in the store (:meth:`stored`) is put at its place there, its
+        lowest corner at the table top's height.
         See :meth:`tamp.spec.Structure.pocket_pose` for the one-call form.
         """
         x, y = self.pocket_xy(key)
@@ -164,5 +241,6 @@ class Scene:
         low = float(np.min((np.asarray(bbox_vertices, dtype=float) @ R.T)[:, 2]))
         T = np.eye(4)
         T[:3, :3] = R
-        T[:3, 3] = (x, y, self.pickup_table.top_z - self.pickup.pocket_depth - low)
+        depth = 0.0 if self.stored(self.block_ids[key] if isinstance(key, int) else key) else self.pickup.pocket_depth
+        T[:3, 3] = (x, y, self.pickup_table.top_z - depth - low)
         return T

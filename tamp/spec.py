@@ -587,8 +587,8 @@ def _validate_pickup(ctx: _Ctx, s: Structure) -> None:
     ids = list(s.ids)
     for i, a in enumerate(ids):
         for b in ids[i + 1 :]:
-            if math.dist(pockets[a], pockets[b]) > 1.0:
-                continue
+            if math.dist(pockets[a], pockets[b]) > 1.0 or s.scene.batch_of(a) != s.scene.batch_of(b):
+                continue  # far apart, or never on the pickup table together
             if parts_overlap(parts[a], parts[b]) > OVERLAP_TOL:
                 ctx.fail(
                     _block_path(s, b),
