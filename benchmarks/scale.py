@@ -14,11 +14,6 @@ succeeded.  Not part of the test suite.
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
 BRICK = (0.10, 0.05, 0.05)

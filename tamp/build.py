@@ -150,9 +150,16 @@ def _print_plan(outcome: PlanOutcome, paths: dict[str, Path], *, quiet: bool) ->
     width = max(len(st.block_id) for st in res.order)
     for i, (step, check) in enumerate(zip(res.order, res.checks, strict=True)):
         w = check.worst
-        motion = f"{w.displacement * 1000:.2f} mm {w.rotation_deg:.2f} deg" if w else "-"
+        motion = f"max motion {w.displacement * 1000:.2f} mm {w.rotation_deg:.2f} deg" if w else "-"
+        if check.method == "equilibrium":
+            motion = "in static equilibrium"
         kind = s.block(step.block_id).type.name
-        print(f"  {i + 1:3d}. {step.block_id:<{width}}  {kind:<6} max motion {motion}")
+        print(f"  {i + 1:3d}. {step.block_id:<{width}}  {kind:<6} {motion}")
+    batches = s.scene.batches()
+    if len(batches) > 1:
+        sizes = ", ".join(str(len(b)) for b in batches)
+        print(f"more blocks than pickup pockets: {len(batches)} batches of {sizes} blocks, the table refilled "
+              "between them (plan.json: pickup.batches says which block goes in which pocket)")  # fmt: skip
     print(f"wrote {paths['report']}, {paths['dot'].name}, {paths['png'].name}")
     t = outcome.timings
     print(
@@ -206,7 +213,9 @@ def run(args: argparse.Namespace) -> int:
     """Plan the spec; then, unless ``--plan-only``, build it on the chosen backend."""
     _check_numbers(args)
     check_outputs(args)
-    outcome = plan_structure(resolve_spec(args.spec), settle_s=args.settle_s)
+    outcome = plan_structure(
+        resolve_spec(args.spec), settle_s=args.settle_s, progress=not args.no_progress and not args.quiet
+    )
     out_dir = args.out if args.out is not None else Path("out") / outcome.structure.name
     paths = write_outputs(outcome, out_dir)
     _print_plan(outcome, paths, quiet=args.quiet)
@@ -226,6 +235,7 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
         trust_policy=args.trust_policy,
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
+        on_refill=None if args.backend == "sim" else ask_refill,
     )  # fmt: skip
     try:
         with open_backend(args.backend, outcome.structure, args) as backend:
@@ -242,6 +252,22 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     if args.render is not None:
         print(f"wrote {args.render}/step_*.png and {args.render}/build.gif")
     return 0 if report.success else 1
+
+
+def ask_refill(batch: int, pockets: list[tuple[str, int | None, tuple[float, float]]]) -> None:
+    """Ask the operator to put the next batch of blocks into the pickup pockets; return once they say so.
+
+    End of input (no operator) or Ctrl-C stops the build (:class:`tamp.errors.Interrupted`).
+    """
+    print(f"refill the pickup table for batch {batch + 1}: put each block in its pocket (world frame, m):")
+    for bid, index, (x, y) in pockets:
+        name = f"pocket {index}" if index is not None else "its own pocket"
+        print(f"  {bid:<16} {name:<14} at ({x:.3f}, {y:.3f})")
+    try:
+        input("press Enter when the blocks are in their pockets (Ctrl-C stops the build): ")
+    except EOFError:
+        raise Interrupted(f"no answer from the operator at the refill for batch {batch + 1} (end of input)",
+                          exit_status=2) from None  # fmt: skip
 
 
 def _check_policy(outcome: PlanOutcome, args: argparse.Namespace) -> None:

@@ -6,6 +6,9 @@ block poses, so an error in one block is seen by the next; on the real arm,
 which cannot see blocks, the target poses).  A skill that fails to plan is
 retried with another planner seed, a bounded number of times; a build that
 cannot continue stops with the arm at rest and says which block and why.
+A structure with more blocks than pickup pockets is built batch by batch,
+the pickup table refilled in between (``_Batches``: by the simulator, or by
+the operator through ``BuildOptions.on_refill``).
 
 Frames: world = robot base frame.  Units: metres, radians, seconds.
 """
@@ -29,10 +32,11 @@ from skills.grasp import GraspSkill
 from skills.place import PlaceSkill
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
-from tamp.backends.base import Backend, ObservesBlocks, Renders, ValidatesTrajectories, require
+from tamp.backends.base import Backend, ObservesBlocks, RefillsPickup, Renders, ValidatesTrajectories, require
 from tamp.errors import BackendError, BuildStopped, Interrupted, TampError
 from tamp.graph import AddBlock
 from tamp.order import construction_order
+from tamp.plan import with_batch
 from tamp.report import DISTURBED_MM, BlockOutcome, BuildReport, SkillOutcome
 from tamp.structure import Structure
 from tamp.world import BuildState, PlanningWorld
@@ -62,6 +66,8 @@ class BuildOptions:
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
     uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
     trust_policy: bool = False  # load a user's SB3 zip that can only be unpickled (it may run code)
+    # (batch, [(block id, pocket number or None, (x, y) world)]) when the pickup table is refilled
+    on_refill: Callable[[int, list[tuple[str, int | None, tuple[float, float]]]], None] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -104,6 +110,7 @@ def build(
                          place_policy=opt.place_policy, uncertainty=opt.uncertainty)  # fmt: skip
     place = PlaceSkill(policy=opt.place_policy, uncertainty=opt.uncertainty, seed=opt.seed,
                        trust_policy=opt.trust_policy)  # fmt: skip
+    batches = _Batches(structure, ids, opt)  # before anything moves: a misfit order is an error
     renderer = _Renderer(backend, opt) if opt.render_dir else None
     state = BuildState(q=tuple(backend.joint_positions()))
     bar = _progress(ids, opt.progress)
@@ -114,6 +121,8 @@ def build(
     stopped: BuildStopped | None = None
     try:
         for i, bid in enumerate(ids):
+            if batches.needs_refill(bid):
+                world = batches.refill(bid, backend, world, state, gripper)
             out = BlockOutcome(bid)
             report.blocks.append(out)
             state = _add_block(backend, world, state, bid, out, place, opt, bar, observe)
@@ -142,6 +151,70 @@ def build(
     if stopped is not None:
         raise stopped
     return report
+
+
+class _Batches:
+    """Refills of the pickup table between batches, for a structure with more blocks than pockets.
+
+    The structure given to :func:`build` shows the first batch on the table
+    (:func:`tamp.plan.batched`); before the first block of each later batch
+    the table is refilled: by the backend where it can
+    (:class:`tamp.backends.base.RefillsPickup`, the simulator), else by the
+    operator through ``options.on_refill``, which returns once the blocks
+    are in their pockets.  The planning world is made again with that batch
+    on the table.
+    """
+
+    def __init__(self, structure: Structure, ids: Sequence[str], opt: BuildOptions) -> None:
+        self.structure, self.opt = structure, opt
+        scene = structure.scene
+        self.n = len(scene.batches())
+        self.loaded = scene.loaded_batch
+        if self.n <= 1:
+            return
+        if self.loaded is None:
+            raise TampError(
+                f"{structure.source}: {len(ids)} blocks in {self.n} batches of pickup pockets, and the structure "
+                "does not say which batch is on the table; build the structure that tamp.plan.plan_structure "
+                "returns (or tamp.plan.batched(structure, order))"
+            )
+        seen = [scene.batch_of(b) for b in ids]
+        if any(b < a for a, b in zip(seen, seen[1:], strict=False)) or (seen and seen[0] != self.loaded):
+            raise TampError(
+                f"{structure.source}: the build order does not take the pickup batches one after the other "
+                f"(batches {seen}); plan the structure with this order (tamp.plan.batched(structure, order))"
+            )
+
+    def needs_refill(self, bid: str) -> bool:
+        return self.n > 1 and self.structure.scene.batch_of(bid) != self.loaded
+
+    def refill(  # noqa: PLR0913 - the build's working set, passed explicitly
+        self, bid: str, backend: Backend, world: PlanningWorld, state: BuildState, gripper: str
+    ) -> PlanningWorld:
+        """Refill the table with ``bid``'s batch; the planning world that shows it (the old one is closed)."""
+        batch = self.structure.scene.batch_of(bid)
+        view = with_batch(self.structure, batch)
+        blocks = view.scene.batches()[batch]
+        xy = view.scene.pocket_assignment()
+        pockets = [(b, view.scene.pocket_index(b), xy[b]) for b in blocks]
+        if isinstance(backend, RefillsPickup):
+            backend.refill_pickup({b: np.asarray(view.pocket_pose(b), dtype=float) for b in blocks})
+            if self.opt.on_refill is not None:
+                self.opt.on_refill(batch, pockets)  # told, nothing to do
+        elif self.opt.on_refill is not None:
+            self.opt.on_refill(batch, pockets)  # the operator puts the blocks in, then it returns
+        else:
+            raise BackendError(
+                f"batch {batch + 1} of {self.n} must be put on the pickup table, the {backend.name} backend cannot "
+                "do it and no one was asked (BuildOptions.on_refill)"
+            )
+        self.loaded = batch
+        world.close()
+        world = PlanningWorld(view, gripper=gripper)
+        if isinstance(backend, ValidatesTrajectories):
+            backend.use_planning_world(world)
+        world.sync(state.with_q(tuple(backend.joint_positions())))
+        return world
 
 
 def _stopped(report: BuildReport, backend: Backend, bar: _progress, exc: BaseException) -> BuildStopped:

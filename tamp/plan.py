@@ -3,17 +3,27 @@
 This is what ``python -m tamp.build SPEC --plan-only`` runs.  The outputs are
 a JSON report, the graph in Graphviz dot and as a PNG picture, all written to
 one folder.
+
+A structure with more blocks than pickup pockets is built in batches
+(:mod:`tamp.scene`): once the order is known the blocks fill the pockets in
+construction order, batch after batch, and the planned structure
+(:attr:`PlanOutcome.structure`) shows the first batch on the pickup table;
+``plan.json`` says which block waits in which pocket in each batch.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import networkx as nx
+from tqdm import tqdm
 
 from tamp.graph import compile_graph, describe_edges, expand_step, to_dot, to_png
 from tamp.order import OrderResult, find_order
@@ -22,7 +32,11 @@ from tamp.spec import Structure, load_spec
 
 @dataclass(frozen=True)
 class PlanOutcome:
-    """A planned structure: its graph, its order, and how long each stage took (s)."""
+    """A planned structure: its graph, its order, and how long each stage took (s).
+
+    ``structure`` picks its blocks in construction order, the first batch on
+    the pickup table, when there is more than one batch (:func:`batched`).
+    """
 
     structure: Structure
     graph: nx.DiGraph
@@ -30,10 +44,11 @@ class PlanOutcome:
     timings: dict[str, float]
 
 
-def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0) -> PlanOutcome:
+def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0, progress: bool = False) -> PlanOutcome:
     """Load (unless given a ``Structure``), compile and order a structure.
 
-    Raises ``SpecError`` for an invalid spec and ``UnbuildableError`` (an
+    ``progress`` shows the order search's progress on stderr.  Raises
+    ``SpecError`` for an invalid spec and ``UnbuildableError`` (an
     ``OrderError``) when no stable order exists.
     """
     t0 = time.perf_counter()
@@ -41,10 +56,57 @@ def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0) -> Pl
     t1 = time.perf_counter()
     graph = compile_graph(structure)
     t2 = time.perf_counter()
-    order = find_order(structure, graph, settle_s=settle_s)
+    bar = tqdm(total=len(structure.blocks), desc="order", unit="block", file=sys.stderr) if progress else None
+
+    def show(placed: int, n: int, checks: int) -> None:
+        if bar is not None:
+            bar.n = placed
+            bar.set_postfix_str(f"{checks} checks", refresh=False)
+            bar.refresh()
+
+    try:
+        order = find_order(structure, graph, settle_s=settle_s, progress=show if bar is not None else None)
+        show(len(order.order), len(order.order), order.n_checks)
+    finally:
+        if bar is not None:
+            bar.close()
     t3 = time.perf_counter()
     timings = {"load_s": t1 - t0, "compile_s": t2 - t1, "order_s": t3 - t2, "total_s": t3 - t0}
-    return PlanOutcome(structure, graph, order, timings)
+    return PlanOutcome(batched(structure, [s.block_id for s in order.order]), graph, order, timings)
+
+
+def batched(structure: Structure, order: Sequence[str]) -> Structure:
+    """``structure`` picking its blocks in ``order``, its first batch loaded, when it needs more than one batch.
+
+    A structure whose blocks all have pockets of their own is returned as it
+    is (its pockets in spec order, whatever the build order).
+    """
+    if len(structure.scene.batches()) <= 1:
+        return structure
+    scene = dataclasses.replace(structure.scene, pickup_order=tuple(order), loaded_batch=0)
+    return dataclasses.replace(structure, scene=scene)
+
+
+def with_batch(structure: Structure, batch: int) -> Structure:
+    """``structure`` with batch ``batch`` on the pickup table (the other batches' blocks in the store)."""
+    return dataclasses.replace(structure, scene=structure.scene.with_batch(batch))
+
+
+def pickup_plan(structure: Structure) -> dict[str, Any]:
+    """Which block waits in which pocket, batch by batch (JSON-ready): pocket numbers index the grid slots."""
+    scene = structure.scene
+    batches = []
+    for i, ids in enumerate(scene.batches()):
+        pockets = scene.pocket_assignment()
+        batches.append(
+            {
+                "batch": i,
+                "blocks": [
+                    {"block": b, "pocket": scene.pocket_index(b), "xy": [round(v, 4) for v in pockets[b]]} for b in ids
+                ],
+            }
+        )
+    return {"pockets": scene.capacity + len(scene.pickup.pockets), "batches": batches}
 
 
 def report_dict(outcome: PlanOutcome) -> dict[str, Any]:
@@ -75,12 +137,14 @@ def report_dict(outcome: PlanOutcome) -> dict[str, Any]:
         "search": {
             "stability_checks": res.n_checks,
             "backtracks": res.backtracks,
+            "settle_simulations": res.n_settles,
             "spec_order_failed": (
                 None
                 if first is None
                 else {"prefix": list(first.prefix), "step": first.step, "why": first.result.describe()}
             ),
         },
+        "pickup": pickup_plan(s),
         "timings_s": {k: round(v, 4) for k, v in outcome.timings.items()},
     }
 

@@ -5,12 +5,16 @@ the physics scene must let blocks rest where they really are: the pickup
 table's slab top lies ``pocket_depth`` below the table surface and each
 pocket is a rim of four boxes around its block, rising to the surface, so a
 waiting block sits in a hole in the table (paper, fig. 6) and touches it.
+A pocket that holds blocks of several batches (:mod:`tamp.scene`) is sized
+for all of them; the blocks of the batches not on the table wait in the
+store, each on a shelf, until the backend refills the table.
 
 Frames: world = robot base frame.  Units: metres.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import cast
 
@@ -61,26 +65,48 @@ def build_sim_scene(client: int, structure: Structure) -> dict[str, int]:
     _static_box(client, (kt.center[0], kt.center[1], slab_top - kt.thickness / 2),
                 (kt.size[0] / 2, kt.size[1] / 2, kt.thickness / 2), rgba=(0.6, 0.5, 0.45, 1))  # fmt: skip
     blocks: dict[str, int] = {}
+    extents = _pocket_extents(structure)
     for i, b in enumerate(structure.blocks):
         T = np.asarray(structure.pocket_pose(b.id), dtype=float)
-        corners = b.type.bbox_vertices() @ T[:3, :3].T + T[:3, 3]
-        lo, hi = corners.min(axis=0) - POCKET_CLEARANCE, corners.max(axis=0) + POCKET_CLEARANCE
-        zc, hz = slab_top + depth / 2, depth / 2
-        w = RIM_WIDTH
-        cx, cy = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
-        hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
-        for centre, half in (
-            ((cx, hi[1] + w / 2, zc), (hx + w, w / 2, hz)),
-            ((cx, lo[1] - w / 2, zc), (hx + w, w / 2, hz)),
-            ((hi[0] + w / 2, cy, zc), (w / 2, hy, hz)),
-            ((lo[0] - w / 2, cy, zc), (w / 2, hy, hz)),
-        ):
-            _static_box(client, centre, half, rgba=(0.45, 0.38, 0.33, 1))
+        if scene.stored(b.id):  # a later batch's block: on a shelf in the store, far from the arm
+            corners = b.type.bbox_vertices() @ T[:3, :3].T + T[:3, 3]
+            lo, hi = corners.min(axis=0), corners.max(axis=0)
+            _static_box(client, ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] - 0.01),
+                        ((hi[0] - lo[0]) / 2 + 0.02, (hi[1] - lo[1]) / 2 + 0.02, 0.01))  # fmt: skip
+        for lo, hi in extents.pop(scene.pocket_assignment()[b.id], ()):  # its pocket's rim, once
+            zc, hz = slab_top + depth / 2, depth / 2
+            w = RIM_WIDTH
+            cx, cy = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
+            hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
+            for centre, half in (
+                ((cx, hi[1] + w / 2, zc), (hx + w, w / 2, hz)),
+                ((cx, lo[1] - w / 2, zc), (hx + w, w / 2, hz)),
+                ((hi[0] + w / 2, cy, zc), (w / 2, hy, hz)),
+                ((lo[0] - w / 2, cy, zc), (w / 2, hy, hz)),
+            ):
+                _static_box(client, centre, half, rgba=(0.45, 0.38, 0.33, 1))
         colour = (0.85, 0.55 + 0.3 * (i % 2), 0.3, 1.0)
         body = b.type.create_body(client, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3]), rgba=colour)
         p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, frictionAnchor=1, physicsClientId=client)
         blocks[b.id] = body  # anchored: see set_anchored
     return blocks
+
+
+def _pocket_extents(structure: Structure) -> dict[tuple[float, float], list[tuple[np.ndarray, np.ndarray]]]:
+    """Each pocket's extents (lower and upper corner, with clearance, world): around every block that
+    waits in it in any batch; keyed by the pocket's (x, y)."""
+    scene = structure.scene
+    slots = dataclasses.replace(structure, scene=scene.with_batch(None))  # every block in its pocket
+    by_xy: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+    for b in structure.blocks:
+        T = np.asarray(slots.pocket_pose(b.id), dtype=float)
+        corners = b.type.bbox_vertices() @ T[:3, :3].T + T[:3, 3]
+        lo, hi = corners.min(axis=0) - POCKET_CLEARANCE, corners.max(axis=0) + POCKET_CLEARANCE
+        key = scene.pocket_assignment()[b.id]
+        if key in by_xy:
+            lo, hi = np.minimum(lo, by_xy[key][0]), np.maximum(hi, by_xy[key][1])
+        by_xy[key] = (lo, hi)
+    return {k: [v] for k, v in by_xy.items()}
 
 
 def set_anchored(client: int, body: int, on: bool) -> None:

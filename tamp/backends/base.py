@@ -143,6 +143,15 @@ class ObservesBlocks(Protocol):
 
 
 @runtime_checkable
+class RefillsPickup(Protocol):
+    """A backend that puts blocks into their pickup pockets itself (the simulator; an operator elsewhere)."""
+
+    def refill_pickup(self, poses: dict[str, np.ndarray]) -> None:
+        """Put each block at its pocket pose (4x4, world, m), at rest."""
+        ...
+
+
+@runtime_checkable
 class SensesWrench(Protocol):
     """A backend with a wrist force/torque sensor."""
 

@@ -9,7 +9,8 @@ that move something (``execute_trajectory``, ``command_joint_velocity``,
 Features (:mod:`tamp.backends.base`): ``ObservesBlocks`` (true poses from
 the simulator), ``SensesWrench`` (PyBullet's force/torque sensor on the
 joint between the flange and the gripper), ``SteppedPhysics`` (closed-loop
-placing steps this client) and ``Renders``.
+placing steps this client), ``Renders`` and ``RefillsPickup`` (blocks from the
+store into their pockets between batches).
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ import pybullet as p
 
 from robots.assembly import RobotHandle, load_robot
 from tamp.backends.base import Backend, TimedTrajectory
+from tamp.blocks import set_block_pose
 from tamp.errors import BackendError
+from tamp.geometry import quat_xyzw_from_matrix
 from tamp.sim_scene import block_pose, set_anchored
 
 HOME_Q = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
@@ -107,6 +110,15 @@ class SimBackend(Backend):
 
     def set_block_anchored(self, block_id: str, anchored: bool) -> None:
         set_anchored(self.client, self.blocks[block_id], anchored)
+
+    def refill_pickup(self, poses: dict[str, np.ndarray]) -> None:
+        """Move blocks from the store into their pickup pockets, at rest (a refill between batches)."""
+        for bid, T in poses.items():
+            body = self.blocks[bid]
+            T = np.asarray(T, dtype=float)
+            set_block_pose(self.client, body, [float(v) for v in T[:3, 3]], quat_xyzw_from_matrix(T[:3, :3]))
+            p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.client)
+            set_anchored(self.client, body, True)  # contacts made again where the block now is
 
     # -- wrist force/torque ----------------------------------------------------
     def _raw_wrench(self) -> np.ndarray:
