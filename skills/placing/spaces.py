@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -20,11 +21,22 @@ def rot6(R: np.ndarray) -> np.ndarray:
 
 def rot_from6(v: np.ndarray) -> np.ndarray:
     """Rotation matrix from two (possibly noisy) columns, by Gram-Schmidt (Zhou et al.)."""
-    a, b = np.asarray(v[:3], dtype=float), np.asarray(v[3:6], dtype=float)
-    x = a / max(np.linalg.norm(a), 1e-12)
-    b = b - (x @ b) * x
-    y = b / max(np.linalg.norm(b), 1e-12)
-    return np.column_stack([x, y, np.cross(x, y)])
+    # Scalar arithmetic: this runs several times per control step, where numpy's per-call
+    # overhead on 3-vectors (norm, cross) cost more than the arithmetic.
+    a0, a1, a2, b0, b1, b2 = (float(c) for c in v[:6])
+    n = max(math.sqrt(a0 * a0 + a1 * a1 + a2 * a2), 1e-12)
+    x0, x1, x2 = a0 / n, a1 / n, a2 / n
+    d = x0 * b0 + x1 * b1 + x2 * b2
+    b0, b1, b2 = b0 - d * x0, b1 - d * x1, b2 - d * x2
+    n = max(math.sqrt(b0 * b0 + b1 * b1 + b2 * b2), 1e-12)
+    y0, y1, y2 = b0 / n, b1 / n, b2 / n
+    return np.array(
+        [
+            [x0, y0, x1 * y2 - x2 * y1],
+            [x1, y1, x2 * y0 - x0 * y2],
+            [x2, y2, x0 * y1 - x1 * y0],
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -58,6 +70,8 @@ class PlaceObs:
     time: float
     wrench: np.ndarray | None = None
     """Wrist force (N) and torque (N m) at the flange, world axes (layouts with ``wrench`` only)."""
+    prev_action: np.ndarray | None = None
+    """The action of the previous control step (7; zeros at the first; layouts with ``prev_action`` only)."""
 
     def pose(self, name: str) -> np.ndarray:
         """4x4 pose of ``tcp``, ``held``, ``base``, ``held_target`` or ``base_target``."""
@@ -81,7 +95,11 @@ class ObsLayout:
     ``wrench_obs=True``) appends ``wrench`` 6: the wrist's force (N) and
     torque (N m, about the flange origin) in world axes, as
     :class:`skills.placing.env.PlaceBlockEnv` reports it in ``info["wrench"]``;
-    every other field keeps its place.
+    every other field keeps its place.  ``prev_action=True``
+    (:data:`OBS_LAYOUT_RESIDUAL`, the env's ``prev_action_obs=True``) appends
+    ``prev_action`` 7 after that: the action the policy gave at the previous
+    control step (zeros at an episode's first), as the env received it, clipped
+    to the action space.
     """
 
     FIELDS: tuple[tuple[str, int], ...] = (
@@ -108,9 +126,11 @@ class ObsLayout:
         ("time", 1),
     )
 
-    def __init__(self, *, wrench: bool = False) -> None:
+    def __init__(self, *, wrench: bool = False, prev_action: bool = False) -> None:
         self.wrench = wrench
-        self.fields = self.FIELDS + ((("wrench", 6),) if wrench else ())
+        self.prev_action = prev_action
+        extra = ((("wrench", 6),) if wrench else ()) + ((("prev_action", 7),) if prev_action else ())
+        self.fields = self.FIELDS + extra
         self.slices: dict[str, slice] = {}
         i = 0
         for name, n in self.fields:
@@ -135,6 +155,7 @@ class ObsLayout:
             "gripper_rate": float(g[1]),
             "time": float(o[s["time"]][0]),
             "wrench": o[s["wrench"]] if self.wrench else None,
+            "prev_action": o[s["prev_action"]] if self.prev_action else None,
         }
         for name in ("tcp", "held", "base", "held_target", "base_target"):
             kw[f"{name}_pos"] = o[s[f"{name}_pos"]]
@@ -152,11 +173,30 @@ OBS_LAYOUT_WRENCH = ObsLayout(wrench=True)
 """The layout with the wrist wrench appended (``wrench_obs=True``; 90 entries)."""
 
 
+OBS_LAYOUT_PREV = ObsLayout(prev_action=True)
+"""The layout with the previous action appended (``prev_action_obs=True``; 91 entries)."""
+
+OBS_LAYOUT_RESIDUAL = ObsLayout(wrench=True, prev_action=True)
+"""The wrench, then the previous action (``wrench_obs=True, prev_action_obs=True``; 97 entries):
+what the residual policy over the guarded controller observes."""
+
+LAYOUTS = (OBS_LAYOUT, OBS_LAYOUT_WRENCH, OBS_LAYOUT_PREV, OBS_LAYOUT_RESIDUAL)
+
+
 def layout_for(size: int) -> ObsLayout:
-    """The layout of an observation of ``size`` entries (84 or 90); ValueError otherwise."""
-    for layout in (OBS_LAYOUT, OBS_LAYOUT_WRENCH):
+    """The layout of an observation of ``size`` entries (84, 90, 91 or 97); ValueError otherwise."""
+    for layout in LAYOUTS:
         if layout.size == size:
             return layout
     raise ValueError(
-        f"observation must have {OBS_LAYOUT.size} entries (or {OBS_LAYOUT_WRENCH.size} with the wrench), got {size}"
+        f"observation must have {OBS_LAYOUT.size} entries (or {OBS_LAYOUT_WRENCH.size} with the wrench,"
+        f" {OBS_LAYOUT_PREV.size} with the previous action, {OBS_LAYOUT_RESIDUAL.size} with both), got {size}"
     )
+
+
+def layout_of(*, wrench: bool, prev_action: bool) -> ObsLayout:
+    """The layout of an env with these observation options."""
+    for layout in LAYOUTS:
+        if layout.wrench == wrench and layout.prev_action == prev_action:
+            return layout
+    raise AssertionError("unreachable: every combination has a layout")
