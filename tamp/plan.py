@@ -47,7 +47,7 @@ class PlanOutcome:
 def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0, progress: bool = False) -> PlanOutcome:
     """Load (unless given a ``Structure``), compile and order a structure.
 
-    ``progress`` shows the order search's progress on stderr.  Raises
+    ``progress`` shows the order search's progress on stderr (where it is a terminal).  Raises
     ``SpecError`` for an invalid spec and ``UnbuildableError`` (an
     ``OrderError``) when no stable order exists.
     """
@@ -56,7 +56,12 @@ def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0, progr
     t1 = time.perf_counter()
     graph = compile_graph(structure)
     t2 = time.perf_counter()
-    bar = tqdm(total=len(structure.blocks), desc="order", unit="block", file=sys.stderr) if progress else None
+    # disable=None: no bar where stderr is not a terminal (a log, a pipe), so an error stays one line there
+    bar = (
+        tqdm(total=len(structure.blocks), desc="order", unit="block", file=sys.stderr, disable=None)
+        if progress
+        else None
+    )
 
     def show(placed: int, n: int, checks: int) -> None:
         if bar is not None:

@@ -68,7 +68,7 @@ EXPECTED: dict[str, tuple[int | None, tuple[str, ...]]] = {
         3,
         (
             "scene.pickup",
-            "3 blocks but only 2 pickup pockets",
+            "3 blocks but no free pickup pocket",
         ),
     ),
     "pocket_unknown_block.yaml": (3, ("scene.pickup.pockets", "unknown block 'bse'", "did you mean 'base'")),
