@@ -165,6 +165,12 @@ class Scene:
                 "lower scene.pickup.pitch or margin, enlarge scene.pickup_table.size, "
                 "or give positions under scene.pickup.pockets"
             )
+        if len(todo) <= len(free):
+            # One batch: every block takes the pocket of its place in the spec order, as before
+            # batches existed (the shipped specs' grasps and pocket clearances were checked so).
+            slots = iter(free)
+            one = {b: explicit[b] if b in explicit else next(slots) for b in self.block_ids}
+            return (tuple(self.picked),), dict.fromkeys(self.picked, 0), one
         batches: list[list[str]] = [[]]
         batch_of: dict[str, int] = {}
         xy: dict[str, XY] = {}
