@@ -13,6 +13,7 @@ file and the field and raises it as a ``SpecError``.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import itertools
 import os
 import tempfile
@@ -25,6 +26,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from tamp.geometry import Convex, Vec3, matrix_from_quat_xyzw, quat_xyzw_from_matrix
+from tamp.isolate import IsolatedFailure, run_isolated
 
 if TYPE_CHECKING:
     import trimesh
@@ -40,6 +42,9 @@ MAX_MESH_FACES = 20_000
 
 MAX_MESH_BYTES = 64 * 1024 * 1024
 """Largest mesh file read (bytes); :data:`MAX_MESH_FACES` triangles need far less."""
+
+MESH_TIMEOUT_S = 120.0
+"""Longest the convex split and the trial PyBullet body of one mesh block type may take (s)."""
 
 _SIMPLIFY = "simplify it (e.g. decimate it in Blender or MeshLab)"
 
@@ -76,6 +81,11 @@ class BlockType:
         """The convex parts of the shape in the block frame (derived, not cached across types)."""
         boxes = tuple(Convex.box(c, h) for c, h in self.boxes)
         return boxes + tuple(Convex.hull(np.array(h)) for h in self.hulls)
+
+    @cached_property
+    def hull_objs(self) -> tuple[str, ...]:
+        """OBJ text of each convex hull part (made once per type, written for each body)."""
+        return tuple(_hull_obj_text(np.array(h)) for h in self.hulls)
 
     @property
     def extents(self) -> Vec3:
@@ -147,9 +157,9 @@ def _shape_arrays(bt: BlockType, client: int, rgba: list[float]) -> Iterator[tup
     n_box = len(bt.boxes)
     with tempfile.TemporaryDirectory(prefix="tamp_hull_") as tmp:
         files = []
-        for i, hull in enumerate(bt.hulls):
+        for i in range(len(bt.hulls)):
             f = Path(tmp) / f"part{i}.obj"
-            _write_hull_obj(np.array(hull), f)
+            f.write_text(bt.hull_objs[i])
             files.append(str(f))
         types = [pb.GEOM_BOX] * n_box + [pb.GEOM_MESH] * len(files)
         half = [list(h) for _, h in bt.boxes] + [[0.0, 0.0, 0.0]] * len(files)
@@ -176,18 +186,18 @@ def _shape_arrays(bt: BlockType, client: int, rgba: list[float]) -> Iterator[tup
         yield col, vis
 
 
-def _write_hull_obj(points: np.ndarray, path: Path) -> None:
+def _hull_obj_text(points: np.ndarray) -> str:
+    """An OBJ of the convex hull of ``points`` (m), its faces wound outwards (so the visual mesh renders)."""
     from scipy.spatial import ConvexHull
 
     hull = ConvexHull(points)
+    tri = np.array(hull.simplices)
+    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+    inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), a - points.mean(axis=0)) < 0
+    tri[inward] = tri[inward][:, [0, 2, 1]]
     lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in points]
-    for a, b, c in hull.simplices:
-        # Orient faces outwards so the visual mesh renders.
-        n = np.cross(points[b] - points[a], points[c] - points[a])
-        if float(n @ (points[a] - points.mean(axis=0))) < 0:
-            b, c = c, b
-        lines.append(f"f {a + 1} {b + 1} {c + 1}")
-    path.write_text("\n".join(lines) + "\n")
+    lines += [f"f {i + 1} {j + 1} {k + 1}" for i, j, k in tri]
+    return "\n".join(lines) + "\n"
 
 
 def get_block_pose(client: int, body: int) -> tuple[Vec3, tuple[float, float, float, float]]:
@@ -367,7 +377,9 @@ def mesh_type(
     PyBullet's V-HACD.  The mass needs a watertight mesh unless ``mass`` is set.
     A path that is missing, a directory or not a regular file, a file over
     :data:`MAX_MESH_BYTES`, a mesh over :data:`MAX_MESH_FACES` triangles and
-    a file trimesh cannot read are one-line ``ValueError`` naming the file.
+    a file trimesh cannot read are one-line ``ValueError`` naming the file;
+    so is a split that crashes or takes over :data:`MESH_TIMEOUT_S` (it runs in
+    a child process, once per distinct mesh: see :func:`_isolated_parts`).
     """
     import trimesh
 
@@ -409,7 +421,7 @@ def mesh_type(
     if float(mesh.convex_hull.volume) <= 1e-12:
         raise ValueError(f"mesh {str(p)!r} is flat: it encloses no volume")
     try:
-        hulls = _convex_parts(mesh)
+        hulls = _isolated_parts(name, p, mesh)
         bt = BlockType(name, (), m, volume, com, inertia, hulls=hulls, source=str(p))
         _ = bt.parts  # build the convex parts now, so a bad mesh fails here
     except ValueError:
@@ -455,6 +467,53 @@ def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     msg = text[0][:120] if text else ""
     return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+_PARTS_CACHE: dict[str, tuple[tuple[Vec3, ...], ...]] = {}
+"""Convex parts of each mesh already split in this process, by a digest of its vertices and faces."""
+
+
+def _isolated_parts(name: str, p: Path, mesh: trimesh.Trimesh) -> tuple[tuple[Vec3, ...], ...]:
+    """The convex parts of ``mesh`` (block frame, m), split and tried as a PyBullet body in a child process.
+
+    V-HACD, qhull and PyBullet's shape creation are native code: a mesh that
+    crashes them (PyBullet segfaults on very large non-convex meshes) ends
+    the child, not the build, and becomes a one-line ``ValueError`` naming the
+    block type and the file; so does a split that takes over
+    :data:`MESH_TIMEOUT_S`.  The result is cached by the mesh's content, so
+    a type is split once per process however often specs naming it are
+    loaded; bodies are then made here from the parts the child has already
+    made a body of (:meth:`BlockType.create_body`).
+    """
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    key = hashlib.sha256(vertices.tobytes() + b"|" + faces.tobytes()).hexdigest()
+    if key not in _PARTS_CACHE:
+        try:
+            _PARTS_CACHE[key] = run_isolated(_parts_in_child, vertices, faces, timeout_s=MESH_TIMEOUT_S)
+        except IsolatedFailure as exc:
+            why = f"took over {MESH_TIMEOUT_S:g} s" if exc.timed_out else str(exc)
+            raise ValueError(
+                f"block type {name!r}: splitting mesh {str(p)!r} into convex parts and making its PyBullet body "
+                f"{why}: {_SIMPLIFY}"
+            ) from None
+    return _PARTS_CACHE[key]
+
+
+def _parts_in_child(vertices: np.ndarray, faces: np.ndarray) -> tuple[tuple[Vec3, ...], ...]:
+    """Run in the child of :func:`_isolated_parts`: the convex parts, checked by making a body of them."""
+    import pybullet as pb
+    import trimesh
+
+    hulls = _convex_parts(trimesh.Trimesh(vertices, faces, process=False))
+    trial = BlockType("trial", (), 1.0, 1.0, (0.0, 0.0, 0.0), ((1e-3, 0, 0), (0, 1e-3, 0), (0, 0, 1e-3)), hulls=hulls)
+    _ = trial.parts
+    client = pb.connect(pb.DIRECT)
+    try:
+        trial.create_body(client, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    finally:
+        pb.disconnect(client)
+    return hulls
 
 
 def _convex_parts(mesh: trimesh.Trimesh) -> tuple[tuple[Vec3, ...], ...]:
