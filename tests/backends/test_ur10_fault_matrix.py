@@ -161,7 +161,9 @@ def test_a_fault_in_any_phase_stops_the_arm_and_keeps_the_record(
     ])  # fmt: skip
     gc.collect()
     out, err = capsys.readouterr()
-    assert now["t_fault"] is not None, f"the fault was never injected (steps up to {now['at']})"
+    assert now["t_fault"] is not None, (
+        f"the fault was never injected (steps up to {now['at']}): {err.strip()[-300:]} {out.strip()[-400:]}"
+    )
 
     # the arm stopped: nothing moves, and nothing was sent once the stop had landed
     assert emu.wait_until(lambda e: not e.moving, timeout=5.0), "the arm is still moving"
