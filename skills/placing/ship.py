@@ -11,8 +11,11 @@ evaluates it on ``--episodes`` held-out episodes and writes
 ``place_<block>.train.json``: the training command, seed, steps, wall
 time, the configuration, that evaluation (the numbers docs/results.md quotes
 and the tests check against), and the policy's actions on the first
-observations of a few held-out episodes (:func:`reference_actions`; a test
-checks the shipped file still gives them).
+observations of a few held-out episodes with those observations
+(:func:`reference_pairs`; the tests check that the shipped weights still map
+the recorded observations to the recorded actions, which does not depend on
+the machine, and that the env still gives about those actions, which
+depends on PyBullet's floating-point results on the CPU at hand).
 """
 
 from __future__ import annotations
@@ -32,19 +35,39 @@ REFERENCE_EPISODES = 5
 """Held-out episodes whose first actions a shipped record keeps."""
 
 
-def reference_actions(predictor: Policy, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
-    """The policy's deterministic actions on the first observation of the first held-out episodes."""
+def reference_pairs(
+    predictor: Policy, env_kwargs: dict, episodes: int = REFERENCE_EPISODES
+) -> tuple[list[list[float]], list[list[float]]]:
+    """The first observation of the first held-out episodes and the policy's
+    deterministic action on each (observations as float32, actions rounded to 1e-6)."""
     import numpy as np
 
     env = PlaceBlockEnv(**{**env_kwargs, "exact_reset": True})
-    out = []
+    observations, actions = [], []
     try:
         for seed in held_out_seeds(episodes):
             obs, _ = env.reset(seed=seed)
             action, _ = predictor.predict(obs, deterministic=True)
-            out.append([round(float(x), 6) for x in np.asarray(action).ravel()])
+            observations.append([float(x) for x in np.asarray(obs, dtype=np.float32).ravel()])
+            actions.append([round(float(x), 6) for x in np.asarray(action).ravel()])
     finally:
         env.close()
+    return observations, actions
+
+
+def reference_actions(predictor: Policy, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
+    """The policy's deterministic actions on the first observation of the first held-out episodes."""
+    return reference_pairs(predictor, env_kwargs, episodes)[1]
+
+
+def actions_on(predictor: Policy, observations: list[list[float]]) -> list[list[float]]:
+    """The policy's deterministic actions on given observations (rounded to 1e-6)."""
+    import numpy as np
+
+    out = []
+    for obs in observations:
+        action, _ = predictor.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        out.append([round(float(x), 6) for x in np.asarray(action).ravel()])
     return out
 
 
@@ -89,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         "config": cfg,
         "eval": {k: res[k] for k in ("episodes", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
                                      "mean_rot_err_deg", "mean_base_disp_mm", "success_rate", "mean_return")},
-        "reference_actions": reference_actions(predictor, kw),
     }  # fmt: skip
+    record["reference_observations"], record["reference_actions"] = reference_pairs(predictor, kw)
     (POLICY_DIR / f"place_{block}.train.json").write_text(json.dumps(record, indent=2))
     print(json.dumps(record["eval"], indent=2))
     return 0

@@ -44,15 +44,19 @@ def test_shipped_policy_reaches_its_recorded_accuracy(block):
 def test_shipped_policy_gives_its_recorded_actions(block):
     # With the residual gate even a wrong policy places at the script's accuracy, so
     # the accuracy check alone cannot tell the shipped weights from others: the
-    # actions recorded when it was shipped can.
-    from skills.placing.ship import reference_actions
+    # actions recorded when it was shipped can.  On the recorded observations the
+    # weights must give the recorded actions on any machine; from the env's own
+    # first observations, which differ across CPUs in PyBullet's last digits, about
+    # those actions (a different policy is off by tenths).
+    from skills.placing.ship import actions_on, reference_actions
 
     predictor, env_kwargs, _ = load_policy("td3", block)
     meta = json.loads(shipped_policy(block).with_name(f"place_{block}.train.json").read_text())
     recorded = np.array(meta["reference_actions"])
     assert recorded.shape == (5, 7)
     assert np.abs(recorded[:, :6]).max() > 1e-3  # a learned residual, not the zero-initialised start
-    assert np.allclose(reference_actions(predictor, env_kwargs), recorded, atol=1e-4)
+    assert np.allclose(actions_on(predictor, meta["reference_observations"]), recorded, atol=1e-4)
+    assert np.allclose(reference_actions(predictor, env_kwargs), recorded, atol=0.02)
 
 
 def test_missing_policy_is_a_clear_error(tmp_path):

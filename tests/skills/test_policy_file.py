@@ -198,12 +198,12 @@ def test_shipped_policies_are_weights_and_json_with_checksums():
 
 @pytest.mark.parametrize("block", BLOCKS)
 def test_converted_shipped_policies_give_the_recorded_actions(block):
-    from skills.placing.ship import reference_actions
+    from skills.placing.ship import actions_on
 
     predictor, env_kwargs, name = load_policy("td3", block)
     assert isinstance(predictor, ActorPredictor) and name == f"place_{block}.pt"
-    recorded = np.array(json.loads((POLICY_DIR / f"place_{block}.train.json").read_text())["reference_actions"])
-    assert np.allclose(reference_actions(predictor, env_kwargs), recorded, atol=1e-4)
+    record = json.loads((POLICY_DIR / f"place_{block}.train.json").read_text())
+    assert np.allclose(actions_on(predictor, record["reference_observations"]), record["reference_actions"], atol=1e-4)
 
 
 @pytest.mark.parametrize("which", [".pt", ".policy.json", ".env.json"])
@@ -287,5 +287,7 @@ def test_ship_converts_a_run_into_the_safe_format(user_zip, tmp_path, monkeypatc
     predictor, env_kwargs, name = load_policy("td3", "rect")  # from tmp_path, checksums and all
     assert name == "place_rect.pt"
     assert np.allclose(ship.reference_actions(predictor, env_kwargs), record["reference_actions"], atol=1e-6)
+    on_recorded = ship.actions_on(predictor, record["reference_observations"])
+    assert np.allclose(on_recorded, record["reference_actions"], atol=1e-6)
     source = json.loads((tmp_path / "place_rect.policy.json").read_text())["source"]
     assert source["sb3_zip"] == user_zip.name and source["num_timesteps"] == 200
