@@ -104,8 +104,19 @@ def test_draw_depends_on_the_seed_alone_and_knobs_do_not_share_draws():
 
 @pytest.mark.parametrize("block", ["rect", "sl"])
 def test_none_rollouts_equal_the_ones_recorded_before_the_model(block):
-    """Recorded with the env before issue 12 (tests/skills/data, exact_reset, scripted, 3 seeds)."""
+    """Recorded with the env before issue 12 (tests/skills/data, exact_reset, scripted, 3 seeds).
+
+    ``uncertainty="none"`` must be the env without the model, bit for bit, on any machine.
+    Against the recording the rollouts are equal on the machine that recorded them; on other
+    CPUs PyBullet's contact solver gives velocities that differ in the third decimal (seen:
+    0.016 on an SL gripper entry) and joint angles that differ by a few mrad mid-episode, so
+    there the poses are compared: positions within 0.5 mm, joint sines/cosines and rotation
+    entries within 0.01 along the episode, the block within 0.1 mm at its end, and the same
+    episode length."""
     ref = np.load(DATA)
+    poses = [OBS_LAYOUT[n] for n in ("tcp_pos", "held_pos", "base_pos")]
+    rots = [OBS_LAYOUT[n] for n in ("joint_sin", "joint_cos", "tcp_rot", "held_rot", "base_rot")]
+    rollouts: dict[object, list[np.ndarray]] = {}
     for unc in (None, "none"):
         kw = {} if unc is None else {"uncertainty": unc}
         env = PlaceBlockEnv(block=block, exact_reset=True, **kw)
@@ -116,8 +127,19 @@ def test_none_rollouts_equal_the_ones_recorded_before_the_model(block):
             while not done:
                 obs, _, done, _, _ = env.step(pol(obs))
                 got.append(obs)
-            np.testing.assert_array_equal(np.array(got), ref[f"{block}_{seed}_obs"])
+            rollouts.setdefault(unc, []).append(np.array(got))
         env.close()
+    for a, b in zip(rollouts[None], rollouts["none"], strict=True):
+        np.testing.assert_array_equal(a, b)
+    for got, seed in zip(rollouts["none"], (1000000, 1000001, 7), strict=True):
+        want = ref[f"{block}_{seed}_obs"]
+        assert got.shape == want.shape, (seed, got.shape, want.shape)
+        for sl in poses:
+            np.testing.assert_allclose(got[:, sl], want[:, sl], rtol=0, atol=5e-4)
+        for sl in rots:
+            np.testing.assert_allclose(got[:, sl], want[:, sl], rtol=0, atol=1e-2)
+        held = OBS_LAYOUT["held_pos"]
+        np.testing.assert_allclose(got[-1, held], want[-1, held], rtol=0, atol=1e-4)
 
 
 # -- each knob changes what it names -----------------------------------------------------------
