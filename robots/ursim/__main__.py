@@ -173,7 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             old[sig] = signal.signal(sig, lambda *_: done.set())
     end = None if args.duration is None else time.monotonic() + args.duration
     try:
-        while not done.is_set() and not emu.shutdown_requested.is_set():
+        while not done.is_set() and not emu.shutdown_requested.is_set() and not emu.crashed:
             if end is not None and time.monotonic() >= end:
                 break
             done.wait(0.05)
@@ -181,6 +181,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for sig, h in old.items():
             signal.signal(sig, h)
         emu.stop()
+    if emu.crashed:
+        print("ursim: the emulator loop crashed (traceback above); stopped", file=sys.stderr, flush=True)
+        return 3
     print("ursim: stopped", flush=True)
     return 0
 

@@ -205,6 +205,8 @@ class URControllerEmulator:
         self._input_owner: dict[str, _RTDEConn] = {}
         self._stalls: dict[str, str | None] = {}  # service -> stage where its new connections go silent
         self._started = threading.Event()
+        #: True once the service loop has died of an exception (the CLI then exits with status 3).
+        self.crashed = False
         #: Set by the control service's ``shutdown`` request (the CLI exits on it).
         self.shutdown_requested = threading.Event()
         self.tick_overruns = 0
@@ -667,6 +669,7 @@ class URControllerEmulator:
                     self._flush_idle_scripts(now)
         except Exception:  # pragma: no cover - a bug; keep the traceback visible
             log.exception("emulator loop crashed")
+            self.crashed = True
             raise
 
     def _accept(self, lsock: socket.socket, service: str) -> None:

@@ -216,6 +216,18 @@ class EmulatorProcess:
             self._log_file.close()
             self._log_file = None
 
+    def log_text(self, limit: int = 20000) -> str:
+        """The end of the child's log (``log_path``), for a failing test's output ("" without one)."""
+        if self.log_path is None:
+            return ""
+        try:
+            if self._log_file is not None:
+                self._log_file.flush()
+            data = Path(self.log_path).read_bytes()
+        except OSError:
+            return ""
+        return data[-limit:].decode("utf-8", errors="replace")
+
     def call(self, op: str, **args: Any) -> Any:
         if self._ctl is None:
             raise RuntimeError("emulator process not started")

@@ -76,8 +76,9 @@ def emu(host: str, tmp_path: Path):
         for t, msg in e.events:
             print(f"[ursim {t:7.3f}] {msg}")
     except Exception:  # noqa: BLE001 - the emulator may be gone already
-        pass
+        print(f"[ursim] no events: the emulator process is gone (exit status {e.proc and e.proc.poll()})")
     e.stop()
+    print(e.log_text())  # shown by pytest only when the test failed
 
 
 class Clients:
@@ -473,17 +474,26 @@ def test_dashboard_client(emu, host):
 def test_e_series_remote_control_check(host, tmp_path):
     # PolyScope 5.11: ur_rtde asks the dashboard for the serial number and, on a
     # host other than 127.0.0.1/localhost, whether the robot is in remote control.
-    with EmulatorProcess(host, controller_version=(5, 11, 1, 108318), rate=500, log_path=tmp_path / "e.log") as emu:
-        r = rtde_receive.RTDEReceiveInterface(host)
-        c = rtde_control.RTDEControlInterface(host)  # default flags: remote-control check on
+    emu = EmulatorProcess(
+        host, controller_version=(5, 11, 1, 108318), rate=500, log_path=tmp_path / "e.log", verbose=True
+    )
+    with emu:
         try:
-            assert c.isProgramRunning()
-            t0 = r.getTimestamp()
-            time.sleep(0.1)
-            assert r.getTimestamp() - t0 == pytest.approx(0.1, abs=0.05)
-            assert c.moveJ(moved(Q0, [0.2, 0, 0, 0, 0, 0]), 1.0, 2.0)
-        finally:
-            del c, r  # the destructors disconnect
+            r = rtde_receive.RTDEReceiveInterface(host)
+            c = rtde_control.RTDEControlInterface(host)  # default flags: remote-control check on
+            try:
+                assert c.isProgramRunning()
+                t0 = r.getTimestamp()
+                time.sleep(0.1)
+                assert r.getTimestamp() - t0 == pytest.approx(0.1, abs=0.05)
+                assert c.moveJ(moved(Q0, [0.2, 0, 0, 0, 0, 0]), 1.0, 2.0)
+            finally:
+                del c, r  # the destructors disconnect
+        except BaseException:
+            # One CI run lost every connection here at once (the emulator process died or its
+            # loop stopped): its exit status and log say which.
+            print(f"emulator exit status: {emu.proc and emu.proc.poll()}\n{emu.log_text()}")
+            raise
         log = emu.dashboard_log
         assert "is in remote control" in log and "get serial number" in log
     with EmulatorProcess(

@@ -18,6 +18,9 @@ from skills.placing.evaluate import evaluate, main
 from skills.placing.guarded import GuardedPlacer
 from tamp.parallel import ParallelError, import_ray, init_ray, map_ordered
 
+# One local Ray at a time: under pytest-xdist these run on one worker.
+pytestmark = pytest.mark.xdist_group("ray")
+
 
 def _needs_ray():
     if os.environ.get("TAMP_REQUIRE_RAY"):

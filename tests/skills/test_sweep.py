@@ -15,6 +15,9 @@ import pytest
 
 from skills.placing.sweep import SweepError, load_sweep, main, resolve_config, run_sweep
 
+# One local Ray at a time: under pytest-xdist these run on one worker.
+pytestmark = pytest.mark.xdist_group("ray")
+
 
 def _write(tmp_path, text: str):
     path = tmp_path / "s.yaml"
