@@ -59,7 +59,7 @@ def fk(q: np.ndarray, model: RobotModel = UR10) -> np.ndarray:
 
 def wrap(q: np.ndarray) -> np.ndarray:
     """Wrap angles into [-pi, pi)."""
-    return (np.asarray(q, dtype=float) + math.pi) % (2 * math.pi) - math.pi
+    return np.asarray((np.asarray(q, dtype=float) + math.pi) % (2 * math.pi) - math.pi, dtype=float)
 
 
 @dataclass(frozen=True)

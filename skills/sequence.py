@@ -26,6 +26,22 @@ SKILL_NAMES: tuple[str, ...] = tuple(cls.name for cls in ADD_BLOCK_SKILLS)
 """Their names: ``("grasp", "transport", "place")``."""
 
 
+REPAIR_LIFT_MARGIN = -0.0005
+"""Margin (m) of the lift when a placed block is picked up again to be re-placed: negative, a
+penetration allowance.  Such a block stands between its neighbours, touching them (seen: 0.0 and
+0.1 mm), and slides out along their faces; the lift is refused only where it would pass more than
+0.5 mm into something, not for want of clearance (a pocket lift keeps 2 mm)."""
+
+REPAIR_LIFT = 0.08
+"""Straight-up lift (m) of a block picked up again from the structure: its neighbours stand as high
+as it does, so 5 cm (a pocket's lift) left a brick 6 mm above their edges, inside the transport's
+planning margin."""
+
+REPAIR_LIFT_SEGMENT = 0.01
+"""That lift goes through IK solutions 1 cm apart on the TCP's vertical line (see
+:class:`~skills.transport.TransportSkill`'s ``lift_segment``)."""
+
+
 class AddBlockSkills(NamedTuple):
     """The skills of one attempt at adding a block."""
 
@@ -37,5 +53,11 @@ class AddBlockSkills(NamedTuple):
 def add_block_skills(*, seed: int, place: PlaceSkill, regrasp: bool = False) -> AddBlockSkills:
     """The skills for one attempt, planning with ``seed``; ``place`` is shared across attempts (its policy
     is loaded once).  ``regrasp``: the block is picked up from where it was placed, to be re-placed
-    (:class:`~skills.grasp.GraspSkill`'s ``regrasp``)."""
-    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), TransportSkill(seed=seed), place)
+    (:class:`~skills.grasp.GraspSkill`'s ``regrasp``; its lift is :data:`REPAIR_LIFT` in
+    :data:`REPAIR_LIFT_SEGMENT` steps, checked with :data:`REPAIR_LIFT_MARGIN`)."""
+    transport = (
+        TransportSkill(seed=seed, lift=REPAIR_LIFT, d_min_lift=REPAIR_LIFT_MARGIN, lift_segment=REPAIR_LIFT_SEGMENT)
+        if regrasp
+        else TransportSkill(seed=seed)
+    )
+    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), transport, place)

@@ -26,6 +26,8 @@ frame.  Units: metres, radians, seconds.
 
 from __future__ import annotations
 
+import itertools
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -63,8 +65,11 @@ class TransportSkill(Skill):
     ``clearance_cap`` (m): farthest distance the clearance-adaptive re-check
     measures; ``via_height`` (m): when the straight line fails, first try
     straight lines through configurations this much higher above the lifted
-    block and the pre-place pose (0 disables); ``seed`` makes planning
-    repeatable.
+    block and the pre-place pose (0 disables); ``lift_segment`` (m): when
+    given, the lift passes through IK solutions this far apart on the TCP's
+    vertical line (one joint-space line over the whole lift strays from it by
+    about a millimetre over 8 cm; a block slid out from between touching
+    neighbours cannot afford that); ``seed`` makes planning repeatable.
     """
 
     name = "transport"
@@ -83,6 +88,7 @@ class TransportSkill(Skill):
         lift_speed: float = 0.25,
         clearance_cap: float = 0.05,
         via_height: float = 0.15,
+        lift_segment: float | None = None,
         seed: int = 0,
     ) -> None:
         self.lift = lift
@@ -96,6 +102,9 @@ class TransportSkill(Skill):
         self.lift_speed = lift_speed
         self.clearance_cap = clearance_cap
         self.via_height = via_height
+        if lift_segment is not None and not lift_segment > 0:
+            raise ValueError(f"lift_segment must be positive, got {lift_segment!r}")
+        self.lift_segment = lift_segment
         self.seed = seed
 
     def preplace_tcp(self, world: PlanningWorld, block_id: str, grasp: Grasp) -> np.ndarray:
@@ -158,8 +167,21 @@ class TransportSkill(Skill):
                 f"no IK solution {self.lift * 1000:.0f} mm above the grasp of block {block_id!r}: "
                 f"{ik_up.reason or 'only on another arm branch'}",
             )
+        lift_path = [q0, q_up]
+        if self.lift_segment is not None:
+            n = max(1, math.ceil(self.lift / self.lift_segment - 1e-9))
+            lift_path = [q0]
+            for k in range(1, n):
+                T_k = T_tcp.copy()
+                T_k[2, 3] += self.lift * k / n
+                q_k = ik_tcp(T_k, Tf, model, seed=lift_path[-1]).nearest(lift_path[-1])
+                if q_k is None or float(np.max(np.abs(q_k - lift_path[-1]))) > 0.5:
+                    return SkillResult.fail(self.name, Failure.NO_IK,
+                                            f"no IK solution on the straight lift of block {block_id!r}")  # fmt: skip
+                lift_path.append(q_k)
+            lift_path.append(q_up)
         lift_cf = world.collision_fn(margin=self.d_min_lift, held=att, ignore_fixture=True)
-        bad = first_collision([q0, q_up], lift_cf, weights=weights, step=self.lift_step)
+        bad = first_collision(lift_path, lift_cf, weights=weights, step=self.lift_step)
         if bad is not None:
             why = world.describe_collisions(bad[1], margin=self.d_min_lift, held=att, ignore_fixture=True)
             failure = Failure.START_IN_COLLISION if np.allclose(bad[1], q0) else Failure.NO_PATH
@@ -227,7 +249,7 @@ class TransportSkill(Skill):
                     # Each carries the clearance it is certified to keep everywhere (the check's
                     # margin less half its resolution) and the held block, for a backend that
                     # validates again; the lift without the held block's fixture checks.
-                    tr_lift = time_parameterize([q0, q_up], vel * self.lift_speed, acc * self.lift_speed)
+                    tr_lift = time_parameterize(lift_path, vel * self.lift_speed, acc * self.lift_speed)
                     tr_lift = tr_lift.checked_with(
                         margin=certified(self.d_min_lift, self.lift_step), held=att, ignore_fixture=True
                     )
@@ -237,7 +259,9 @@ class TransportSkill(Skill):
                 except ValueError as exc:
                     return SkillResult.fail(self.name, Failure.TIMING, str(exc))
                 stats = {
-                    "lift_tcp_deviation_m": tcp_line_deviation(world, q0, q_up),
+                    "lift_tcp_deviation_m": max(
+                        tcp_line_deviation(world, a, b) for a, b in itertools.pairwise(lift_path)
+                    ),
                     "transport": m.stats,
                     "goal_index": k,
                     "rrt_pass": rrt,

@@ -10,6 +10,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from robots.kinematics import fk
 from tamp.backends.sim import SimBackend
 from tamp.pipeline import BuildOptions, _deviation, _resting_on, build
 from tamp.sim_scene import build_sim_scene
@@ -113,3 +114,37 @@ def test_the_check_names_a_moved_earlier_block_and_what_rests_on_it():
     placed["side"] = off
     dev = _deviation(s, BuildState(placed), "side", at_place, opt)
     assert dev is not None and dev.block == "side" and dev.moved_mm is None and dev.pos_err_mm == pytest.approx(6.0)
+
+
+def test_a_brick_between_touching_neighbours_is_lifted_out_for_a_repair():
+    # A row of bricks end to end, 0.1 mm apart (as the pyramid's courses stood under `cell`): the
+    # repair's lift slides the middle one out along its neighbours' faces, which a pocket's lift
+    # (2 mm clearance) refuses.
+    from skills.grasp import GraspSkill
+    from skills.sequence import REPAIR_LIFT, add_block_skills
+    from skills.transport import TransportSkill
+    from tamp.world import PlanningWorld
+
+    row = parse_spec({"name": "row", "blocks": [
+        {"id": "l", "type": "rect", "position": [-0.1001, 0.0, 0.025]},
+        {"id": "m", "type": "rect", "position": [0.0, 0.0, 0.025]},
+        {"id": "r", "type": "rect", "position": [0.1001, 0.0, 0.025]},
+    ]})  # fmt: skip
+    with PlanningWorld(row) as w:
+        placed = {b: row.world_pose(b) for b in ("l", "m", "r")}
+        skills = add_block_skills(seed=0, place=None, regrasp=True)  # type: ignore[arg-type]
+        assert isinstance(skills.grasp, GraspSkill) and skills.grasp.regrasp
+        g = skills.grasp.plan(w, BuildState(placed=placed), "m")
+        assert g.success, g.reason
+        held = GraspSkill.next_state(g)
+        others = {k: v for k, v in placed.items() if k != "m"}
+        held_state = BuildState(others, held.held, held.q, held.T_tcp_held)
+        pocket_lift = TransportSkill(seed=0).plan(w, held_state, "m", grasp=g)
+        assert not pocket_lift.success and "out of its pocket is blocked" in pocket_lift.reason
+        assert "'l'" in pocket_lift.reason or "'r'" in pocket_lift.reason
+        t = skills.transport.plan(w, held_state, "m", grasp=g)
+        assert t.success, t.reason
+        lift = t.trajectories[0]
+        Tf = w.robot.gripper.T_flange_tcp
+        dz = (fk(lift.q[-1]) @ Tf)[2, 3] - (fk(lift.q[0]) @ Tf)[2, 3]
+        assert dz == pytest.approx(REPAIR_LIFT, abs=1e-6)

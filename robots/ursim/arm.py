@@ -72,7 +72,7 @@ def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     if s < 1e-15:
         return np.zeros(3)
     angle = 2.0 * math.atan2(s, w)
-    return np.array([x, y, z]) * (angle / s)
+    return np.array([x * (angle / s), y * (angle / s), z * (angle / s)])
 
 
 def pose_to_matrix(p: Sequence[float]) -> np.ndarray:

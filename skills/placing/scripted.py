@@ -53,7 +53,7 @@ def _rotvec(R: np.ndarray) -> np.ndarray:
     angle = math.atan2(s, c)
     if s < 1e-9:
         return np.zeros(3)
-    return w / s * angle
+    return np.asarray(w * (angle / s), dtype=float)
 
 
 APPROACH_HEIGHT = 0.02

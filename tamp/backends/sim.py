@@ -129,10 +129,10 @@ class SimBackend(Backend):
         R = np.asarray(p.getMatrixFromQuaternion(quat), dtype=float).reshape(3, 3)
         # PyBullet reports what the joint does to the child (the gripper); the gripper's load on
         # the flange is the opposite.
-        return -np.concatenate([R @ reaction[:3], R @ reaction[3:]])
+        return np.asarray(-np.concatenate([R @ reaction[:3], R @ reaction[3:]]), dtype=float)
 
     def wrist_wrench(self) -> np.ndarray:
-        return self._raw_wrench() - self._ft_zero
+        return np.asarray(self._raw_wrench() - self._ft_zero, dtype=float)
 
     def zero_wrench(self) -> None:
         self._ft_zero = self._raw_wrench()
