@@ -332,6 +332,15 @@ class PlannerSettings:
     ``rrt=False`` stops after the straight line and the via points (a cheap
     first pass over many goals); ``direct=False`` skips the straight line
     (to benchmark RRT-connect itself).
+
+    ``algorithm`` (a key of :data:`PLANNERS`) is the search run when the
+    straight line and the via points fail: ``"rrt_connect"`` (the default)
+    or ``"rrt_star"`` (:func:`rrt_star`, anytime: it keeps improving its
+    path for ``optimize_time`` s once it has one, within ``time_limit``, and
+    stops after ``max_iterations`` iterations; ``star_range`` (rad) is the
+    longest edge it grows toward a sample).  Every algorithm plans with the
+    same collision function, and its path is smoothed, re-checked and
+    timed the same way.
     """
 
     step: float = 0.01
@@ -346,7 +355,20 @@ class PlannerSettings:
     span_pad: float = math.pi
     rrt: bool = True
     direct: bool = True
+    algorithm: str = "rrt_connect"
+    optimize_time: float = 1.0
+    star_range: float = 0.5
 
+    def __post_init__(self) -> None:
+        if self.algorithm not in PLANNERS:
+            raise ValueError(f"unknown planner {self.algorithm!r}; choose one of {', '.join(PLANNERS)}")
+
+
+PLANNERS: dict[str, str] = {
+    "rrt_connect": "pybullet-planning's RRT-connect: the first path it finds (feasible, not optimal), then shortcuts",
+    "rrt_star": "RRT* (k-nearest, informed sampling; asymptotically optimal in path length), then shortcuts",
+}
+"""The search stages :func:`plan_joint_path` can run after the straight line and the via points fail."""
 
 DEFAULT_SETTINGS = PlannerSettings()
 """The planner settings the skills use unless given others."""
@@ -379,6 +401,210 @@ def sampling_bounds(
     lo = np.maximum(np.asarray(lower, dtype=float), np.minimum(qs, qg) - pad)
     hi = np.minimum(np.asarray(upper, dtype=float), np.maximum(qs, qg) + pad)
     return lo, hi
+
+
+@dataclass
+class StarStats:
+    """What one :func:`rrt_star` run did: iterations, tree nodes, rewires, when it first had a path and at what cost."""
+
+    iterations: int = 0
+    nodes: int = 1
+    rewires: int = 0
+    first_solution_s: float | None = None
+    first_cost: float | None = None
+    cost: float | None = None
+
+
+def _ellipsoid_sampler(start: np.ndarray, goal: np.ndarray, rng: np.random.Generator) -> Callable[[float], np.ndarray]:
+    """``sample(c_best)``: uniform in the prolate hyperspheroid of points ``x`` with ``|x-start|+|x-goal| <= c_best``.
+
+    Informed RRT* (Gammell et al. 2014): only those points can shorten a path
+    of length ``c_best`` (rad).
+    """
+    d = len(start)
+    c_min = float(np.linalg.norm(goal - start))
+    centre = (start + goal) / 2
+    if c_min < 1e-12:
+        rot = np.eye(d)
+    else:
+        a1 = (goal - start) / c_min
+        u, _, vt = np.linalg.svd(np.outer(a1, np.eye(d)[0]))
+        fix = np.ones(d)
+        fix[-1] = np.linalg.det(u) * np.linalg.det(vt)
+        rot = u @ np.diag(fix) @ vt
+
+    def sample(c_best: float) -> np.ndarray:
+        r_other = math.sqrt(max(c_best**2 - c_min**2, 0.0)) / 2
+        radii = np.full(d, r_other)
+        radii[0] = c_best / 2
+        g = rng.standard_normal(d)
+        ball = g / max(float(np.linalg.norm(g)), 1e-12) * rng.random() ** (1.0 / d)
+        return cast(np.ndarray, rot @ (radii * ball) + centre)
+
+    return sample
+
+
+def rrt_star(
+    start: Vector,
+    goal: Vector,
+    extend_fn: Callable[[Vector, Vector], list[Config]],
+    collision_fn: CollisionFn,
+    *,
+    lower: Vector,
+    upper: Vector,
+    rng: np.random.Generator,
+    max_time: float,
+    optimize_time: float,
+    max_iterations: int,
+    step: float = 0.5,
+    goal_bias: float = 0.05,
+    informed: bool = True,
+    init_path: Sequence[Vector] | None = None,
+    stats: StarStats | None = None,
+) -> list[Config] | None:
+    """RRT* (Karaman and Frazzoli 2011, k-nearest form) from ``start`` to ``goal`` (rad); the tree's path or ``None``.
+
+    A function of callables like pybullet-planning's planners (``extend_fn``
+    gives the configurations of a straight edge, ``collision_fn`` the
+    planning check).  Distance and cost are Euclidean joint-space length
+    (rad), the metric of :func:`distance_fn` and the smoother.  Each
+    iteration samples in the box ``[lower, upper]`` (the goal with
+    probability ``goal_bias`` until it is in the tree; once a path exists,
+    with ``informed``, only in the ellipsoid of points that can shorten it),
+    grows the nearest node at most ``step`` rad toward the sample, gives the
+    new node the cheapest free parent among its ``k = ceil(e (1 + 1/d) ln n)``
+    nearest nodes and re-parents those of them it makes cheaper.  A new
+    node within ``step`` of the goal tries the goal directly.  ``init_path``
+    (a free path from ``start`` to ``goal``, e.g. RRT-connect's, checked
+    with ``collision_fn``) starts the tree as a chain of nodes at most
+    ``step`` apart, so the search begins with that path's length and only
+    looks for shorter ones; the result is never longer.  Anytime:
+    it stops ``optimize_time`` s after the start once it has a path, at
+    ``max_time`` s in any case, or after ``max_iterations`` iterations.
+
+    pybullet-planning 0.6.1's own ``rrt_star`` is not used: its neighbours
+    are a one-shot ``filter`` iterator, so its rewiring loop never runs
+    and it is not asymptotically optimal.
+    """
+    t0 = time.perf_counter()
+    st = stats if stats is not None else StarStats()
+    qs, qg = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    d = len(qs)
+    if collision_fn(tuple(qs.tolist())) or collision_fn(tuple(qg.tolist())):
+        return None
+    k_rrg = math.e * (1.0 + 1.0 / d)
+    cap = 1024
+    X = np.empty((cap, d))
+    cost = np.empty(cap)
+    parent = np.full(cap, -1, dtype=int)
+    children: list[set[int]] = [set()]
+    X[0], cost[0], n = qs, 0.0, 1
+    goal_i = -1
+    ellipse = _ellipsoid_sampler(qs, qg, rng)
+
+    def free(a: np.ndarray, b: np.ndarray) -> bool:
+        qs_ = extend_fn(tuple(a.tolist()), tuple(b.tolist()))
+        return not any(collision_fn(qs_[k]) for k in _bisect_order(len(qs_)))
+
+    def add(x: np.ndarray, par: int, c: float) -> int:
+        nonlocal X, cost, parent, n
+        if n == len(X):
+            X = np.vstack([X, np.empty_like(X)])
+            cost = np.concatenate([cost, np.empty_like(cost)])
+            parent = np.concatenate([parent, np.full(len(parent), -1, dtype=int)])
+        X[n], cost[n], parent[n] = x, c, par
+        children.append(set())
+        children[par].add(n)
+        n += 1
+        return n - 1
+
+    def reparent(j: int, new_par: int, c: float) -> None:
+        children[int(parent[j])].discard(j)
+        parent[j] = new_par
+        children[new_par].add(j)
+        delta = c - cost[j]
+        todo = [j]
+        while todo:
+            i = todo.pop()
+            cost[i] += delta
+            todo.extend(children[i])
+
+    def sample() -> np.ndarray:
+        if goal_i >= 0 and informed:
+            for _ in range(20):
+                x = ellipse(float(cost[goal_i]))
+                if np.all(x >= lo) and np.all(x <= hi):
+                    return x
+        return cast(np.ndarray, lo + (hi - lo) * rng.random(d))
+
+    if init_path is not None:
+        pts = np.asarray(init_path, dtype=float)
+        pts[0], pts[-1] = qs, qg
+        last = 0
+        for a, b in itertools.pairwise(pts):
+            m = max(1, math.ceil(float(np.linalg.norm(b - a)) / step))
+            for f in np.arange(1, m + 1) / m:
+                x = b.copy() if f == 1.0 else a + f * (b - a)
+                last = add(x, last, float(cost[last]) + float(np.linalg.norm(x - X[last])))
+        goal_i = last
+        st.first_solution_s, st.first_cost = 0.0, float(cost[goal_i])
+
+    while st.iterations < max_iterations:
+        elapsed = time.perf_counter() - t0
+        if elapsed >= max_time or (goal_i >= 0 and elapsed >= optimize_time):
+            break
+        st.iterations += 1
+        to_goal = goal_i < 0 and rng.random() < goal_bias
+        s = qg if to_goal else sample()
+        dist = np.linalg.norm(X[:n] - s, axis=1)
+        i_near = int(np.argmin(dist))
+        if dist[i_near] < 1e-9:
+            continue
+        x_new = s if dist[i_near] <= step else X[i_near] + (s - X[i_near]) * (step / dist[i_near])
+        is_goal = goal_i < 0 and bool(np.allclose(x_new, qg, atol=1e-12))
+        if not free(X[i_near], x_new):
+            continue
+        d_new = np.linalg.norm(X[:n] - x_new, axis=1)
+        k = min(n, math.ceil(k_rrg * math.log(n + 1)))
+        near = np.argpartition(d_new, k - 1)[:k] if k < n else np.arange(n)
+        best_j, best_c = i_near, float(cost[i_near] + d_new[i_near])
+        for j in sorted((int(j) for j in near), key=lambda j: float(cost[j] + d_new[j])):
+            c = float(cost[j] + d_new[j])
+            if c >= best_c - 1e-12:
+                break
+            if free(X[j], x_new):
+                best_j, best_c = j, c
+                break
+        new = add(x_new, best_j, best_c)
+        if is_goal:
+            goal_i = new
+        for j in (int(j) for j in near):
+            if j in (best_j, 0):
+                continue
+            c = best_c + float(d_new[j])
+            if c < cost[j] - 1e-12 and free(x_new, X[j]):
+                reparent(j, new, c)
+                st.rewires += 1
+        if goal_i < 0 and not is_goal:
+            dg = float(np.linalg.norm(qg - x_new))
+            if dg <= step and free(x_new, qg):
+                goal_i = add(qg.copy(), new, best_c + dg)
+        if goal_i >= 0 and st.first_solution_s is None:
+            st.first_solution_s = time.perf_counter() - t0
+            st.first_cost = float(cost[goal_i])
+    st.nodes = n
+    if goal_i < 0:
+        return None
+    st.cost = float(cost[goal_i])
+    out = []
+    i = goal_i
+    while i >= 0:
+        out.append(tuple(float(x) for x in X[i]))
+        i = int(parent[i])
+    out.reverse()
+    out[0], out[-1] = tuple(float(x) for x in qs), tuple(float(x) for x in qg)
+    return out
 
 
 def _limits_problem(q: Vector, lower: Vector, upper: Vector) -> str:
@@ -472,7 +698,11 @@ def plan_joint_path(
             tree_frequency=settings.tree_frequency,
         )
         if path is not None:
-            return done(waypoints([qs, *[tuple(q) for q in path[1:-1]], qg]))
+            found = waypoints([qs, *[tuple(q) for q in path[1:-1]], qg])
+            if settings.algorithm == "rrt_star":
+                stats["seed_len_rad"] = path_length(found)
+                found = _refine_rrt_star(found, cf, extend, lo, hi, settings, seed, t0, stats)
+            return done(found)
     elapsed = time.perf_counter() - t0
     return done(
         None,
@@ -480,6 +710,61 @@ def plan_joint_path(
         f"no collision-free path within {stats['attempts']} attempt(s) of {settings.max_iterations} "
         f"RRT-connect iterations ({elapsed:.2f} s of a {settings.time_limit:.2f} s limit)",
     )
+
+
+def _refine_rrt_star(
+    found: list[Config],
+    cf: CollisionFn,
+    extend: Callable[[Vector, Vector], list[Config]],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    settings: PlannerSettings,
+    seed: int,
+    t0: float,
+    stats: dict[str, Any],
+) -> list[Config]:
+    """The ``rrt_star`` search after RRT-connect's first path: shortcut it, then :func:`rrt_star` from it.
+
+    The shortcut path (checked with ``cf``) is the tree's first path, so the
+    informed sampling starts at its length; RRT* improves on it for
+    ``settings.optimize_time`` s (within the time left) and returns the tree's
+    best path, never a longer one than the seed.
+    """
+    memo = _memoized(extend)
+    seed_path = _shortcut(found, memo, cf, settings, seed)
+    remaining = max(settings.time_limit - (time.perf_counter() - t0), 0.0)
+    st = StarStats()
+    path = rrt_star(
+        found[0], found[-1], memo, cf, lower=lo, upper=hi, rng=np.random.default_rng([seed, 1]),
+        max_time=remaining, optimize_time=min(settings.optimize_time, remaining),
+        max_iterations=settings.max_iterations, step=settings.star_range, init_path=seed_path, stats=st,
+    )  # fmt: skip
+    stats.update(
+        star_iterations=st.iterations, star_nodes=st.nodes, star_rewires=st.rewires,
+        star_seed_cost_rad=st.first_cost, star_cost_rad=st.cost,
+    )  # fmt: skip
+    return waypoints(path) if path is not None else seed_path
+
+
+def _shortcut(
+    raw: list[Config], extend: Callable[..., list[Config]], cf: CollisionFn, settings: PlannerSettings, seed: int
+) -> list[Config]:
+    """Greedy vertex reduction, then pybullet-planning's random shortcuts, all checked with ``cf``."""
+    if len(raw) <= 2 or settings.smooth_iterations <= 0:
+        return list(raw)
+    reduced = reduce_vertices(raw, extend, cf)
+    with seeded_global_rngs(seed):
+        smoothed = smooth_path(
+            reduced,
+            extend,
+            cf,
+            distance_fn=distance_fn,
+            cost_fn=_segment_cost(settings.waypoint_cost),
+            max_smooth_iterations=settings.smooth_iterations,
+            max_time=settings.smooth_time,
+        )
+    out = [tuple(float(x) for x in q) for q in smoothed]
+    return [raw[0], *out[1:-1], raw[-1]]  # smooth_path keeps the ends; make sure
 
 
 @dataclass(frozen=True, eq=False)
@@ -518,23 +803,7 @@ def smooth_and_check(
     extend = _memoized(make_extend_fn(weights, settings.step))
     raw = [tuple(float(x) for x in q) for q in path]
     stats: dict[str, Any] = {}
-    if len(raw) > 2 and settings.smooth_iterations > 0:
-        reduced = reduce_vertices(raw, extend, cf)
-        with seeded_global_rngs(seed):
-            smoothed = smooth_path(
-                reduced,
-                extend,
-                cf,
-                distance_fn=distance_fn,
-                cost_fn=_segment_cost(settings.waypoint_cost),
-                max_smooth_iterations=settings.smooth_iterations,
-                max_time=settings.smooth_time,
-            )
-        smoothed = [tuple(float(x) for x in q) for q in smoothed]
-        if smoothed[0] != raw[0] or smoothed[-1] != raw[-1]:  # smooth_path keeps the ends; make sure
-            smoothed = [raw[0], *smoothed[1:-1], raw[-1]]
-    else:
-        smoothed = raw
+    smoothed = _shortcut(raw, extend, cf, settings, seed)
     t1 = time.perf_counter()
     ck = _Counter(check_fn)
     n_clear = [0]

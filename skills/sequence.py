@@ -9,9 +9,11 @@ allows), in that order.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 from skills.grasp import GraspSkill
+from skills.motion import DEFAULT_SETTINGS
 from skills.place import PlaceSkill
 from skills.transport import TransportSkill
 
@@ -34,8 +36,12 @@ class AddBlockSkills(NamedTuple):
     place: PlaceSkill
 
 
-def add_block_skills(*, seed: int, place: PlaceSkill, regrasp: bool = False) -> AddBlockSkills:
+def add_block_skills(
+    *, seed: int, place: PlaceSkill, regrasp: bool = False, planner: str = "rrt_connect"
+) -> AddBlockSkills:
     """The skills for one attempt, planning with ``seed``; ``place`` is shared across attempts (its policy
     is loaded once).  ``regrasp``: the block is picked up from where it was placed, to be re-placed
-    (:class:`~skills.grasp.GraspSkill`'s ``regrasp``)."""
-    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), TransportSkill(seed=seed), place)
+    (:class:`~skills.grasp.GraspSkill`'s ``regrasp``).  ``planner``: the transport's search algorithm
+    (a key of :data:`skills.motion.PLANNERS`)."""
+    transport = TransportSkill(seed=seed, settings=replace(DEFAULT_SETTINGS, algorithm=planner))
+    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), transport, place)

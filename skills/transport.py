@@ -241,6 +241,8 @@ class TransportSkill(Skill):
                     "transport": m.stats,
                     "goal_index": k,
                     "rrt_pass": rrt,
+                    "planner": s.algorithm,
+                    "solved_by": "direct" if m.stats.get("direct") else "via" if m.stats.get("via") else s.algorithm,
                     "plan_s": time.perf_counter() - t_motion,
                     "total_s": time.perf_counter() - t0,
                 }

@@ -1,6 +1,6 @@
 """Command line: plan and build a structure from a spec.
 
-    python -m tamp.build [SPEC] [--backend {sim,ur10}] [--plan-only] [--gui]
+    python -m tamp.build [SPEC] [--backend {sim,ur10}] [--plan-only] [--gui] [--planner {rrt_connect,rrt_star}]
                          [--report PATH] [--render DIR] [--out DIR] [--debug]
 
 SPEC is a path, or the name of a shipped spec (``sl_tower.yaml`` or just
@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
+from skills.motion import PLANNERS
 from skills.placing.policies import load_policy
 from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
@@ -113,6 +114,14 @@ def make_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="load a --place-policy SB3 zip even where only unpickling can read it (that runs code from the "
         "file: only for files you made yourself)",
+    )
+    parser.add_argument(
+        "--planner",
+        choices=tuple(PLANNERS),
+        default="rrt_connect",
+        help="transport search when the straight line and via points are blocked: 'rrt_connect' (the first path "
+        "found, then shortcuts; the default) or 'rrt_star' (RRT* from that path: shorter paths, asymptotically "
+        "optimal, for up to 1 s more per search) (default: rrt_connect)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
@@ -286,7 +295,7 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
     _check_policy(outcome, args)
     opts = BuildOptions(
         max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed, uncertainty=args.uncertainty,
-        trust_policy=args.trust_policy,
+        trust_policy=args.trust_policy, planner=args.planner,
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
         on_refill=None if args.backend == "sim" else ask_refill,

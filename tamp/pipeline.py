@@ -94,6 +94,7 @@ class BuildOptions:
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
     uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
     trust_policy: bool = False  # load a user's SB3 zip that can only be unpickled (it may run code)
+    planner: str = "rrt_connect"  # the transport's search algorithm: a key of skills.motion.PLANNERS
     # (batch, [(block id, pocket number or None, (x, y) world)]) when the pickup table is refilled
     on_refill: Callable[[int, list[tuple[str, int | None, tuple[float, float]]]], None] | None = None
     tolerance_mm: float = SUCCESS_POS_MM  # a block placed farther (mm) from its target is outside tolerance
@@ -139,7 +140,7 @@ def build(
     steps = order if order is not None else construction_order(structure)
     ids = [s.block_id for s in steps]
     report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids, errors_measured=observe,
-                         place_policy=opt.place_policy, uncertainty=opt.uncertainty)  # fmt: skip
+                         place_policy=opt.place_policy, planner=opt.planner, uncertainty=opt.uncertainty)  # fmt: skip
     place = PlaceSkill(policy=opt.place_policy, uncertainty=opt.uncertainty, seed=opt.seed,
                        trust_policy=opt.trust_policy)  # fmt: skip
     batches = _Batches(structure, ids, opt)  # before anything moves: a misfit order is an error
@@ -307,7 +308,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
         _announce(bar, opt, bid, "grasp")
-        grasp_skill, transport, place = add_block_skills(seed=seed, place=place, regrasp=regrasp)
+        grasp_skill, transport, place = add_block_skills(seed=seed, place=place, regrasp=regrasp, planner=opt.planner)
         g = grasp_skill.plan(world, state, bid)
         out.skills.append(_skill_outcome("grasp", g))
         if not g:
@@ -336,6 +337,8 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         _announce(bar, opt, bid, "transport")
         tr = transport.plan(world, held_state, bid, grasp=g)
         out.skills.append(_skill_outcome("transport", tr))
+        out.skills[-1].planner = transport.settings.algorithm
+        out.skills[-1].solved_by = tr.stats.get("solved_by")
         if not tr:
             out.reason = f"transport: {tr.reason}"
             _put_back(backend, g, world, state)

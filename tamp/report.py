@@ -5,7 +5,8 @@ The JSON report (``python -m tamp.build --report PATH``), format version
 
 Top level
     ``report_version`` (int), ``spec``, ``backend``, ``place_policy`` (the
-    placing controller asked for), ``uncertainty`` (the preset of the simulated
+    placing controller asked for), ``planner`` (the transport's search
+    algorithm, ``--planner``), ``uncertainty`` (the preset of the simulated
     cell's errors, ``none`` for an exact cell), ``order`` (block ids),
     ``success`` (every block placed within tolerance and none disturbed by
     more than :data:`DISTURBED_MM` after its placement, the build not
@@ -41,7 +42,10 @@ Per block (``blocks``)
     up again and re-placed by the check after a placement) and
     ``repair_reasons`` (why, one per repair); ``skills``: one entry per skill
     run (``name``, ``success``, ``reason``, ``plan_s``, ``exec_s``,
-    ``controller`` for place).  Errors are of the block frame against its
+    ``controller`` for place; for transport ``planner``, the search algorithm
+    it was given, and ``solved_by``: ``direct`` (the straight line), ``via``
+    (straight lines through via points) or the algorithm's name where the
+    search ran).  Errors are of the block frame against its
     target pose in the spec (mm, degrees); null for a block that was never
     placed or where nothing is measured.
 """
@@ -53,10 +57,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-REPORT_VERSION = 3
+REPORT_VERSION = 4
 """Version of the JSON format; 2 added the at-placement errors, the disturbance of every block,
 ``blocks_failed``, ``blocks_disturbed`` and ``collapsed``; 3 added ``check_stop`` and the blocks'
-``repairs`` and ``repair_reasons``."""
+``repairs`` and ``repair_reasons``; 4 added ``planner`` and the transport skills' ``planner`` and
+``solved_by``."""
 DISTURBED_MM = 1.0
 """A placed block that moves more than this (mm) after its own placement is disturbed."""
 COLLAPSED_MM = 20.0
@@ -69,7 +74,9 @@ class SkillOutcome:
 
     ``controller``: for ``place``, what placed the block ("scripted", the
     policy file's name such as "place_rect.pt", or "open-loop" on the UR10
-    backend); None otherwise.
+    backend); None otherwise.  ``planner`` and ``solved_by``: for
+    ``transport``, the search algorithm it was given and what found its
+    path (``direct``, ``via`` or the algorithm); None otherwise.
     """
 
     name: str
@@ -78,6 +85,8 @@ class SkillOutcome:
     plan_s: float = 0.0
     exec_s: float = 0.0
     controller: str | None = None
+    planner: str | None = None
+    solved_by: str | None = None
 
 
 @dataclass
@@ -123,6 +132,7 @@ class BuildReport:
     wall_s: float = 0.0
     report_version: int = REPORT_VERSION
     place_policy: str = "scripted"
+    planner: str = "rrt_connect"
     uncertainty: str = "none"
     stopped: dict[str, Any] | None = None
     """Where a build stopped early: ``block``, ``skill``, ``fault``, ``fault_type``, ``q`` (rad or null),
