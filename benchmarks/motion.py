@@ -1,6 +1,11 @@
 """Motion-planning benchmark: grasp and transport in the shipped specs, against OMPL.
 
     python benchmarks/motion.py --queries N --seed S --json PATH
+    python benchmarks/motion.py --planners rrt_connect,rrt_star --queries N --json PATH
+
+The second form compares transport planners (:func:`run_planners`): the same
+queries and checker for each, path length (joint space and TCP), execution
+time of the timed trajectory, plan time and success rate.
 
 Each query picks a shipped spec, a construction order and a built prefix of
 it (the blocks already placed), and a start configuration near the home
@@ -38,14 +43,17 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from robots.kinematics import fk
 from skills.grasp import GraspSkill
 from skills.motion import (
+    PLANNERS,
     PlannerSettings,
     first_collision,
     make_extend_fn,
     path_length,
     plan_motion,
     sampling_bounds,
+    time_parameterize,
 )
 from skills.transport import TransportSkill
 from tamp.errors import TampError
@@ -466,6 +474,169 @@ def _summary(n, seed, motions, query_ok, check_us, failures, wall, settings, omp
     return out
 
 
+# --------------------------------------------------------------------------- planners compared
+
+
+def tcp_length(path: np.ndarray, model: Any, T_flange_tcp: np.ndarray, *, step: float = 0.01) -> float:
+    """Length (m) of the TCP's path along a piecewise-linear joint path, sampled every ``step`` rad."""
+    pts = []
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        m = max(1, math.ceil(float(np.max(np.abs(b - a))) / step))
+        pts += [a + f * (b - a) for f in np.arange(m) / m]
+    pts.append(path[-1])
+    xyz = np.array([(fk(q, model) @ T_flange_tcp)[:3, 3] for q in pts])
+    return float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1)))
+
+
+def _motion_record(path: np.ndarray | None, world: PlanningWorld, plan_s: float) -> dict[str, Any]:
+    """Success, plan time (s), joint-space length (rad), TCP length (m), execution time (s) of the timed path."""
+    rec: dict[str, Any] = {"success": path is not None, "plan_s": plan_s}
+    if path is not None:
+        model = world.robot.robot
+        tr = time_parameterize(path, np.asarray(model.vel_max), np.asarray(model.acc_max))
+        rec.update(
+            len_rad=path_length(path),
+            tcp_m=tcp_length(np.asarray(path), model, world.robot.gripper.T_flange_tcp),
+            exec_s=tr.duration,
+            waypoints=len(path),
+        )
+    return rec
+
+
+def run_planners(
+    n: int,
+    seed: int,
+    planners: list[str],
+    *,
+    time_limit: float = 2.0,
+    optimize_time: float = 1.0,
+    verbose: bool = False,
+) -> dict[str, Any]:
+    """The transport of each query planned with each planner, on the same queries and checker.
+
+    Per query: the grasp (default settings), then (1) ``skill``: the whole
+    transport skill with ``algorithm=planner`` (straight line and via points
+    first, the search only where both fail) and (2) ``search``: the search
+    alone (no straight line, no via points) from the lifted configuration to
+    the pre-place goal the first planner's skill used, with the same
+    collision functions, margins, re-check and timing.  ``direct_blocked``
+    says whether the straight line between them is in collision.
+    """
+    records: list[dict[str, Any]] = []
+    failures: list[str] = []
+    worlds: dict[Path, tuple[Any, PlanningWorld]] = {}
+    base = PlannerSettings(time_limit=time_limit, optimize_time=optimize_time)
+    grasp = GraspSkill(settings=base, seed=seed, time_limit=1.5 * time_limit)
+    t_all = time.perf_counter()
+    try:
+        for qi, qd in enumerate(make_queries(n, seed)):
+            if qd["spec"] not in worlds:
+                s = load_spec(qd["spec"])
+                worlds[qd["spec"]] = (s, PlanningWorld(s))
+            s, world = worlds[qd["spec"]]
+            state = BuildState(placed={b: s.world_pose(b) for b in qd["prefix"]}, q=tuple(qd["q_start"]))
+            world.sync(state)
+            tag = f"{s.name}:{qd['block']} (after {len(qd['prefix'])})"
+            g = grasp.plan(world, state, qd["block"])
+            if not g.success:
+                failures.append(f"{tag} grasp: {g.reason}")
+                continue
+            state2 = g.data["state_after"]
+            rec: dict[str, Any] = {"query": qi, "tag": tag, "skill": {}, "search": {}}
+            goal = None
+            for p in planners:
+                world.sync(state2)
+                tr = TransportSkill(settings=replace(base, algorithm=p), seed=seed, time_limit=1.5 * time_limit)
+                t0 = time.perf_counter()
+                r = tr.plan(world, state2, qd["block"], grasp=g)
+                dt = time.perf_counter() - t0
+                path = r.trajectories[1].waypoints if r.success else None
+                world.sync(state2)
+                if r.success:
+                    world.set_opening(r.data["attachment"].width)
+                m = _motion_record(path, world, dt)
+                m["solved_by"] = r.stats.get("solved_by") if r.success else None
+                rec["skill"][p] = m
+                if r.success and goal is None:
+                    goal = (path[0], path[-1], r.data["attachment"])
+                if not r.success:
+                    failures.append(f"{tag} transport ({p}): {r.reason}")
+            if goal is None:
+                records.append(rec)
+                continue
+            q_up, q_goal, att = goal
+            world.sync(state2)
+            world.set_opening(att.width)
+            w = world.sweep_radii(att)
+            d_min = TransportSkill().d_min
+            plan_cf = world.collision_fn(margin=d_min + base.step / 2, held=att)
+            check_cf = world.collision_fn(margin=d_min, held=att)
+            lower, upper = np.asarray(world.robot.robot.q_lower), np.asarray(world.robot.robot.q_upper)
+            extend = make_extend_fn(w, base.step)
+            rec["direct_blocked"] = any(plan_cf(q) for q in extend(q_up, q_goal))
+            for p in planners:
+                st = replace(base, algorithm=p, direct=False, fine_step=min(base.fine_step, d_min))
+                t0 = time.perf_counter()
+                clear = world.clearance_fn(cap=0.05, held=att)
+                mm = plan_motion(q_up, q_goal, plan_cf, check_cf, lower=lower, upper=upper, weights=w, settings=st,
+                                 seed=seed + qi, clearance_fn=clear, d_min=d_min)  # fmt: skip
+                rec["search"][p] = _motion_record(mm.path, world, time.perf_counter() - t0)
+                rec["search"][p]["revalidation_failures"] = mm.stats.get("revalidation_failures", 0)
+                if p == "rrt_star" and mm.success:
+                    rec["search"][p]["star_iterations"] = mm.stats.get("star_iterations")
+            records.append(rec)
+            if verbose:
+                print(f"[{qi + 1}/{n}] {tag}: " + ", ".join(
+                    f"{p} {rec['search'][p].get('len_rad', float('nan')):.2f} rad "
+                    f"{rec['search'][p]['plan_s']:.2f} s" for p in planners), file=sys.stderr)  # fmt: skip
+    finally:
+        for _, wd in worlds.values():
+            wd.close()
+    return _planner_summary(n, seed, planners, records, failures, time.perf_counter() - t_all, base)
+
+
+def _stats_of(recs: list[dict[str, Any]], planners: list[str]) -> dict[str, Any]:
+    """Per planner over ``recs`` (records keyed by planner): success rate; medians and means where all succeeded."""
+    both = [r for r in recs if all(r.get(p, {}).get("success") for p in planners)]
+    out: dict[str, Any] = {"motions": len(recs), "all_succeeded": len(both)}
+    for p in planners:
+        ok = [r[p] for r in recs if r.get(p, {}).get("success")]
+        row: dict[str, Any] = {"success_rate": len(ok) / len(recs) if recs else None}
+        for key in ("len_rad", "tcp_m", "exec_s", "plan_s"):
+            xs = [r[p][key] for r in both]
+            row[f"median_{key}"] = _med(xs)
+            row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
+        out[p] = row
+    if len(planners) >= 2 and both:
+        a, b = planners[0], planners[1]
+        for key, what in (("len_rad", "shorter"), ("exec_s", "faster_execution")):
+            out[f"{b}_{what}_than_{a}_fraction"] = sum(r[b][key] < r[a][key] - 1e-6 for r in both) / len(both)
+    return out
+
+
+def _planner_summary(n, seed, planners, records, failures, wall, settings) -> dict[str, Any]:
+    skill = [r["skill"] for r in records]
+    search = [r["search"] for r in records if r["search"]]
+    blocked = [r["search"] for r in records if r["search"] and r.get("direct_blocked")]
+    return {
+        "queries": n,
+        "seed": seed,
+        "planners": planners,
+        "skill": _stats_of(skill, planners),
+        "skill_solved_by": {
+            p: {k: sum(1 for s in skill if s.get(p, {}).get("solved_by") == k) for k in ("direct", "via", p)}
+            for p in planners
+        },  # fmt: skip
+        "search_only": _stats_of(search, planners),
+        "search_only_direct_blocked": _stats_of(blocked, planners),
+        "failures": failures,
+        "wall_s": wall,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg_1m": os.getloadavg()[0]},
+        "settings": asdict(settings),
+        "per_query": records,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--queries", type=int, default=30, help="blocks to grasp and transport (default 30)")
@@ -476,13 +647,28 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--no-ompl", action="store_true", help="skip the OMPL peer")
     ap.add_argument("--verbose", action="store_true", help="one line per query on stderr")
+    ap.add_argument(
+        "--planners",
+        default=None,
+        metavar="A,B",
+        help=f"compare these transport planners instead ({', '.join(PLANNERS)}; the first is the reference)",
+    )
+    ap.add_argument("--optimize-time", type=float, default=1.0, help="rrt_star's anytime budget per search (s)")
     args = ap.parse_args(argv)
     try:
-        res = run(args.queries, args.seed, time_limit=args.time_limit, ompl=not args.no_ompl, verbose=args.verbose)
+        if args.planners is not None:
+            names = [x.strip() for x in args.planners.split(",") if x.strip()]
+            bad = [x for x in names if x not in PLANNERS]
+            if bad or not names:
+                ap.error(f"--planners: unknown {', '.join(bad) or '(none given)'}; choose from {', '.join(PLANNERS)}")
+            res = run_planners(args.queries, args.seed, names, time_limit=args.time_limit,
+                               optimize_time=args.optimize_time, verbose=args.verbose)  # fmt: skip
+        else:
+            res = run(args.queries, args.seed, time_limit=args.time_limit, ompl=not args.no_ompl, verbose=args.verbose)
     except TampError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    brief = {k: v for k, v in res.items() if k != "per_motion"}
+    brief = {k: v for k, v in res.items() if k not in ("per_motion", "per_query")}
     print(json.dumps(brief, indent=2, default=_jsonable))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

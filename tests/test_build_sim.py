@@ -95,3 +95,19 @@ def test_grasps_for_target_keep_the_fingers_off_placed_neighbours() -> None:
     down = [g for g in keep if g.approach == "-z"]  # from above: what the pocket allows
     assert down
     assert all(g.T_block_tcp[2, 3] >= 0.025 for g in down)  # TCP 25+ mm above the centre: tips above s0
+
+
+def test_planner_flag_reaches_the_transport_skill_and_the_report(tmp_path: Path) -> None:
+    rep = _build(tmp_path, "rect_stack_2", "--planner", "rrt_star")
+    assert rep["success"], rep["message"]
+    assert rep["planner"] == "rrt_star"
+    transports = [s for b in rep["blocks"] for s in b["skills"] if s["name"] == "transport"]
+    assert transports and all(s["planner"] == "rrt_star" for s in transports)
+    assert all(s["solved_by"] in ("direct", "via", "rrt_star") for s in transports)
+
+
+def test_unknown_planner_is_an_argparse_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["rect_stack_2", "--planner", "bit_star", "--plan-only"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'bit_star'" in capsys.readouterr().err

@@ -159,6 +159,55 @@ def test_no_path_within_the_time_limit():
     assert elapsed < 0.3 + 0.5
 
 
+# --------------------------------------------------------------------------- the planner option: rrt_star
+
+
+def long_wall(q, margin: float = 0.0, **_) -> bool:
+    """A wall at q0 in [-0.3, 0.3] for q1 in (-0.4, 3.0), grown by ``margin``: the short way round is below it."""
+    return abs(q[0]) < 0.3 + margin and -0.4 - margin < q[1] < 3.0 + margin
+
+
+def long_wall_planning(q, **_) -> bool:
+    """The wall as the skills plan against it: grown by half the planning step (0.02 here), and a little."""
+    return long_wall(q, margin=0.011)
+
+
+# Around the grown wall's lower corners: the shortest path from (-1, 0) to (1, 0) the planning check allows.
+LONG_WALL_OPTIMUM = 2 * math.hypot(0.711, 0.411) + 0.622
+
+
+def test_rrt_star_path_is_free_and_shorter_than_rrt_connect_around_a_wall():
+    # 2-D toy (the planners are functions of callables); the iteration cap, not the time, ends each
+    # search, so the lengths are repeatable.
+    lo, hi, w = np.full(2, -math.pi), np.full(2, math.pi), np.ones(2)
+    lengths: dict[str, list[float]] = {"rrt_connect": [], "rrt_star": []}
+    for algorithm in lengths:
+        s = PlannerSettings(step=0.02, fine_step=0.01, time_limit=60.0, smooth_time=60.0, max_iterations=200,
+                            algorithm=algorithm, optimize_time=60.0)  # fmt: skip
+        for seed in range(4):
+            m = plan_motion((-1.0, 0.0), (1.0, 0.0), long_wall_planning, long_wall, lower=lo, upper=hi, weights=w,
+                            settings=s, seed=seed)  # fmt: skip
+            assert m.success, (algorithm, seed, m.reason)
+            assert first_collision(m.path, long_wall, weights=w, step=0.001) is None
+            assert np.allclose(m.path[0], (-1.0, 0.0)) and np.allclose(m.path[-1], (1.0, 0.0))
+            lengths[algorithm].append(path_length(m.path))
+            if algorithm == "rrt_star":
+                assert m.stats["star_rewires"] > 0 and m.stats["star_cost_rad"] <= m.stats["seed_len_rad"] + 1e-9
+    star, connect = np.array(lengths["rrt_star"]), np.array(lengths["rrt_connect"])
+    # RRT* starts from RRT-connect's shortcut path and only keeps shorter ones (the final shortcut
+    # may trade up to waypoint_cost of length for a corner fewer).
+    assert np.all(star <= connect + PlannerSettings().waypoint_cost)
+    assert np.all(star <= 1.03 * LONG_WALL_OPTIMUM), star  # within 3 % of the shortest path
+    assert np.all(connect >= LONG_WALL_OPTIMUM - 1e-9)
+    # Where it shows: RRT-connect's first path, shortcut, keeps its corners off the wall's (5 % and more here).
+    assert np.mean(star) < np.mean(connect) - 0.05, (star, connect)
+
+
+def test_unknown_planner_is_refused():
+    with pytest.raises(ValueError, match="rrt_connect"):
+        PlannerSettings(algorithm="bit_star")
+
+
 # --------------------------------------------------------------------------- time scaling
 
 
