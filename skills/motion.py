@@ -333,14 +333,15 @@ class PlannerSettings:
     first pass over many goals); ``direct=False`` skips the straight line
     (to benchmark RRT-connect itself).
 
-    ``algorithm`` (a key of :data:`PLANNERS`) is the search run when the
-    straight line and the via points fail: ``"rrt_connect"`` (the default)
-    or ``"rrt_star"`` (:func:`rrt_star`, anytime: it keeps improving its
-    path for ``optimize_time`` s once it has one, within ``time_limit``, and
-    stops after ``max_iterations`` iterations; ``star_range`` (rad) is the
-    longest edge it grows toward a sample).  Every algorithm plans with the
-    same collision function, and its path is smoothed, re-checked and
-    timed the same way.
+    ``algorithm`` (a key of :data:`PLANNERS`) is what runs when the straight
+    line is blocked: ``"rrt_connect"`` (the default: the via points, else
+    RRT-connect's first path) or ``"rrt_star"`` (the same first path, via
+    points' or RRT-connect's, then :func:`rrt_star` from it, also with
+    ``rrt=False``: anytime, it spends ``optimize_time`` s, or
+    ``max_iterations`` iterations, looking for a shorter path, on top of
+    ``time_limit``; ``star_range`` (rad) is the longest edge it grows toward
+    a sample).  Every algorithm plans with the same collision function, and
+    its path is smoothed, re-checked and timed the same way.
     """
 
     step: float = 0.01
@@ -366,7 +367,8 @@ class PlannerSettings:
 
 PLANNERS: dict[str, str] = {
     "rrt_connect": "pybullet-planning's RRT-connect: the first path it finds (feasible, not optimal), then shortcuts",
-    "rrt_star": "RRT* (k-nearest, informed sampling; asymptotically optimal in path length), then shortcuts",
+    "rrt_star": "the same first path, then RRT* from it for optimize_time s (k-nearest, informed sampling; "
+    "asymptotically optimal in path length), then shortcuts",
 }
 """The search stages :func:`plan_joint_path` can run after the straight line and the via points fail."""
 
@@ -674,6 +676,10 @@ def plan_joint_path(
             continue
         if all(direct_path(a, b, extend, cf) is not None for a, b in itertools.pairwise(wps)):
             stats["via"] = i + 1
+            if settings.algorithm == "rrt_star":
+                lo, hi = sampling_bounds(qs, qg, lower, upper, settings.span_pad)
+                stats["seed_len_rad"] = path_length(wps)
+                return done(_refine_rrt_star(wps, cf, extend, lo, hi, settings, seed, stats))
             return done(wps)
     if not settings.rrt:
         return done(
@@ -701,7 +707,7 @@ def plan_joint_path(
             found = waypoints([qs, *[tuple(q) for q in path[1:-1]], qg])
             if settings.algorithm == "rrt_star":
                 stats["seed_len_rad"] = path_length(found)
-                found = _refine_rrt_star(found, cf, extend, lo, hi, settings, seed, t0, stats)
+                found = _refine_rrt_star(found, cf, extend, lo, hi, settings, seed, stats)
             return done(found)
     elapsed = time.perf_counter() - t0
     return done(
@@ -720,23 +726,21 @@ def _refine_rrt_star(
     hi: np.ndarray,
     settings: PlannerSettings,
     seed: int,
-    t0: float,
     stats: dict[str, Any],
 ) -> list[Config]:
-    """The ``rrt_star`` search after RRT-connect's first path: shortcut it, then :func:`rrt_star` from it.
+    """The ``rrt_star`` stage after a first path (the via points' or RRT-connect's): shortcut it, then RRT* from it.
 
     The shortcut path (checked with ``cf``) is the tree's first path, so the
-    informed sampling starts at its length; RRT* improves on it for
-    ``settings.optimize_time`` s (within the time left) and returns the tree's
-    best path, never a longer one than the seed.
+    informed sampling starts at its length; :func:`rrt_star` improves on it
+    for ``settings.optimize_time`` s (on top of the time the first path
+    took) and returns the tree's best path, never a longer one than the seed.
     """
     memo = _memoized(extend)
     seed_path = _shortcut(found, memo, cf, settings, seed)
-    remaining = max(settings.time_limit - (time.perf_counter() - t0), 0.0)
     st = StarStats()
     path = rrt_star(
         found[0], found[-1], memo, cf, lower=lo, upper=hi, rng=np.random.default_rng([seed, 1]),
-        max_time=remaining, optimize_time=min(settings.optimize_time, remaining),
+        max_time=settings.optimize_time, optimize_time=settings.optimize_time,
         max_iterations=settings.max_iterations, step=settings.star_range, init_path=seed_path, stats=st,
     )  # fmt: skip
     stats.update(

@@ -119,9 +119,9 @@ def make_parser() -> argparse.ArgumentParser:
         "--planner",
         choices=tuple(PLANNERS),
         default="rrt_connect",
-        help="transport search when the straight line and via points are blocked: 'rrt_connect' (the first path "
-        "found, then shortcuts; the default) or 'rrt_star' (RRT* from that path: shorter paths, asymptotically "
-        "optimal, for up to 1 s more per search) (default: rrt_connect)",
+        help="transport planner where the straight line is blocked: 'rrt_connect' (the via points' or RRT-connect's "
+        "first path, then shortcuts) or 'rrt_star' (RRT* from that path for 1 s more: shorter paths, asymptotically "
+        "optimal) (default: rrt_connect)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")

@@ -203,6 +203,23 @@ def test_rrt_star_path_is_free_and_shorter_than_rrt_connect_around_a_wall():
     assert np.mean(star) < np.mean(connect) - 0.05, (star, connect)
 
 
+def test_rrt_star_refines_a_via_point_path_and_rrt_connect_keeps_it():
+    # Via points over the top of the wall are free but long; rrt_star starts from them and finds the way below.
+    lo, hi, w = np.full(2, -math.pi), np.full(2, math.pi), np.ones(2)
+    via = [[(-1.0, 3.1), (1.0, 3.1)]]
+    out = {}
+    for algorithm in ("rrt_connect", "rrt_star"):
+        s = PlannerSettings(step=0.02, fine_step=0.01, max_iterations=200, optimize_time=60.0, algorithm=algorithm)
+        res = plan_joint_path(
+            (-1.0, 0.0), (1.0, 0.0), long_wall_planning, lower=lo, upper=hi, weights=w, settings=s, via=via
+        )
+        assert res.success and res.stats["via"] == 1, res.reason
+        assert first_collision(res.path, long_wall_planning, weights=w, step=0.001) is None
+        out[algorithm] = path_length(res.path)
+    assert out["rrt_connect"] == pytest.approx(2 + 2 * 3.1)
+    assert out["rrt_star"] < 1.1 * LONG_WALL_OPTIMUM, out
+
+
 def test_unknown_planner_is_refused():
     with pytest.raises(ValueError, match="rrt_connect"):
         PlannerSettings(algorithm="bit_star")
