@@ -53,6 +53,7 @@ from skills.motion import (
     path_length,
     plan_motion,
     sampling_bounds,
+    smooth_and_check,
     time_parameterize,
 )
 from skills.transport import TransportSkill
@@ -86,8 +87,13 @@ def ompl_plan(
     pad: float,
     time_limit: float,
     simplify_time: float,
+    planner_name: str = "RRTConnect",
 ) -> dict[str, Any]:
-    """RRTConnect from OMPL on one query, then its path simplifier on a copy of the path.
+    """RRTConnect (or ``planner_name``) from OMPL on one query, then its path simplifier on a copy of the path.
+
+    An asymptotically optimal planner (``RRTstar``, ``InformedRRTstar``,
+    ``BITstar``, ...) minimises path length (rad) and runs the whole
+    ``time_limit``; RRTConnect stops at its first path.
 
     The validity checker is ``collision_fn``; motions are checked at the
     same configurations as pybullet-planning's extend function (``step`` m
@@ -124,7 +130,11 @@ def ompl_plan(
         goal[i] = float(q_goal[i])
     pdef = ob.ProblemDefinition(si)
     pdef.setStartAndGoalStates(start, goal)
-    planner = og.RRTConnect(si)
+    if planner_name != "RRTConnect":
+        objective = ob.PathLengthOptimizationObjective(si)
+        objective.setCostThreshold(ob.Cost(0.0))  # never satisfied: use the whole time
+        pdef.setOptimizationObjective(objective)
+    planner = getattr(og, planner_name)(si)
     planner.setProblemDefinition(pdef)
     planner.setup()
     t0 = time.perf_counter()
@@ -510,6 +520,8 @@ def run_planners(
     *,
     time_limit: float = 2.0,
     optimize_time: float = 1.0,
+    ompl_peers: tuple[str, ...] = (),
+    ompl_time: float = 2.0,
     verbose: bool = False,
 ) -> dict[str, Any]:
     """The transport of each query planned with each planner, on the same queries and checker.
@@ -520,8 +532,16 @@ def run_planners(
     alone (no straight line, no via points) from the lifted configuration to
     the pre-place goal the first planner's skill used, with the same
     collision functions, margins, re-check and timing.  ``direct_blocked``
-    says whether the straight line between them is in collision.
+    says whether the straight line between them is in collision.  Each of
+    ``ompl_peers`` (OMPL planner class names, e.g. ``BITstar``) plans the
+    search-only query for ``ompl_time`` s with the same checker; its path
+    then goes through the same shortcuts and fine re-check
+    (:func:`skills.motion.smooth_and_check`), recorded as ``ompl_<name>``.
     """
+    if ompl_peers:
+        _, _, ou = _ompl()
+        ou.RNG.setSeed(seed + 1)
+        ou.setLogLevel(ou.LOG_NONE)
     records: list[dict[str, Any]] = []
     failures: list[str] = []
     worlds: dict[Path, tuple[Any, PlanningWorld]] = {}
@@ -583,7 +603,22 @@ def run_planners(
                 rec["search"][p] = _motion_record(mm.path, world, time.perf_counter() - t0)
                 rec["search"][p]["revalidation_failures"] = mm.stats.get("revalidation_failures", 0)
                 if p == "rrt_star" and mm.success:
-                    rec["search"][p]["star_iterations"] = mm.stats.get("star_iterations")
+                    # Where the length went: the first path shortcut (the seed), after RRT*, after the final shortcut.
+                    rec["search"][p].update(star_iterations=mm.stats.get("star_iterations"),
+                                            seed_shortcut_len_rad=mm.stats.get("star_seed_cost_rad"),
+                                            after_star_len_rad=mm.stats.get("star_cost_rad"))  # fmt: skip
+            for name in ompl_peers:
+                t0 = time.perf_counter()
+                o = ompl_plan(q_up, q_goal, plan_cf, weights=w, step=base.step, lower=lower, upper=upper,
+                              pad=base.span_pad, time_limit=ompl_time, simplify_time=0.0,
+                              planner_name=name)  # fmt: skip
+                path = None
+                if o["success"]:
+                    sr = smooth_and_check(np.asarray(o["path"]), plan_cf, check_cf, weights=w, seed=seed + qi,
+                                          settings=replace(base, fine_step=min(base.fine_step, d_min)),
+                                          clearance_fn=world.clearance_fn(cap=0.05, held=att), d_min=d_min)  # fmt: skip
+                    path = sr.path
+                rec["search"][f"ompl_{name}"] = _motion_record(path, world, time.perf_counter() - t0)
             records.append(rec)
             if verbose:
                 print(f"[{qi + 1}/{n}] {tag}: " + ", ".join(
@@ -592,7 +627,8 @@ def run_planners(
     finally:
         for _, wd in worlds.values():
             wd.close()
-    return _planner_summary(n, seed, planners, records, failures, time.perf_counter() - t_all, base)
+    peers = [f"ompl_{x}" for x in ompl_peers]
+    return _planner_summary(n, seed, planners, peers, records, failures, time.perf_counter() - t_all, base)
 
 
 def _stats_of(recs: list[dict[str, Any]], planners: list[str]) -> dict[str, Any]:
@@ -606,15 +642,19 @@ def _stats_of(recs: list[dict[str, Any]], planners: list[str]) -> dict[str, Any]
             xs = [r[p][key] for r in both]
             row[f"median_{key}"] = _med(xs)
             row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
+        if p == "rrt_star":
+            for key in ("seed_shortcut_len_rad", "after_star_len_rad", "star_iterations"):
+                xs = [r[p][key] for r in both if r[p].get(key) is not None]
+                row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
         out[p] = row
-    if len(planners) >= 2 and both:
-        a, b = planners[0], planners[1]
+    a = planners[0]
+    for b in planners[1:] if both else []:
         for key, what in (("len_rad", "shorter"), ("exec_s", "faster_execution")):
             out[f"{b}_{what}_than_{a}_fraction"] = sum(r[b][key] < r[a][key] - 1e-6 for r in both) / len(both)
     return out
 
 
-def _planner_summary(n, seed, planners, records, failures, wall, settings) -> dict[str, Any]:
+def _planner_summary(n, seed, planners, peers, records, failures, wall, settings) -> dict[str, Any]:
     skill = [r["skill"] for r in records]
     search = [r["search"] for r in records if r["search"]]
     blocked = [r["search"] for r in records if r["search"] and r.get("direct_blocked")]
@@ -627,8 +667,8 @@ def _planner_summary(n, seed, planners, records, failures, wall, settings) -> di
             p: {k: sum(1 for s in skill if s.get(p, {}).get("solved_by") == k) for k in ("direct", "via", p)}
             for p in planners
         },  # fmt: skip
-        "search_only": _stats_of(search, planners),
-        "search_only_direct_blocked": _stats_of(blocked, planners),
+        "search_only": _stats_of(search, planners + peers),
+        "search_only_direct_blocked": _stats_of(blocked, planners + peers),
         "failures": failures,
         "wall_s": wall,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg_1m": os.getloadavg()[0]},
@@ -654,6 +694,13 @@ def main(argv: list[str] | None = None) -> int:
         help=f"compare these transport planners instead ({', '.join(PLANNERS)}; the first is the reference)",
     )
     ap.add_argument("--optimize-time", type=float, default=1.0, help="rrt_star's anytime budget per search (s)")
+    ap.add_argument(
+        "--ompl-peers",
+        default="",
+        metavar="A,B",
+        help="with --planners: OMPL planners on the search-only queries too (e.g. BITstar,RRTstar; "
+        "--time-limit s each)",
+    )
     args = ap.parse_args(argv)
     try:
         if args.planners is not None:
@@ -661,8 +708,10 @@ def main(argv: list[str] | None = None) -> int:
             bad = [x for x in names if x not in PLANNERS]
             if bad or not names:
                 ap.error(f"--planners: unknown {', '.join(bad) or '(none given)'}; choose from {', '.join(PLANNERS)}")
+            peers = tuple(x.strip() for x in args.ompl_peers.split(",") if x.strip())
             res = run_planners(args.queries, args.seed, names, time_limit=args.time_limit,
-                               optimize_time=args.optimize_time, verbose=args.verbose)  # fmt: skip
+                               optimize_time=args.optimize_time, ompl_peers=peers, ompl_time=args.time_limit,
+                               verbose=args.verbose)  # fmt: skip
         else:
             res = run(args.queries, args.seed, time_limit=args.time_limit, ompl=not args.no_ompl, verbose=args.verbose)
     except TampError as exc:
