@@ -602,6 +602,16 @@ def run_planners(
                                  seed=seed + qi, clearance_fn=clear, d_min=d_min)  # fmt: skip
                 rec["search"][p] = _motion_record(mm.path, world, time.perf_counter() - t0)
                 rec["search"][p]["revalidation_failures"] = mm.stats.get("revalidation_failures", 0)
+                if p == "rrt_connect":
+                    # Ablation: the same path through the shortcuts and re-check once more (rrt_star shortcuts
+                    # twice: its seed and its result), to tell RRT*'s share from a second shortcut pass.
+                    sr = None
+                    if mm.success:
+                        sr = smooth_and_check(mm.path, plan_cf, check_cf, weights=w, settings=st, seed=seed + qi + 1,
+                                              clearance_fn=clear, d_min=d_min)  # fmt: skip
+                    rec["search"]["rrt_connect_shortcut_twice"] = _motion_record(
+                        None if sr is None else sr.path, world, time.perf_counter() - t0
+                    )
                 if p == "rrt_star" and mm.success:
                     # Where the length went: the first path shortcut (the seed), after RRT*, after the final shortcut.
                     rec["search"][p].update(star_iterations=mm.stats.get("star_iterations"),
@@ -632,30 +642,35 @@ def run_planners(
 
 
 def _stats_of(recs: list[dict[str, Any]], planners: list[str]) -> dict[str, Any]:
-    """Per planner over ``recs`` (records keyed by planner): success rate; medians and means where all succeeded."""
-    both = [r for r in recs if all(r.get(p, {}).get("success") for p in planners)]
-    out: dict[str, Any] = {"motions": len(recs), "all_succeeded": len(both)}
+    """Per planner over ``recs`` (records keyed by planner): success rate, and over the motions where both it
+    and the reference (the first planner) succeeded, its medians and means and the reference's on the same ones."""
+    a = planners[0]
+    out: dict[str, Any] = {"motions": len(recs), "reference": a}
     for p in planners:
-        ok = [r[p] for r in recs if r.get(p, {}).get("success")]
-        row: dict[str, Any] = {"success_rate": len(ok) / len(recs) if recs else None}
+        ok = [r for r in recs if r.get(p, {}).get("success")]
+        pair = [r for r in ok if r.get(a, {}).get("success")]
+        row: dict[str, Any] = {"success_rate": len(ok) / len(recs) if recs else None, "paired": len(pair)}
         for key in ("len_rad", "tcp_m", "exec_s", "plan_s"):
-            xs = [r[p][key] for r in both]
+            xs = [r[p][key] for r in pair]
             row[f"median_{key}"] = _med(xs)
             row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
+            if p != a:
+                row[f"reference_mean_{key}"] = float(np.mean([r[a][key] for r in pair])) if pair else None
+        if p != a and pair:
+            row["shorter_fraction"] = sum(r[p]["len_rad"] < r[a]["len_rad"] - 1e-6 for r in pair) / len(pair)
+            row["longer_fraction"] = sum(r[p]["len_rad"] > r[a]["len_rad"] + 1e-6 for r in pair) / len(pair)
+            row["faster_execution_fraction"] = sum(r[p]["exec_s"] < r[a]["exec_s"] - 1e-6 for r in pair) / len(pair)
         if p == "rrt_star":
             for key in ("seed_shortcut_len_rad", "after_star_len_rad", "star_iterations"):
-                xs = [r[p][key] for r in both if r[p].get(key) is not None]
+                xs = [r[p][key] for r in pair if r[p].get(key) is not None]
                 row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
         out[p] = row
-    a = planners[0]
-    for b in planners[1:] if both else []:
-        for key, what in (("len_rad", "shorter"), ("exec_s", "faster_execution")):
-            out[f"{b}_{what}_than_{a}_fraction"] = sum(r[b][key] < r[a][key] - 1e-6 for r in both) / len(both)
     return out
 
 
 def _planner_summary(n, seed, planners, peers, records, failures, wall, settings) -> dict[str, Any]:
     skill = [r["skill"] for r in records]
+    extra = ["rrt_connect_shortcut_twice"] if "rrt_connect" in planners else []
     search = [r["search"] for r in records if r["search"]]
     blocked = [r["search"] for r in records if r["search"] and r.get("direct_blocked")]
     return {
@@ -667,8 +682,8 @@ def _planner_summary(n, seed, planners, peers, records, failures, wall, settings
             p: {k: sum(1 for s in skill if s.get(p, {}).get("solved_by") == k) for k in ("direct", "via", p)}
             for p in planners
         },  # fmt: skip
-        "search_only": _stats_of(search, planners + peers),
-        "search_only_direct_blocked": _stats_of(blocked, planners + peers),
+        "search_only": _stats_of(search, planners + extra + peers),
+        "search_only_direct_blocked": _stats_of(blocked, planners + extra + peers),
         "failures": failures,
         "wall_s": wall,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg_1m": os.getloadavg()[0]},
