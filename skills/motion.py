@@ -475,8 +475,10 @@ def rrt_star(
     with ``informed``, only in the ellipsoid of points that can shorten it),
     grows the nearest node at most ``step`` rad toward the sample, gives the
     new node the cheapest free parent among its ``k = ceil(e (1 + 1/d) ln n)``
-    nearest nodes no farther than ``step`` and re-parents those of them it
-    makes cheaper.  A new
+    nearest nodes and re-parents those of them it makes cheaper (at any
+    distance: capping the neighbours at ``step`` made each iteration cheaper
+    but, on the transport benchmark's 6-DoF queries, left the seed path
+    unimproved in all four blocked queries).  A new
     node within ``step`` of the goal tries the goal directly.  ``init_path``
     (a free path from ``start`` to ``goal``, e.g. RRT-connect's, checked
     with ``collision_fn``) starts the tree as a chain of nodes at most
@@ -571,7 +573,6 @@ def rrt_star(
         d_new = np.linalg.norm(X[:n] - x_new, axis=1)
         k = min(n, math.ceil(k_rrg * math.log(n + 1)))
         near = np.argpartition(d_new, k - 1)[:k] if k < n else np.arange(n)
-        near = near[d_new[near] <= step]  # the radius cap of RRT* (its eta): short edges, cheap checks
         best_j, best_c = i_near, float(cost[i_near] + d_new[i_near])
         for j in sorted((int(j) for j in near), key=lambda j: float(cost[j] + d_new[j])):
             c = float(cost[j] + d_new[j])

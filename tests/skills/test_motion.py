@@ -209,7 +209,7 @@ def test_rrt_star_refines_a_via_point_path_and_rrt_connect_keeps_it():
     via = [[(-1.0, 3.1), (1.0, 3.1)]]
     out = {}
     for algorithm in ("rrt_connect", "rrt_star"):
-        s = PlannerSettings(step=0.02, fine_step=0.01, max_iterations=800, optimize_time=60.0, algorithm=algorithm)
+        s = PlannerSettings(step=0.02, fine_step=0.01, max_iterations=200, optimize_time=60.0, algorithm=algorithm)
         res = plan_joint_path(
             (-1.0, 0.0), (1.0, 0.0), long_wall_planning, lower=lo, upper=hi, weights=w, settings=s, via=via
         )
