@@ -220,6 +220,31 @@ def test_rrt_star_refines_a_via_point_path_and_rrt_connect_keeps_it():
     assert out["rrt_star"] < 1.1 * LONG_WALL_OPTIMUM, out
 
 
+def test_rrt_star_alone_and_its_informed_samples():
+    from skills.motion import StarStats, _ellipsoid_sampler, rrt_star
+
+    rng = np.random.default_rng(0)
+    a, b = np.array([-1.0, 0.5, 0.2]), np.array([1.0, -0.5, 0.0])
+    sample = _ellipsoid_sampler(a, b, rng)
+    c = 1.2 * float(np.linalg.norm(b - a))
+    xs = np.array([sample(c) for _ in range(500)])
+    sums = np.linalg.norm(xs - a, axis=1) + np.linalg.norm(xs - b, axis=1)
+    assert np.all(sums <= c + 1e-9) and np.max(sums) > 0.95 * c  # inside the ellipsoid, and filling it
+    # From scratch (no seed path), 2-D, around the wall: a free path, and none when the goal is in the wall.
+    lo, hi = np.full(2, -math.pi), np.full(2, math.pi)
+    ext = make_extend_fn(np.ones(2), 0.02)
+    st = StarStats()
+    path = rrt_star((-1.0, 0.0), (1.0, 0.0), ext, long_wall_planning, lower=lo, upper=hi, stats=st,
+                    rng=np.random.default_rng(1), max_time=60.0, optimize_time=60.0, max_iterations=400)  # fmt: skip
+    assert path is not None and path[0] == (-1.0, 0.0) and path[-1] == (1.0, 0.0)
+    assert first_collision(path, long_wall_planning, weights=np.ones(2), step=0.02) is None
+    assert st.first_cost is not None and st.cost is not None and st.cost <= st.first_cost
+    assert st.cost == pytest.approx(path_length(path))
+    goal_in_wall = rrt_star((-1.0, 0.0), (0.0, 0.0), ext, long_wall_planning, lower=lo, upper=hi,
+                            rng=rng, max_time=1.0, optimize_time=1.0, max_iterations=10)  # fmt: skip
+    assert goal_in_wall is None
+
+
 def test_unknown_planner_is_refused():
     with pytest.raises(ValueError, match="rrt_connect"):
         PlannerSettings(algorithm="bit_star")
