@@ -1,6 +1,11 @@
 """Motion-planning benchmark: grasp and transport in the shipped specs, against OMPL.
 
     python benchmarks/motion.py --queries N --seed S --json PATH
+    python benchmarks/motion.py --planners rrt_connect,rrt_star --queries N --json PATH
+
+The second form compares transport planners (:func:`run_planners`): the same
+queries and checker for each, path length (joint space and TCP), execution
+time of the timed trajectory, plan time and success rate.
 
 Each query picks a shipped spec, a construction order and a built prefix of
 it (the blocks already placed), and a start configuration near the home
@@ -38,14 +43,18 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from robots.kinematics import fk
 from skills.grasp import GraspSkill
 from skills.motion import (
+    PLANNERS,
     PlannerSettings,
     first_collision,
     make_extend_fn,
     path_length,
     plan_motion,
     sampling_bounds,
+    smooth_and_check,
+    time_parameterize,
 )
 from skills.transport import TransportSkill
 from tamp.errors import TampError
@@ -78,8 +87,13 @@ def ompl_plan(
     pad: float,
     time_limit: float,
     simplify_time: float,
+    planner_name: str = "RRTConnect",
 ) -> dict[str, Any]:
-    """RRTConnect from OMPL on one query, then its path simplifier on a copy of the path.
+    """RRTConnect (or ``planner_name``) from OMPL on one query, then its path simplifier on a copy of the path.
+
+    An asymptotically optimal planner (``RRTstar``, ``InformedRRTstar``,
+    ``BITstar``, ...) minimises path length (rad) and runs the whole
+    ``time_limit``; RRTConnect stops at its first path.
 
     The validity checker is ``collision_fn``; motions are checked at the
     same configurations as pybullet-planning's extend function (``step`` m
@@ -116,7 +130,11 @@ def ompl_plan(
         goal[i] = float(q_goal[i])
     pdef = ob.ProblemDefinition(si)
     pdef.setStartAndGoalStates(start, goal)
-    planner = og.RRTConnect(si)
+    if planner_name != "RRTConnect":
+        objective = ob.PathLengthOptimizationObjective(si)
+        objective.setCostThreshold(ob.Cost(0.0))  # never satisfied: use the whole time
+        pdef.setOptimizationObjective(objective)
+    planner = getattr(og, planner_name)(si)
     planner.setProblemDefinition(pdef)
     planner.setup()
     t0 = time.perf_counter()
@@ -466,6 +484,214 @@ def _summary(n, seed, motions, query_ok, check_us, failures, wall, settings, omp
     return out
 
 
+# --------------------------------------------------------------------------- planners compared
+
+
+def tcp_length(path: np.ndarray, model: Any, T_flange_tcp: np.ndarray, *, step: float = 0.01) -> float:
+    """Length (m) of the TCP's path along a piecewise-linear joint path, sampled every ``step`` rad."""
+    pts = []
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        m = max(1, math.ceil(float(np.max(np.abs(b - a))) / step))
+        pts += [a + f * (b - a) for f in np.arange(m) / m]
+    pts.append(path[-1])
+    xyz = np.array([(fk(q, model) @ T_flange_tcp)[:3, 3] for q in pts])
+    return float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1)))
+
+
+def _motion_record(path: np.ndarray | None, world: PlanningWorld, plan_s: float) -> dict[str, Any]:
+    """Success, plan time (s), joint-space length (rad), TCP length (m), execution time (s) of the timed path."""
+    rec: dict[str, Any] = {"success": path is not None, "plan_s": plan_s}
+    if path is not None:
+        model = world.robot.robot
+        tr = time_parameterize(path, np.asarray(model.vel_max), np.asarray(model.acc_max))
+        rec.update(
+            len_rad=path_length(path),
+            tcp_m=tcp_length(np.asarray(path), model, world.robot.gripper.T_flange_tcp),
+            exec_s=tr.duration,
+            waypoints=len(path),
+        )
+    return rec
+
+
+def run_planners(
+    n: int,
+    seed: int,
+    planners: list[str],
+    *,
+    time_limit: float = 2.0,
+    optimize_time: float = 1.0,
+    ompl_peers: tuple[str, ...] = (),
+    ompl_time: float = 2.0,
+    verbose: bool = False,
+) -> dict[str, Any]:
+    """The transport of each query planned with each planner, on the same queries and checker.
+
+    Per query: the grasp (default settings), then (1) ``skill``: the whole
+    transport skill with ``algorithm=planner`` (straight line and via points
+    first, the search only where both fail) and (2) ``search``: the search
+    alone (no straight line, no via points) from the lifted configuration to
+    the pre-place goal the first planner's skill used, with the same
+    collision functions, margins, re-check and timing.  ``direct_blocked``
+    says whether the straight line between them is in collision.  Each of
+    ``ompl_peers`` (OMPL planner class names, e.g. ``BITstar``) plans the
+    search-only query for ``ompl_time`` s with the same checker; its path
+    then goes through the same shortcuts and fine re-check
+    (:func:`skills.motion.smooth_and_check`), recorded as ``ompl_<name>``.
+    """
+    if ompl_peers:
+        _, _, ou = _ompl()
+        ou.RNG.setSeed(seed + 1)
+        ou.setLogLevel(ou.LOG_NONE)
+    records: list[dict[str, Any]] = []
+    failures: list[str] = []
+    worlds: dict[Path, tuple[Any, PlanningWorld]] = {}
+    base = PlannerSettings(time_limit=time_limit, optimize_time=optimize_time)
+    grasp = GraspSkill(settings=base, seed=seed, time_limit=1.5 * time_limit)
+    t_all = time.perf_counter()
+    try:
+        for qi, qd in enumerate(make_queries(n, seed)):
+            if qd["spec"] not in worlds:
+                s = load_spec(qd["spec"])
+                worlds[qd["spec"]] = (s, PlanningWorld(s))
+            s, world = worlds[qd["spec"]]
+            state = BuildState(placed={b: s.world_pose(b) for b in qd["prefix"]}, q=tuple(qd["q_start"]))
+            world.sync(state)
+            tag = f"{s.name}:{qd['block']} (after {len(qd['prefix'])})"
+            g = grasp.plan(world, state, qd["block"])
+            if not g.success:
+                failures.append(f"{tag} grasp: {g.reason}")
+                continue
+            state2 = g.data["state_after"]
+            rec: dict[str, Any] = {"query": qi, "tag": tag, "skill": {}, "search": {}}
+            goal = None
+            for p in planners:
+                world.sync(state2)
+                tr = TransportSkill(settings=replace(base, algorithm=p), seed=seed, time_limit=1.5 * time_limit)
+                t0 = time.perf_counter()
+                r = tr.plan(world, state2, qd["block"], grasp=g)
+                dt = time.perf_counter() - t0
+                path = r.trajectories[1].waypoints if r.success else None
+                world.sync(state2)
+                if r.success:
+                    world.set_opening(r.data["attachment"].width)
+                m = _motion_record(path, world, dt)
+                m["solved_by"] = r.stats.get("solved_by") if r.success else None
+                rec["skill"][p] = m
+                if r.success and goal is None:
+                    goal = (path[0], path[-1], r.data["attachment"])
+                if not r.success:
+                    failures.append(f"{tag} transport ({p}): {r.reason}")
+            if goal is None:
+                records.append(rec)
+                continue
+            q_up, q_goal, att = goal
+            world.sync(state2)
+            world.set_opening(att.width)
+            w = world.sweep_radii(att)
+            d_min = TransportSkill().d_min
+            plan_cf = world.collision_fn(margin=d_min + base.step / 2, held=att)
+            check_cf = world.collision_fn(margin=d_min, held=att)
+            lower, upper = np.asarray(world.robot.robot.q_lower), np.asarray(world.robot.robot.q_upper)
+            extend = make_extend_fn(w, base.step)
+            rec["direct_blocked"] = any(plan_cf(q) for q in extend(q_up, q_goal))
+            for p in planners:
+                st = replace(base, algorithm=p, direct=False, fine_step=min(base.fine_step, d_min))
+                t0 = time.perf_counter()
+                clear = world.clearance_fn(cap=0.05, held=att)
+                mm = plan_motion(q_up, q_goal, plan_cf, check_cf, lower=lower, upper=upper, weights=w, settings=st,
+                                 seed=seed + qi, clearance_fn=clear, d_min=d_min)  # fmt: skip
+                rec["search"][p] = _motion_record(mm.path, world, time.perf_counter() - t0)
+                rec["search"][p]["revalidation_failures"] = mm.stats.get("revalidation_failures", 0)
+                if p == "rrt_connect":
+                    # Ablation: the same path through the shortcuts and re-check once more (rrt_star shortcuts
+                    # twice: its seed and its result), to tell RRT*'s share from a second shortcut pass.
+                    sr = None
+                    if mm.success:
+                        sr = smooth_and_check(mm.path, plan_cf, check_cf, weights=w, settings=st, seed=seed + qi + 1,
+                                              clearance_fn=clear, d_min=d_min)  # fmt: skip
+                    rec["search"]["rrt_connect_shortcut_twice"] = _motion_record(
+                        None if sr is None else sr.path, world, time.perf_counter() - t0
+                    )
+                if p == "rrt_star" and mm.success:
+                    # Where the length went: the first path shortcut (the seed), after RRT*, after the final shortcut.
+                    rec["search"][p].update(star_iterations=mm.stats.get("star_iterations"),
+                                            seed_shortcut_len_rad=mm.stats.get("star_seed_cost_rad"),
+                                            after_star_len_rad=mm.stats.get("star_cost_rad"))  # fmt: skip
+            for name in ompl_peers:
+                t0 = time.perf_counter()
+                o = ompl_plan(q_up, q_goal, plan_cf, weights=w, step=base.step, lower=lower, upper=upper,
+                              pad=base.span_pad, time_limit=ompl_time, simplify_time=0.0,
+                              planner_name=name)  # fmt: skip
+                path = None
+                if o["success"]:
+                    sr = smooth_and_check(np.asarray(o["path"]), plan_cf, check_cf, weights=w, seed=seed + qi,
+                                          settings=replace(base, fine_step=min(base.fine_step, d_min)),
+                                          clearance_fn=world.clearance_fn(cap=0.05, held=att), d_min=d_min)  # fmt: skip
+                    path = sr.path
+                rec["search"][f"ompl_{name}"] = _motion_record(path, world, time.perf_counter() - t0)
+            records.append(rec)
+            if verbose:
+                print(f"[{qi + 1}/{n}] {tag}: " + ", ".join(
+                    f"{p} {rec['search'][p].get('len_rad', float('nan')):.2f} rad "
+                    f"{rec['search'][p]['plan_s']:.2f} s" for p in planners), file=sys.stderr)  # fmt: skip
+    finally:
+        for _, wd in worlds.values():
+            wd.close()
+    peers = [f"ompl_{x}" for x in ompl_peers]
+    return _planner_summary(n, seed, planners, peers, records, failures, time.perf_counter() - t_all, base)
+
+
+def _stats_of(recs: list[dict[str, Any]], planners: list[str]) -> dict[str, Any]:
+    """Per planner over ``recs`` (records keyed by planner): success rate, and over the motions where both it
+    and the reference (the first planner) succeeded, its medians and means and the reference's on the same ones."""
+    a = planners[0]
+    out: dict[str, Any] = {"motions": len(recs), "reference": a}
+    for p in planners:
+        ok = [r for r in recs if r.get(p, {}).get("success")]
+        pair = [r for r in ok if r.get(a, {}).get("success")]
+        row: dict[str, Any] = {"success_rate": len(ok) / len(recs) if recs else None, "paired": len(pair)}
+        for key in ("len_rad", "tcp_m", "exec_s", "plan_s"):
+            xs = [r[p][key] for r in pair]
+            row[f"median_{key}"] = _med(xs)
+            row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
+            if p != a:
+                row[f"reference_mean_{key}"] = float(np.mean([r[a][key] for r in pair])) if pair else None
+        if p != a and pair:
+            row["shorter_fraction"] = sum(r[p]["len_rad"] < r[a]["len_rad"] - 1e-6 for r in pair) / len(pair)
+            row["longer_fraction"] = sum(r[p]["len_rad"] > r[a]["len_rad"] + 1e-6 for r in pair) / len(pair)
+            row["faster_execution_fraction"] = sum(r[p]["exec_s"] < r[a]["exec_s"] - 1e-6 for r in pair) / len(pair)
+        if p == "rrt_star":
+            for key in ("seed_shortcut_len_rad", "after_star_len_rad", "star_iterations"):
+                xs = [r[p][key] for r in pair if r[p].get(key) is not None]
+                row[f"mean_{key}"] = float(np.mean(xs)) if xs else None
+        out[p] = row
+    return out
+
+
+def _planner_summary(n, seed, planners, peers, records, failures, wall, settings) -> dict[str, Any]:
+    skill = [r["skill"] for r in records]
+    extra = ["rrt_connect_shortcut_twice"] if "rrt_connect" in planners else []
+    search = [r["search"] for r in records if r["search"]]
+    blocked = [r["search"] for r in records if r["search"] and r.get("direct_blocked")]
+    return {
+        "queries": n,
+        "seed": seed,
+        "planners": planners,
+        "skill": _stats_of(skill, planners),
+        "skill_solved_by": {
+            p: {k: sum(1 for s in skill if s.get(p, {}).get("solved_by") == k) for k in ("direct", "via", p)}
+            for p in planners
+        },  # fmt: skip
+        "search_only": _stats_of(search, planners + extra + peers),
+        "search_only_direct_blocked": _stats_of(blocked, planners + extra + peers),
+        "failures": failures,
+        "wall_s": wall,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg_1m": os.getloadavg()[0]},
+        "settings": asdict(settings),
+        "per_query": records,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--queries", type=int, default=30, help="blocks to grasp and transport (default 30)")
@@ -476,13 +702,37 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--no-ompl", action="store_true", help="skip the OMPL peer")
     ap.add_argument("--verbose", action="store_true", help="one line per query on stderr")
+    ap.add_argument(
+        "--planners",
+        default=None,
+        metavar="A,B",
+        help=f"compare these transport planners instead ({', '.join(PLANNERS)}; the first is the reference)",
+    )
+    ap.add_argument("--optimize-time", type=float, default=1.0, help="rrt_star's anytime budget per search (s)")
+    ap.add_argument(
+        "--ompl-peers",
+        default="",
+        metavar="A,B",
+        help="with --planners: OMPL planners on the search-only queries too (e.g. BITstar,RRTstar; "
+        "--time-limit s each)",
+    )
     args = ap.parse_args(argv)
     try:
-        res = run(args.queries, args.seed, time_limit=args.time_limit, ompl=not args.no_ompl, verbose=args.verbose)
+        if args.planners is not None:
+            names = [x.strip() for x in args.planners.split(",") if x.strip()]
+            bad = [x for x in names if x not in PLANNERS]
+            if bad or not names:
+                ap.error(f"--planners: unknown {', '.join(bad) or '(none given)'}; choose from {', '.join(PLANNERS)}")
+            peers = tuple(x.strip() for x in args.ompl_peers.split(",") if x.strip())
+            res = run_planners(args.queries, args.seed, names, time_limit=args.time_limit,
+                               optimize_time=args.optimize_time, ompl_peers=peers, ompl_time=args.time_limit,
+                               verbose=args.verbose)  # fmt: skip
+        else:
+            res = run(args.queries, args.seed, time_limit=args.time_limit, ompl=not args.no_ompl, verbose=args.verbose)
     except TampError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    brief = {k: v for k, v in res.items() if k != "per_motion"}
+    brief = {k: v for k, v in res.items() if k not in ("per_motion", "per_query")}
     print(json.dumps(brief, indent=2, default=_jsonable))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -9,9 +9,11 @@ allows), in that order.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 from skills.grasp import GraspSkill
+from skills.motion import DEFAULT_SETTINGS
 from skills.place import PlaceSkill
 from skills.transport import TransportSkill
 
@@ -50,14 +52,19 @@ class AddBlockSkills(NamedTuple):
     place: PlaceSkill
 
 
-def add_block_skills(*, seed: int, place: PlaceSkill, regrasp: bool = False) -> AddBlockSkills:
+def add_block_skills(
+    *, seed: int, place: PlaceSkill, regrasp: bool = False, planner: str = "rrt_connect"
+) -> AddBlockSkills:
     """The skills for one attempt, planning with ``seed``; ``place`` is shared across attempts (its policy
     is loaded once).  ``regrasp``: the block is picked up from where it was placed, to be re-placed
     (:class:`~skills.grasp.GraspSkill`'s ``regrasp``; its lift is :data:`REPAIR_LIFT` in
-    :data:`REPAIR_LIFT_SEGMENT` steps, checked with :data:`REPAIR_LIFT_MARGIN`)."""
+    :data:`REPAIR_LIFT_SEGMENT` steps, checked with :data:`REPAIR_LIFT_MARGIN`).  ``planner``: the
+    transport's search algorithm (a key of :data:`skills.motion.PLANNERS`)."""
+    settings = replace(DEFAULT_SETTINGS, algorithm=planner)
     transport = (
-        TransportSkill(seed=seed, lift=REPAIR_LIFT, d_min_lift=REPAIR_LIFT_MARGIN, lift_segment=REPAIR_LIFT_SEGMENT)
+        TransportSkill(seed=seed, settings=settings, lift=REPAIR_LIFT, d_min_lift=REPAIR_LIFT_MARGIN,
+                       lift_segment=REPAIR_LIFT_SEGMENT)
         if regrasp
-        else TransportSkill(seed=seed)
-    )
+        else TransportSkill(seed=seed, settings=settings)
+    )  # fmt: skip
     return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), transport, place)

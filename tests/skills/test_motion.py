@@ -159,6 +159,97 @@ def test_no_path_within_the_time_limit():
     assert elapsed < 0.3 + 0.5
 
 
+# --------------------------------------------------------------------------- the planner option: rrt_star
+
+
+def long_wall(q, margin: float = 0.0, **_) -> bool:
+    """A wall at q0 in [-0.3, 0.3] for q1 in (-0.4, 3.0), grown by ``margin``: the short way round is below it."""
+    return abs(q[0]) < 0.3 + margin and -0.4 - margin < q[1] < 3.0 + margin
+
+
+def long_wall_planning(q, **_) -> bool:
+    """The wall as the skills plan against it: grown by half the planning step (0.02 here), and a little."""
+    return long_wall(q, margin=0.011)
+
+
+# Around the grown wall's lower corners: the shortest path from (-1, 0) to (1, 0) the planning check allows.
+LONG_WALL_OPTIMUM = 2 * math.hypot(0.711, 0.411) + 0.622
+
+
+def test_rrt_star_path_is_free_and_shorter_than_rrt_connect_around_a_wall():
+    # 2-D toy (the planners are functions of callables); the iteration cap, not the time, ends each
+    # search, so the lengths are repeatable.
+    lo, hi, w = np.full(2, -math.pi), np.full(2, math.pi), np.ones(2)
+    lengths: dict[str, list[float]] = {"rrt_connect": [], "rrt_star": []}
+    for algorithm in lengths:
+        s = PlannerSettings(step=0.02, fine_step=0.01, time_limit=60.0, smooth_time=60.0, max_iterations=200,
+                            algorithm=algorithm, optimize_time=60.0)  # fmt: skip
+        for seed in range(4):
+            m = plan_motion((-1.0, 0.0), (1.0, 0.0), long_wall_planning, long_wall, lower=lo, upper=hi, weights=w,
+                            settings=s, seed=seed)  # fmt: skip
+            assert m.success, (algorithm, seed, m.reason)
+            assert first_collision(m.path, long_wall, weights=w, step=0.001) is None
+            assert np.allclose(m.path[0], (-1.0, 0.0)) and np.allclose(m.path[-1], (1.0, 0.0))
+            lengths[algorithm].append(path_length(m.path))
+            if algorithm == "rrt_star":
+                assert m.stats["star_rewires"] > 0 and m.stats["star_cost_rad"] <= m.stats["seed_len_rad"] + 1e-9
+    star, connect = np.array(lengths["rrt_star"]), np.array(lengths["rrt_connect"])
+    # RRT* starts from RRT-connect's shortcut path and only keeps shorter ones (the final shortcut
+    # may trade up to waypoint_cost of length for a corner fewer).
+    assert np.all(star <= connect + PlannerSettings().waypoint_cost)
+    assert np.all(star <= 1.03 * LONG_WALL_OPTIMUM), star  # within 3 % of the shortest path
+    assert np.all(connect >= LONG_WALL_OPTIMUM - 1e-9)
+    # Where it shows: RRT-connect's first path, shortcut, keeps its corners off the wall's (5 % and more here).
+    assert np.mean(star) < np.mean(connect) - 0.05, (star, connect)
+
+
+def test_rrt_star_refines_a_via_point_path_and_rrt_connect_keeps_it():
+    # Via points over the top of the wall are free but long; rrt_star starts from them and finds the way below.
+    lo, hi, w = np.full(2, -math.pi), np.full(2, math.pi), np.ones(2)
+    via = [[(-1.0, 3.1), (1.0, 3.1)]]
+    out = {}
+    for algorithm in ("rrt_connect", "rrt_star"):
+        s = PlannerSettings(step=0.02, fine_step=0.01, max_iterations=200, optimize_time=60.0, algorithm=algorithm)
+        res = plan_joint_path(
+            (-1.0, 0.0), (1.0, 0.0), long_wall_planning, lower=lo, upper=hi, weights=w, settings=s, via=via
+        )
+        assert res.success and res.stats["via"] == 1, res.reason
+        assert first_collision(res.path, long_wall_planning, weights=w, step=0.001) is None
+        out[algorithm] = path_length(res.path)
+    assert out["rrt_connect"] == pytest.approx(2 + 2 * 3.1)
+    assert out["rrt_star"] < 1.1 * LONG_WALL_OPTIMUM, out
+
+
+def test_rrt_star_alone_and_its_informed_samples():
+    from skills.motion import StarStats, _ellipsoid_sampler, rrt_star
+
+    rng = np.random.default_rng(0)
+    a, b = np.array([-1.0, 0.5, 0.2]), np.array([1.0, -0.5, 0.0])
+    sample = _ellipsoid_sampler(a, b, rng)
+    c = 1.2 * float(np.linalg.norm(b - a))
+    xs = np.array([sample(c) for _ in range(500)])
+    sums = np.linalg.norm(xs - a, axis=1) + np.linalg.norm(xs - b, axis=1)
+    assert np.all(sums <= c + 1e-9) and np.max(sums) > 0.95 * c  # inside the ellipsoid, and filling it
+    # From scratch (no seed path), 2-D, around the wall: a free path, and none when the goal is in the wall.
+    lo, hi = np.full(2, -math.pi), np.full(2, math.pi)
+    ext = make_extend_fn(np.ones(2), 0.02)
+    st = StarStats()
+    path = rrt_star((-1.0, 0.0), (1.0, 0.0), ext, long_wall_planning, lower=lo, upper=hi, stats=st,
+                    rng=np.random.default_rng(1), max_time=60.0, optimize_time=60.0, max_iterations=400)  # fmt: skip
+    assert path is not None and path[0] == (-1.0, 0.0) and path[-1] == (1.0, 0.0)
+    assert first_collision(path, long_wall_planning, weights=np.ones(2), step=0.02) is None
+    assert st.first_cost is not None and st.cost is not None and st.cost <= st.first_cost
+    assert st.cost == pytest.approx(path_length(path))
+    goal_in_wall = rrt_star((-1.0, 0.0), (0.0, 0.0), ext, long_wall_planning, lower=lo, upper=hi,
+                            rng=rng, max_time=1.0, optimize_time=1.0, max_iterations=10)  # fmt: skip
+    assert goal_in_wall is None
+
+
+def test_unknown_planner_is_refused():
+    with pytest.raises(ValueError, match="rrt_connect"):
+        PlannerSettings(algorithm="bit_star")
+
+
 # --------------------------------------------------------------------------- time scaling
 
 
