@@ -1,10 +1,12 @@
 """Command line: show a plan, a build report or a replay file in the browser.
 
-    python -m tamp.view PLAN_OR_REPORT [--screenshot PNG] [--step K] [--port P] [--host H]
+    python -m tamp.view PLAN_OR_REPORT [--screenshot PNG] [--step K] [--html OUT.html] [--port P] [--host H]
 
-Without ``--screenshot`` it serves the viewer until Ctrl-C (open the URL it
-prints); with it, it renders the scene in a headless Chromium, writes the
-PNG and exits.  A bad file or flag is one line on stderr and exit status 2.
+Without ``--screenshot`` or ``--html`` it serves the viewer until Ctrl-C
+(open the URL it prints); with ``--screenshot`` it renders the scene in a
+headless Chromium, writes the PNG and exits; with ``--html`` it writes a
+self-contained page that plays the build back offline
+(:mod:`tamp.view.html`) and exits.  A bad file or flag is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 from tamp.errors import SpecError, TampError
 from tamp.view.browser import Browser
 from tamp.view.data import load
+from tamp.view.html import write_replay_html
 from tamp.view.scene import open_viewer
 
 
@@ -27,6 +30,10 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("file", type=Path, metavar="PLAN_OR_REPORT",
                         help="plan.json (tamp.build --plan-only), a build report or a replay file")  # fmt: skip
     parser.add_argument("--screenshot", type=Path, metavar="PNG", help="render a PNG in headless Chromium and exit")
+    parser.add_argument("--html", type=Path, metavar="OUT.html",
+                        help="write a self-contained page that plays the build back offline, and exit")  # fmt: skip
+    parser.add_argument("--speed", type=float, default=1.0, metavar="X",
+                        help="--html: the arm's motions at X times real time (default 1)")  # fmt: skip
     parser.add_argument("--step", type=int, metavar="K", help="show the scene after step K (default: the last)")
     parser.add_argument("--port", type=int, default=8080, help="port to serve on (the next free one if taken)")
     parser.add_argument("--host", default="127.0.0.1", help="address to serve on (default: loopback only)")
@@ -49,12 +56,22 @@ def run(args: argparse.Namespace) -> int:
         raise SpecError(f"--port {args.port}: give a port between 1 and 65535")
     size = _size(args.size)
     shot = args.screenshot
-    if shot is not None:
-        if shot.suffix.lower() != ".png":
-            raise SpecError(f"--screenshot {shot}: give a file name ending in .png")
-        if not shot.parent.is_dir() or not os.access(shot.parent, os.W_OK):
-            raise SpecError(f"--screenshot {shot}: cannot write in {shot.parent}; choose another path")
+    for flag, path, suffixes in (("--screenshot", shot, (".png",)), ("--html", args.html, (".html", ".htm"))):
+        if path is None:
+            continue
+        if path.suffix.lower() not in suffixes:
+            raise SpecError(f"{flag} {path}: give a file name ending in {suffixes[0]}")
+        if not path.parent.is_dir() or not os.access(path.parent, os.W_OK):
+            raise SpecError(f"{flag} {path}: cannot write in {path.parent}; choose another path")
+    if shot is not None and args.html is not None:
+        raise SpecError("--screenshot and --html: give one of them")
+    if not 0.1 <= args.speed <= 20:
+        raise SpecError(f"--speed {args.speed}: give a factor between 0.1 and 20")
     data = load(args.file)
+    if args.html is not None:
+        write_replay_html(data, args.html, speed=args.speed)
+        print(f"wrote {args.html} ({data.summary()}; open it in a browser, no server needed)")
+        return 0
     n = len(data.order)
     if args.step is not None and not 0 <= args.step <= n:
         raise SpecError(f"--step {args.step}: {args.file} has {n} steps; give 0 to {n}")

@@ -34,7 +34,8 @@ def find_chromium() -> str | None:
 
 
 class Browser:
-    """A headless Chromium page on ``url`` (a context manager); ``errors`` collects what the page logs as errors."""
+    """A headless Chromium page on ``url`` (a context manager); ``errors`` collects what the page logs as errors,
+    ``requests`` the URLs it asked for."""
 
     def __init__(self, url: str, *, width: int = 1280, height: int = 800, timeout_s: float = 120.0) -> None:
         exe = find_chromium()
@@ -46,6 +47,9 @@ class Browser:
         except ImportError:
             raise SpecError(f"playwright is not installed; {INSTALL_HINT}") from None
         self.errors: list[str] = []
+        self.requests: list[str] = []
+        """Every URL the page asked for (a ``--html`` page asks for none outside itself: ``data:``, ``blob:``)."""
+        self.timeout_s = timeout_s
         self._pw = sync_playwright().start()
         try:
             self._browser = self._pw.chromium.launch(executable_path=exe, headless=True, args=list(CHROMIUM_ARGS))
@@ -53,16 +57,26 @@ class Browser:
             self.page.set_default_timeout(timeout_s * 1000)  # a software renderer on a busy machine is slow
             self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
             self.page.on("pageerror", lambda e: self.errors.append(str(e)))
-            self.page.goto(url, timeout=timeout_s * 1000)
-            self.page.wait_for_selector("canvas", timeout=timeout_s * 1000)
-            # The client's "software WebGL detected" toast would sit on every picture.
-            self.page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+            self.page.on("request", lambda r: self.requests.append(r.url))
+            self.goto(url)
         except PlaywrightError as exc:
             self.close()
-            raise TampError(f"the browser did not load the viewer at {url}: {str(exc).splitlines()[0]}") from None
+            raise TampError(f"the browser did not start for {url}: {str(exc).splitlines()[0]}") from None
         except BaseException:
             self.close()
             raise
+
+    def goto(self, url: str) -> None:
+        """Load ``url`` (the viewer's, or a ``--html`` page's ``file://`` URL) and wait for its 3-D canvas."""
+        from playwright.sync_api import Error as PlaywrightError
+
+        try:
+            self.page.goto(url, timeout=self.timeout_s * 1000)
+            self.page.wait_for_selector("canvas", timeout=self.timeout_s * 1000)
+            # The client's "software WebGL detected" toast would sit on every picture.
+            self.page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+        except PlaywrightError as exc:
+            raise TampError(f"the browser did not load the viewer at {url}: {str(exc).splitlines()[0]}") from None
 
     def __enter__(self) -> Browser:
         return self

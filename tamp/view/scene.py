@@ -279,24 +279,28 @@ class BuildScene:
                     h.color = error_rgb(o.get("pos_err_mm_at_place", o.get("pos_err_mm")), o.get("success"))
                 self.ghosts[bid].visible = bool(self.show_ghosts.value) and bid not in placed
             self.arm.set(self._q_after(k))
-            for h in self.paths:
-                h.remove()
-            self.paths = []
             cur = d.order[k - 1] if k > 0 else None
             st = d.steps.get(cur) if cur is not None else None
-            if st is not None:
-                for i, seg in enumerate(st.segments):
-                    pts = self.arm.tcp(seg.q)
-                    if len(pts) >= 2:
-                        self.paths.append(self.server.scene.add_spline_catmull_rom(
-                            f"/paths/{i}", pts, color=PATH_RGB.get(seg.skill, (20, 20, 20)), thickness=3.0,
-                            thickness_units="screen",
-                        ))  # fmt: skip
+            self.draw_paths(st)
             self.step_md.content = self._step_text(cur, st)
             self.table_md.content = self._outcome_table()
             self.title.content = f"**{d.summary()}**"
             if int(self.slider.value) != k:
                 self.slider.value = k
+
+    def draw_paths(self, st: Step | None) -> None:
+        """Draw the TCP paths of step ``st``'s trajectories (none for None), in place of those shown."""
+        with self.lock:
+            for h in self.paths:
+                h.remove()
+            self.paths = []
+            for i, seg in enumerate(st.segments if st is not None else []):
+                pts = self.arm.tcp(seg.q)
+                if len(pts) >= 2:
+                    self.paths.append(self.server.scene.add_spline_catmull_rom(
+                        f"/paths/{i}", pts, color=PATH_RGB.get(seg.skill, (20, 20, 20)), thickness=3.0,
+                        thickness_units="screen",
+                    ))  # fmt: skip
 
     def _step_text(self, bid: str | None, st: Step | None) -> str:
         if bid is None:
@@ -341,6 +345,46 @@ class BuildScene:
 
     def close(self) -> None:
         self.arm.close()
+
+
+def decode_recording(blob: bytes) -> dict[str, Any]:
+    """A viser recording (``StateSerializer.serialize()``, what ``--html`` embeds) as a dict: ``durationSeconds``,
+    ``messages`` (a list of [time s, message dict]), ``viserVersion``; binary buffers are left out."""
+    import msgspec
+    import zstandard
+
+    inner = zstandard.ZstdDecompressor().decompress(blob[8:], max_output_size=int.from_bytes(blob[:8], "little"))
+    n = int.from_bytes(inner[:8], "little")
+    out: dict[str, Any] = msgspec.msgpack.decode(inner[8 : 8 + n])
+    return out
+
+
+def scene_state(server: Any) -> dict[str, dict[str, Any]]:
+    """The scene as a browser connecting now would get it: per node name its latest ``position``, ``wxyz``,
+    ``color`` (RGB) and ``visible``, where the server has said them.
+
+    Read from viser's own scene snapshot (``get_scene_serializer``: what it
+    sends a new client, the GUI left out), decoded from its file format (zstd,
+    then msgpack), so no browser is needed.  For tests and debugging.
+    """
+    state: dict[str, dict[str, Any]] = {}
+    for _t, m in decode_recording(server.get_scene_serializer().serialize())["messages"]:
+        name = m.get("name")
+        if not isinstance(name, str):
+            continue
+        node = state.setdefault(name, {})
+        kind = m["type"]
+        if kind == "SetPositionMessage":
+            node["position"] = np.asarray(m["position"], dtype=float)
+        elif kind == "SetOrientationMessage":
+            node["wxyz"] = np.asarray(m["wxyz"], dtype=float)
+        elif kind == "SetSceneNodeVisibilityMessage":
+            node["visible"] = bool(m["visible"])
+        elif kind == "SceneNodeUpdateMessage" and "color" in m["updates"]:
+            node["color"] = tuple(int(c) for c in m["updates"]["color"])
+        elif isinstance(m.get("props"), dict) and "color" in m["props"]:  # the node made (anew): its first colour
+            node["color"] = tuple(int(c) for c in m["props"]["color"])
+    return state
 
 
 def camera_for(structure: Structure) -> tuple[np.ndarray, np.ndarray]:
