@@ -2,15 +2,20 @@
 
 The build test runs ``python -m tamp.build`` on a one-brick spec with
 ``--view --record`` (the sim backend) and checks the replay file and the live
-scene; the browser test loads the viewer of the shipped tower's plan in a
-headless Chromium, looks at the pixels and moves the step slider.
+scene; the ``--html`` test decodes the recording the page embeds; the browser
+test loads the viewer of the shipped tower's plan in a headless Chromium,
+looks at the pixels and moves the step slider, then opens the tower's
+``--html`` page from disk in the same browser and sees the tower there.
+The live build on the UR10 backend (the emulator): tests/backends/test_ur10_view.py.
 """
 
 from __future__ import annotations
 
+import base64
 import colorsys
 import io
 import json
+import re
 import socket
 from pathlib import Path
 
@@ -27,6 +32,7 @@ from tamp.view import scene as scene_mod
 from tamp.view.__main__ import main as view_main
 from tamp.view.browser import find_chromium
 from tamp.view.data import REPLAY_VERSION, load
+from tamp.view.html import HOLD_S, write_replay_html
 from tamp.view.live import replay_path
 
 HERE = Path(__file__).parent / "view"
@@ -94,6 +100,44 @@ def test_a_build_with_view_and_record_writes_a_replay_and_redraws_live(built):
     assert load(report).kind == "replay"
 
 
+def _embedded(html: str) -> dict:
+    found = re.search(r'__VISER_EMBED_DATA__="([^"]+)"', html)
+    assert found, "the page embeds no recording"
+    return scene_mod.decode_recording(base64.b64decode(found.group(1)))
+
+
+def test_html_page_replays_the_build_offline(built, tmp_path, capsys):
+    _rc, report, _ = built
+    page = tmp_path / "one.html"
+    assert view_main([str(replay_path(report)), "--html", str(page)]) == 0
+    assert f"wrote {page}" in capsys.readouterr().out
+    html = page.read_text(encoding="utf-8")
+    # Self-contained: the only http(s) text is the SVG namespace of the inlined icon (the client's own code is
+    # compressed inside the page, so the browser test checks what the page asks for: nothing outside itself).
+    urls = re.findall(r"https?://[^\s\"'<>)]+", html)
+    assert all(u.startswith(("http://www.w3.org/", "http://127.0.0.1", "http://localhost")) for u in urls), urls
+    rec = _embedded(html)
+    msgs = rec["messages"]
+    assert [t for t, _ in msgs] == sorted(t for t, _ in msgs) and rec["durationSeconds"] > 2 * HOLD_S + 1.0
+    data = load(replay_path(report))
+    brick = [(t, np.asarray(m["position"])) for t, m in msgs
+             if m.get("name") == "/blocks/brick" and m["type"] == "SetPositionMessage"]  # fmt: skip
+    pocket, seen = data.structure.pocket_pose("brick")[:3, 3], data.steps["brick"].pose[:3, 3]
+    assert np.allclose(brick[0][1], pocket) and np.allclose(brick[-1][1], seen, atol=1e-5)
+    # It rides in the gripper: many poses in time, lifted well above both ends on the way.
+    assert len({round(t, 2) for t, _ in brick}) > 20
+    assert max(p[2] for _, p in brick) > max(pocket[2], seen[2]) + 0.1
+    # The arm moves along the recorded joint paths: the wrist's frame at many times and places.
+    wrist = [np.asarray(m["position"]) for t, m in msgs if m.get("name") == "/arm/link6"
+             and m["type"] == "SetPositionMessage"]  # fmt: skip
+    assert len(wrist) > 20 and np.ptp(np.array(wrist), axis=0).max() > 0.3
+    captions = [m.get("props", {}).get("text") or m.get("updates", {}).get("text") for _, m in msgs
+                if m.get("name") == "/caption"]  # fmt: skip
+    captions = [c for c in captions if c]
+    assert captions[0] == "one_brick: step 0/1, nothing placed" and captions[1] == "step 1/1: brick (rect)"
+    assert re.fullmatch(r"step 1/1: brick \(rect\), placed \d+\.\d\d mm off", captions[-1]), captions
+
+
 def test_load_reads_a_plan_and_rejects_what_is_not_one(tmp_path):
     data = load(PLAN)
     assert data.kind == "plan" and data.order == ["s0", "s1", "s2", "s3", "s4", "s5", "s6"]
@@ -122,6 +166,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     assert view_main([str(PLAN), "--screenshot", str(tmp_path / "x.jpg")]) == 2
     assert "ending in .png" in capsys.readouterr().err
+    assert view_main([str(PLAN), "--html", str(tmp_path / "x.txt")]) == 2
+    assert "--html" in (err := capsys.readouterr().err) and "ending in .html" in err and err.count("\n") == 1
     assert build_main(["rect_stack_2", "--record", "--out", str(tmp_path)]) == 2
     assert "give --report PATH too" in capsys.readouterr().err
 
@@ -170,6 +216,17 @@ def test_the_viewer_in_a_real_headless_chromium(tmp_path):
             b.page.keyboard.press("Home")
             empty = b.settled_png(ready=lambda png: _orange_share(png) < share_full / 3, timeout_s=30)
             errors = list(b.errors)
+            # The --html page, from disk in the same browser: pause late in its time line (six or seven of the
+            # seven steps; its very end would start the loop again), the tower stands.
+            page = write_replay_html(load(PLAN), tmp_path / "tower.html")
+            b.requests.clear()
+            b.page.set_viewport_size({"width": 640, "height": 400})  # a software renderer: fewer pixels, sooner
+            b.goto(page.as_uri())
+            bar = b.page.locator(".mantine-Slider-root").last.bounding_box()
+            b.page.mouse.click(bar["x"] + bar["width"] * 0.8, bar["y"] + bar["height"] / 2)
+            html_png = b.settled_png(ready=lambda png: _orange_share(png) > MIN_TOWER_SHARE, timeout_s=40)
+            Image.open(io.BytesIO(html_png)).save(tmp_path / "html.png")
+            html_errors, requests = list(b.errors), list(b.requests)
     finally:
         scene.close()
         server.stop()
@@ -177,3 +234,5 @@ def test_the_viewer_in_a_real_headless_chromium(tmp_path):
     assert scene.step == 0  # the slider's move reached the server
     assert _orange_share(empty) < share_full / 3 and empty != full  # the blocks went back to their pockets (grey)
     assert errors == []
+    assert _orange_share(html_png) > MIN_TOWER_SHARE, f"the --html page: see {tmp_path / 'html.png'}"
+    assert html_errors == [] and requests and all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests

@@ -7,8 +7,11 @@ about 0.8 MB), into one HTML page that needs no server and no network: open
 it from disk.  :func:`replay_html` drives a :class:`tamp.view.scene.BuildScene`
 through the construction order on a private server (loopback, no browser)
 while recording: per step the arm moves along its skills' joint paths (the
-block rides in the gripper during the transport), then the block stands where
-it was seen after its placement, in its error's colour, for :data:`HOLD_S`.
+block rides in the gripper during the transport); a placement without a
+joint path (closed-loop placing in simulation) is drawn as a glide down to
+where the block was seen and back up to the arm's joints after it
+(:data:`PLACE_GLIDE_S`; the joints by IK, not recorded); then the block
+stands where it was seen, in its error's colour, for :data:`HOLD_S`.
 A plan or a report without a replay has no joint paths: the blocks appear
 one by one.
 
@@ -26,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from robots.kinematics import fk
+from robots.kinematics import fk, ik_tcp
 from tamp.view.data import ViewData
 from tamp.view.scene import BuildScene, _wxyz, open_viewer
 
@@ -34,6 +37,9 @@ FPS = 20.0
 """Arm poses per second of playback in the page."""
 HOLD_S = 1.0
 """Seconds the page holds the scene after each step (and before the first)."""
+PLACE_GLIDE_S = 1.0
+"""Seconds of the glide that stands in for a closed-loop placement (no joint path recorded): the arm down from
+the transport's end to the block's seen pose (joints by IK) with the block, then up to its joints after it."""
 
 
 def _free_port() -> int:
@@ -84,11 +90,31 @@ def _animate_step(scene: BuildScene, rec: Any, k: int, speed: float, fps: float)
             if last_t is not None:
                 rec.insert_sleep((t - last_t) / speed)
             last_t = t
-            with scene.server.atomic():
-                scene.arm.set(seg.q[i])
-                if carry is not None:
-                    T = fk(seg.q[i]) @ scene.arm.T_flange_tcp @ carry
-                    block.position, block.wxyz = T[:3, 3], _wxyz(T)
+            _pose_arm(scene, block, seg.q[i], carry)
+    # Closed-loop placing (simulation) runs no planned trajectory: glide down to the pose the block was seen at
+    # (joints by IK, the block held), then up to where the arm stood after the placement, the block left there.
+    q_last = np.asarray(st.segments[-1].q[-1], dtype=float)
+    placed = scene._pose(bid, k)
+    if T_tcp_block is None or st.q is None or np.max(np.abs(st.q - q_last)) < 1e-3:
+        return
+    sols = ik_tcp(placed @ np.linalg.inv(T_tcp_block), scene.arm.T_flange_tcp, seed=q_last).solutions
+    q_release = min(sols, key=lambda q: float(np.max(np.abs(q - q_last))), default=None)
+    if q_release is None or np.max(np.abs(q_release - q_last)) > 1.0:  # no near solution: jump, as recorded
+        return
+    frames = max(2, int(round(PLACE_GLIDE_S / 2 * fps)))
+    for a, b, carry in ((q_last, q_release, T_tcp_block), (q_release, st.q, None)):
+        for f in range(1, frames + 1):
+            rec.insert_sleep(PLACE_GLIDE_S / 2 / frames / speed)
+            _pose_arm(scene, block, a + (b - a) * f / frames, carry)
+        block.position, block.wxyz = placed[:3, 3], _wxyz(placed)
+
+
+def _pose_arm(scene: BuildScene, block: Any, q: np.ndarray, carry: np.ndarray | None) -> None:
+    with scene.server.atomic():
+        scene.arm.set(q)
+        if carry is not None:
+            T = fk(q) @ scene.arm.T_flange_tcp @ carry
+            block.position, block.wxyz = T[:3, 3], _wxyz(T)
 
 
 def replay_html(data: ViewData, *, speed: float = 1.0, hold_s: float = HOLD_S, fps: float = FPS) -> str:
