@@ -168,6 +168,9 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert "ending in .png" in capsys.readouterr().err
     assert view_main([str(PLAN), "--html", str(tmp_path / "x.txt")]) == 2
     assert "--html" in (err := capsys.readouterr().err) and "ending in .html" in err and err.count("\n") == 1
+    assert view_main([str(PLAN), "--html", str(tmp_path / "x.html"), "--speed", "0"]) == 2
+    assert "--speed 0.0: give a factor between 0.1 and 20" in capsys.readouterr().err
+    assert not (tmp_path / "x.html").exists()
     assert build_main(["rect_stack_2", "--record", "--out", str(tmp_path)]) == 2
     assert "give --report PATH too" in capsys.readouterr().err
 

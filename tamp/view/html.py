@@ -23,6 +23,8 @@ its outcome.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import socket
 from pathlib import Path
 from typing import Any
@@ -138,7 +140,8 @@ def replay_html(data: ViewData, *, speed: float = 1.0, hold_s: float = HOLD_S, f
         return html
     finally:
         scene.close()
-        server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):  # viser says "Server stopped"; the CLI says what it wrote
+            server.stop()
 
 
 def write_replay_html(data: ViewData, path: Path, **kw: Any) -> Path:
