@@ -97,6 +97,9 @@ class Scene:
     ``loaded_batch``: the batch on the pickup table (its blocks in their
     pockets, the others in the store); ``None`` shows every block in its
     pocket, which is the whole picture only when there is one batch.
+    ``regrasp_area``: (centre (x, y), size (x, y)) in the place frame (m), a
+    free region of the place table where a block is put down to be grasped
+    again from another side (:mod:`skills.regrasp`); ``None``: no regrasping.
     """
 
     place_position: Vec3 = (0.7, 0.0, 0.0)
@@ -108,6 +111,7 @@ class Scene:
     block_ids: tuple[str, ...] = ()
     pickup_order: tuple[str, ...] = ()
     loaded_batch: int | None = None
+    regrasp_area: tuple[XY, XY] | None = None
 
     @property
     def T_world_place(self) -> np.ndarray:

@@ -31,11 +31,15 @@ The schema (``?`` marks optional fields)::
         after?: [id, ...]            # blocks to place before this one
         approach?: [x, y, z]         # direction of the last 10 cm of motion,
                                      # place frame, default [0, 0, -1]
+        pickup_rotation?: [roll, pitch, yaw]  # how it waits in its pocket (degrees,
+                                     # world frame; a stable rest), default: as at its target
     scene?:
       place_frame?: {position?: [x, y, z], rotation?: [0, 0, yaw]}
       place_table?: {size?: [x, y], thickness?: m}
       pickup_table?: {center?: [x, y, z_top], size?: [x, y], thickness?: m}
       pickup?: {pitch?: m, margin?: m, pocket_depth?: m, pockets?: {id: [x, y]}}
+      regrasp_area?: {center: [x, y], size: [x, y]}   # place frame (m): a free part of the
+                                     # place table where blocks are put down to be re-grasped
 """
 
 from __future__ import annotations
@@ -49,10 +53,10 @@ from typing import Any, NoReturn
 import numpy as np
 import yaml
 
-from tamp import analysis, reach
+from tamp import analysis, reach, rests
 from tamp.blocks import BUILTIN_TYPES, SL_UNIT, WOOD_DENSITY, BlockType, box_type, mesh_type, voxel_type
 from tamp.errors import SpecError, did_you_mean
-from tamp.geometry import OVERLAP_TOL, Convex, Vec3, parts_overlap, union_aabb
+from tamp.geometry import OVERLAP_TOL, Convex, Vec3, parts_overlap, pose_matrix, union_aabb
 from tamp.scene import Pickup, Scene, Table
 from tamp.structure import DOWN, BlockSpec, Structure
 
@@ -60,6 +64,7 @@ MAX_BLOCKS = 500
 MAX_COORD = 100.0  # m; anything larger is a typo (millimetres for metres)
 MAX_VOXELS = 4096
 MIN_PITCH = 0.02  # m, pocket grid spacing
+REGRASP_CLEARANCE = 0.05  # m, least gap between the regrasp area and any block's target (room for the gripper)
 MAX_ID = 64  # characters of a block id, type or structure name (they become file names)
 _ID_RE = re.compile(rf"[A-Za-z0-9_][A-Za-z0-9_.\-]{{0,{MAX_ID - 1}}}")  # used with fullmatch: no trailing newline
 
@@ -106,6 +111,7 @@ def parse_spec(
     structure = _build(ctx, data)
     _validate_geometry(ctx, structure)
     _validate_pickup(ctx, structure)
+    _validate_regrasp_area(ctx, structure)
     if check_reach:
         _validate_reach(ctx, structure)
     return structure
@@ -294,7 +300,7 @@ class _Ctx:
 # --------------------------------------------------------------------------- schema
 
 _TOP_FIELDS = ("name", "description", "blocks", "block_types", "scene")
-_BLOCK_FIELDS = ("id", "type", "position", "rotation", "after", "approach")
+_BLOCK_FIELDS = ("id", "type", "position", "rotation", "after", "approach", "pickup_rotation")
 _SHAPE_KEYS = ("box", "voxels", "mesh")
 
 
@@ -420,7 +426,9 @@ def _blocks(ctx: _Ctx, raw: list[Any], types: dict[str, BlockType]) -> tuple[Blo
         rotation = ctx.vec(f["rotation"], path + ("rotation",), 3, limit=3600.0) if "rotation" in f else (0.0, 0.0, 0.0)
         approach = _approach(ctx, f.get("approach"), path + ("approach",))
         after = _after(ctx, f.get("after"), path + ("after",))
-        parsed.append(BlockSpec(bid, types[tname], position, rotation, after, approach, index=i, line=ctx.line(path)))
+        pickup_rot = _pickup_rotation(ctx, f.get("pickup_rotation"), path + ("pickup_rotation",), types[tname])
+        parsed.append(BlockSpec(bid, types[tname], position, rotation, after, approach, index=i, line=ctx.line(path),
+                                pickup_rotation_deg=pickup_rot))  # fmt: skip
     ids = [b.id for b in parsed]
     for b in parsed:
         for j, a in enumerate(b.after):
@@ -445,6 +453,24 @@ def _approach(ctx: _Ctx, value: Any, path: Path_) -> Vec3:
     return (float(d[0]), float(d[1]), float(d[2]))
 
 
+def _pickup_rotation(ctx: _Ctx, value: Any, path: Path_, bt: BlockType) -> Vec3 | None:
+    """A block's orientation in its pocket: it must stand on a stable face of its shape (:mod:`tamp.rests`)."""
+    if value is None:
+        return None
+    rot = ctx.vec(value, path, 3, limit=3600.0)
+    if bt.hulls:
+        ctx.fail(path, f"mesh block types ({bt.name!r}) cannot be regrasped yet; remove pickup_rotation")
+    if rests.rest_of(bt, pose_matrix((0, 0, 0), rot)[:3, :3]) is None:
+        d = rests.down_of(pose_matrix((0, 0, 0), rot)[:3, :3])
+        options = "; ".join(f"{list(r.rpy_deg)} (on its {r.name()} face)" for r in rests.stable_rests(bt))
+        ctx.fail(
+            path,
+            f"{list(value)} does not stand a {bt.name!r} block on a stable face (its down direction in the block "
+            f"frame is ({d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f})); stable rests, any yaw added: {options}",
+        )
+    return rot  # type: ignore[return-value]
+
+
 def _after(ctx: _Ctx, value: Any, path: Path_) -> tuple[str, ...]:
     if value is None:
         return ()
@@ -462,7 +488,7 @@ def _scene(ctx: _Ctx, value: Any, block_ids: tuple[str, ...]) -> Scene:
     path: Path_ = ("scene",)
     if value is None:
         return Scene(block_ids=block_ids)
-    f = ctx.mapping(value, path, optional=("place_frame", "place_table", "pickup_table", "pickup"))
+    f = ctx.mapping(value, path, optional=("place_frame", "place_table", "pickup_table", "pickup", "regrasp_area"))
     kw: dict[str, Any] = {}
     if f.get("place_frame") is not None:
         p = path + ("place_frame",)
@@ -494,6 +520,13 @@ def _scene(ctx: _Ctx, value: Any, block_ids: tuple[str, ...]) -> Scene:
         )
     if f.get("pickup") is not None:
         kw["pickup"] = _pickup(ctx, f["pickup"], path + ("pickup",), block_ids)
+    if f.get("regrasp_area") is not None:
+        p = path + ("regrasp_area",)
+        ra = ctx.mapping(f["regrasp_area"], p, required=("center", "size"))
+        kw["regrasp_area"] = (
+            ctx.vec(ra["center"], p + ("center",), 2, limit=10.0),
+            ctx.vec(ra["size"], p + ("size",), 2, positive=True, limit=10.0),
+        )
     return Scene(block_ids=block_ids, **kw)
 
 
@@ -595,6 +628,28 @@ def _validate_pickup(ctx: _Ctx, s: Structure) -> None:
                     f"blocks {a!r} and {b!r} would overlap in their pickup pockets; "
                     "raise scene.pickup.pitch or move a pocket (scene.pickup.pockets)",
                 )
+
+
+def _validate_regrasp_area(ctx: _Ctx, s: Structure) -> None:
+    """The regrasp area lies on the place table, clear of every block's target by ``REGRASP_CLEARANCE``."""
+    area = s.scene.regrasp_area
+    if area is None:
+        return
+    path: Path_ = ("scene", "regrasp_area")
+    (cx, cy), (sx, sy) = area
+    tx, ty = s.scene.place_table_size
+    if abs(cx) + sx / 2 > tx / 2 + 1e-9 or abs(cy) + sy / 2 > ty / 2 + 1e-9:
+        ctx.fail(path, f"reaches past the place table ({tx:g} x {ty:g} m centred on the place frame); move or shrink it")
+    layout = analysis.Layout(s)
+    m = REGRASP_CLEARANCE
+    for b in s.blocks:
+        lo, hi = layout.bounds[b.id]
+        if lo[0] < cx + sx / 2 + m and hi[0] > cx - sx / 2 - m and lo[1] < cy + sy / 2 + m and hi[1] > cy - sy / 2 - m:
+            ctx.fail(
+                path,
+                f"is not free: block {b.id!r} (blocks[{b.index}]) stands within {m * 1000:g} mm of it at its target; "
+                "move the area to a free part of the place table",
+            )
 
 
 def _validate_reach(ctx: _Ctx, s: Structure) -> None:

@@ -33,7 +33,9 @@ class BlockSpec:
     place the block frame in the place frame.  ``after`` lists blocks that
     must be placed before this one.  ``approach`` is the unit direction the
     block moves along for the last stretch into its pose, in the place frame
-    (default straight down).  ``index`` is its position in the spec's list;
+    (default straight down).  ``pickup_rotation_deg`` (roll, pitch, yaw, world
+    frame) is its orientation in its pickup pocket, ``None``: that of its
+    target.  ``index`` is its position in the spec's list;
     ``line`` the spec line it starts on (``None`` when unknown).
     """
 
@@ -44,6 +46,7 @@ class BlockSpec:
     after: tuple[str, ...] = ()
     approach: Vec3 = DOWN
     index: int = 0
+    pickup_rotation_deg: Vec3 | None = None
     line: int | None = field(default=None, compare=False)
 
     @property
@@ -101,13 +104,21 @@ class Structure:
     def pocket_pose(self, key: str | int) -> np.ndarray:
         """Pose (4x4, world) where a block (by id or spec index) waits in its pickup pocket.
 
-        The block has its target orientation, its lowest point
+        The block has its pickup orientation (``pickup_rotation_deg``, by
+        default its target orientation), its lowest point
         ``scene.pickup.pocket_depth`` below the pickup table's top.
         """
         block_id = self.blocks[key].id if isinstance(key, int) else key
         b = self.block(block_id)
-        R = self.world_pose(block_id)[:3, :3]
+        R = self.pickup_rotation(block_id)
         return self.scene.pocket_pose(block_id, R, b.type.bbox_vertices())
+
+    def pickup_rotation(self, block_id: str) -> np.ndarray:
+        """Orientation (3x3, world) of a block in its pickup pocket."""
+        b = self.block(block_id)
+        if b.pickup_rotation_deg is None:
+            return cast("np.ndarray", self.world_pose(block_id)[:3, :3])
+        return pose_matrix((0.0, 0.0, 0.0), b.pickup_rotation_deg)[:3, :3]
 
     def where(self, block_id: str) -> str:
         """``file:line`` of a block, for messages."""
