@@ -36,7 +36,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import networkx as nx
@@ -46,7 +47,7 @@ from robots.kinematics import ik_tcp
 from robots.models import RH_P12_RN, UR10, GripperModel
 from skills.base import Failure, Skill, SkillResult
 from skills.grasp import Grasp, place_grasp_candidates
-from skills.motion import time_parameterize
+from skills.motion import first_collision, time_parameterize
 from skills.place import CONTACT_MARGIN, DROP, FREE_MARGIN, _open_loop_plan
 from skills.placing.structure import release_opening
 from skills.placing.targets import finger_boxes_tcp
@@ -64,6 +65,9 @@ YAW_STEPS_DEG = (0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0, 180.0)
 """Turns (deg) about the vertical, from the tool pointing away from the robot, tried for a put-down pose."""
 MAX_OPTIONS = 8
 """Put-down options kept per pair of rests (each costs IK)."""
+PUT_DOWN_HEIGHT = 0.12
+"""Height (m) above a put-down pose where transport leaves the block (the 0.3 m of a placement would need more
+than the descent's 0.6 rad of joint motion with the tool horizontal at the UR10's reach)."""
 MAX_TCP_UP = 0.2
 """Largest upward component of the TCP z axis at a put-down (0: horizontal)."""
 
@@ -189,7 +193,7 @@ def put_down_options(
             T[:3, 3] = (centre[0], centre[1], top - float(np.min((bt.bbox_vertices() @ R.T)[:, 2])))
             T_tcp = T @ np.asarray(g.T_block_tcp)
             T_up = T_tcp.copy()
-            T_up[2, 3] += 0.3
+            T_up[2, 3] += PUT_DOWN_HEIGHT
             if ik_tcp(T_tcp, Tf, UR10).solutions and ik_tcp(T_up, Tf, UR10).solutions:
                 out.append((g, T))
                 break  # the smallest turn that reaches
@@ -272,8 +276,9 @@ def plan_all(structure: Structure, *, gripper: GripperModel = RH_P12_RN) -> dict
 class PutDownSkill(Skill):
     """Set a held block down at a pose in the regrasp area, let go and back off straight up.
 
-    Starts where :class:`skills.transport.TransportSkill` (given the put-down pose as its target) ends:
-    the block above the pose.  Open-loop like :class:`skills.place.PlaceSkill` on a backend that cannot
+    Starts where :class:`skills.transport.TransportSkill` (given the put-down pose as its target and
+    ``preplace_offset`` :data:`PUT_DOWN_HEIGHT` up) ends: the block above the pose.  Open-loop like
+    :class:`skills.place.PlaceSkill` on a backend that cannot
     step physics: down to :data:`skills.place.CONTACT_ZONE` above the release with
     :data:`skills.place.FREE_MARGIN`, the last stretch with :data:`skills.place.CONTACT_MARGIN`, release
     :data:`skills.place.DROP` above the pose with the careful release opening, and the same way back
@@ -292,10 +297,39 @@ class PutDownSkill(Skill):
         if isinstance(plan, str):
             return SkillResult.fail(self.name, Failure.NO_IK, plan.replace("open-loop descent", "put-down"))
         return SkillResult.ok(self.name, [], stats={"plan_s": time.perf_counter() - t0}, descent=plan,
-                              grasp=grasp, T_world_block=np.asarray(T_world_block), block_id=block_id)  # fmt: skip
+                              grasp=grasp, T_world_block=np.asarray(T_world_block), block_id=block_id,
+                              world=world)  # fmt: skip
+
+    @staticmethod
+    def descent_check(
+        world: PlanningWorld, block_id: str, grasp: Grasp, T_world_block: np.ndarray
+    ) -> Callable[[np.ndarray], str]:
+        """For :class:`skills.transport.TransportSkill`'s ``goal_check``: why the put-down from a pre-put-down
+        configuration would not do (no IK on its arm branch, or the straight descent, carrying the block,
+        comes closer to something than :data:`skills.place.FREE_MARGIN`, or overlaps it by more than
+        :data:`skills.place.CONTACT_MARGIN` in the last stretch), ``""`` when it will.  Checked in the
+        world as it is synced (the block held)."""
+        att = Attachment(block_id, grasp.T_tcp_block, width=float(grasp.width))
+        free_cf = world.collision_fn(margin=FREE_MARGIN, held=att)
+        contact_cf = world.collision_fn(margin=CONTACT_MARGIN, held=att)
+        weights = world.sweep_radii(att)
+
+        def check(q: np.ndarray) -> str:
+            plan = _open_loop_plan(world, np.asarray(q, dtype=float), block_id, np.asarray(T_world_block), grasp)
+            if isinstance(plan, str):
+                return plan
+            q0, q_mid, q_dn, _ = plan
+            for path, cf, margin in (([q0, q_mid], free_cf, FREE_MARGIN), ([q_mid, q_dn], contact_cf, CONTACT_MARGIN)):
+                bad = first_collision(path, cf, weights=weights, step=0.002)
+                if bad is not None:
+                    return f"the put-down hits {world.describe_collisions(bad[1], margin=margin, held=att)}"
+            return ""
+
+        return check
 
     def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
-        """Descend, release, retreat, open; the planning world is told the block stands at the pose."""
+        """Descend, release, retreat, open; the planning world is told the block stands at the pose.  The
+        result's ``data["exec_s"]`` is the motions' duration (s)."""
         result.raise_for_failure()
         q, q_mid, q_dn, held = result.data["descent"]
         world: PlanningWorld | None = result.data.get("world")
@@ -318,8 +352,7 @@ class PutDownSkill(Skill):
         t += move([q_now, q_mid], CONTACT_MARGIN, None, 0.1)
         t += move([q_mid, q], FREE_MARGIN, None, 0.25)
         backend.open_gripper()
-        result.data["exec_s"] = t
-        return result
+        return replace(result, data={**result.data, "exec_s": t})
 
 
 __all__ = ["DROP", "PutDown", "PutDownSkill", "RegraspPlan", "plan_all", "plan_regrasps", "put_down_options"]

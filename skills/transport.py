@@ -27,7 +27,7 @@ frame.  Units: metres, radians, seconds.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any, cast
 
@@ -98,16 +98,30 @@ class TransportSkill(Skill):
         self.via_height = via_height
         self.seed = seed
 
-    def preplace_tcp(self, world: PlanningWorld, block_id: str, grasp: Grasp) -> np.ndarray:
-        """TCP pose (4x4, world) at pre-place: the block at its target pose moved by ``preplace_offset``."""
-        T_block = np.asarray(world.structure.world_pose(block_id), dtype=float).copy()
+    def preplace_tcp(
+        self, world: PlanningWorld, block_id: str, grasp: Grasp, target: np.ndarray | None = None
+    ) -> np.ndarray:
+        """TCP pose (4x4, world) at pre-place: the block at its target pose (or at ``target``, 4x4 world)
+        moved by ``preplace_offset``."""
+        T_block = np.asarray(world.structure.world_pose(block_id) if target is None else target, dtype=float).copy()
         T_block[:3, 3] += np.asarray(self.preplace_offset)
         return cast(np.ndarray, T_block @ grasp.T_block_tcp)
 
     def plan(
-        self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | SkillResult | None = None
+        self,
+        world: PlanningWorld,
+        state: BuildState,
+        block_id: str,
+        *,
+        grasp: Grasp | SkillResult | None = None,
+        target: np.ndarray | None = None,
+        goal_check: Callable[[np.ndarray], str] | None = None,
     ) -> SkillResult:
         """Plan lift and transport of ``block_id``, held with ``grasp``, from ``state``.
+
+        ``target`` (4x4, world): carry the block above this pose instead of its target (a put-down
+        in the regrasp area, :mod:`skills.regrasp`); ``goal_check``: why a pre-place configuration will
+        not do for what follows (``""``: it will), e.g. its descent hits the table on that arm branch.
 
         ``grasp`` is a :class:`~skills.grasp.Grasp` or the successful result of
         :class:`~skills.grasp.GraspSkill`.  ``state.q`` must be the grasp
@@ -172,7 +186,7 @@ class TransportSkill(Skill):
         plan_margin = self.d_min + step / 2
         plan_cf = world.collision_fn(margin=plan_margin, held=att)
         check_cf = world.collision_fn(margin=self.d_min, held=att)
-        T_pre = self.preplace_tcp(world, block_id, grasp)
+        T_pre = self.preplace_tcp(world, block_id, grasp, target)
         ik_pre = ik_tcp(T_pre, Tf, model, seed=q_up)
         if not ik_pre.reachable:
             x, y, z = T_pre[:3, 3]
@@ -191,6 +205,15 @@ class TransportSkill(Skill):
                 Failure.GOAL_IN_COLLISION,
                 f"every IK solution at the pre-place pose of block {block_id!r} is in collision ({why})",
             )
+        if goal_check is not None:
+            whys = [goal_check(q) for q in free]
+            if all(whys):
+                return SkillResult.fail(
+                    self.name,
+                    Failure.GOAL_IN_COLLISION,
+                    f"no IK solution at the pre-place pose of block {block_id!r} will do ({whys[0]})",
+                )
+            free = [q for q, why in zip(free, whys, strict=True) if not why]
         # First the straight line and via points to each goal (cheap), then RRT-connect.
         last = None
         t_motion = time.perf_counter()

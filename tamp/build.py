@@ -172,6 +172,10 @@ def _print_plan(outcome: PlanOutcome, paths: dict[str, Path], *, quiet: bool) ->
         if check.method == "equilibrium":
             motion = "in static equilibrium"
         kind = s.block(step.block_id).type.name
+        turn = outcome.regrasps.get(step.block_id)
+        if turn is not None:
+            faces = ", ".join(f"its {pd.rest.name()} face" for pd in turn.put_downs)
+            motion += f"; regrasped first: put down on {faces} in the regrasp area"
         print(f"  {i + 1:3d}. {step.block_id:<{width}}  {kind:<6} {motion}")
     batches = s.scene.batches()
     if len(batches) > 1:

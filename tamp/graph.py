@@ -21,7 +21,7 @@ from typing import Literal
 
 import networkx as nx
 
-from skills.sequence import SKILL_NAMES
+from skills.sequence import SKILL_NAMES, step_skill_names
 from tamp import analysis
 from tamp.errors import SpecError
 from tamp.structure import Structure
@@ -41,11 +41,20 @@ class AddBlock:
         return self.block_id
 
 
-def expand_step(step: AddBlock) -> tuple[str, ...]:
-    """Names of the skills that carry out a step, in order (:data:`skills.sequence.SKILL_NAMES`)."""
+def expand_step(step: AddBlock, graph: nx.DiGraph | None = None) -> tuple[str, ...]:
+    """Names of the skills that carry out a step, in order (:data:`skills.sequence.SKILL_NAMES`, after a
+    grasp, transport and put_down per regrasp where ``graph``'s node says ``regrasps``, see
+    :func:`mark_regrasps`)."""
     if not isinstance(step, AddBlock):
         raise TypeError(f"expected an AddBlock, got {type(step).__name__}")
-    return SKILLS
+    n = int(graph.nodes[step].get("regrasps", 0)) if graph is not None and step in graph else 0
+    return step_skill_names(n)
+
+
+def mark_regrasps(graph: nx.DiGraph, put_downs: dict[str, int]) -> None:
+    """Record on each step's node how many put-downs in the regrasp area it needs (node attribute ``regrasps``)."""
+    for n in graph.nodes:
+        graph.nodes[n]["regrasps"] = int(put_downs.get(n.block_id, 0))
 
 
 def compile_graph(structure: Structure) -> nx.DiGraph:
@@ -138,7 +147,8 @@ def to_dot(graph: nx.DiGraph, path: str | Path) -> Path:
     lines = [f"digraph {_q(name)} {{", "  rankdir=BT;", '  node [shape=box, style=rounded, fontname="Helvetica"];']
     for n in sorted(graph.nodes, key=lambda s: s.index):
         d = graph.nodes[n]
-        lines.append(f"  {_q(n.block_id)} [label={_q(f'{n.index}: {n.block_id}', str(d.get('type', '')))}];")
+        extra = (f"regrasp x{d['regrasps']}",) if d.get("regrasps") else ()
+        lines.append(f"  {_q(n.block_id)} [label={_q(f'{n.index}: {n.block_id}', str(d.get('type', '')), *extra)}];")
     for u, v, d in sorted(graph.edges(data=True), key=lambda e: (e[0].index, e[1].index)):
         label = "+".join(d.get("kinds", (d["kind"],)))
         lines.append(f"  {_q(u.block_id)} -> {_q(v.block_id)} [{_DOT_STYLE[d['kind']]}, label={_q(label)}];")
@@ -201,10 +211,11 @@ def to_png(graph: nx.DiGraph, path: str | Path, *, dpi: int = 120) -> Path:
             },
         )
     for n, (tx, ty) in pos.items():
+        turns = graph.nodes[n].get("regrasps")
         ax.text(
             tx,
             ty,
-            f"{n.index}: {n.block_id}",
+            f"{n.index}: {n.block_id}" + (f"\nregrasp x{turns}" if turns else ""),
             ha="center",
             va="center",
             fontsize=9,

@@ -32,6 +32,7 @@ from skills.base import SkillResult
 from skills.grasp import GraspSkill
 from skills.motion import time_parameterize
 from skills.place import PlaceSkill
+from skills.regrasp import PUT_DOWN_HEIGHT, PutDownSkill, RegraspPlan, plan_all
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
 from tamp.analysis import Layout, supports
@@ -147,6 +148,11 @@ def build(
     state = BuildState(q=tuple(backend.joint_positions()))
     bar = _progress(ids, opt.progress)
     world = PlanningWorld(structure, gripper=gripper)
+    try:
+        regrasps = plan_all(structure, gripper=world.robot.gripper)  # before anything moves
+    except TampError:
+        world.close()
+        raise
     at_place: dict[str, np.ndarray] = {}  # observed pose of each placed block right after its placement
     if isinstance(backend, ValidatesTrajectories):
         backend.use_planning_world(world)  # the ur10 backend validates every trajectory against it
@@ -159,7 +165,14 @@ def build(
                 world = batches.refill(bid, backend, world, state, gripper)
             out = BlockOutcome(bid)
             report.blocks.append(out)
-            state = _add_block(backend, world, state, bid, out, place, opt, bar, observe)
+            if bid in regrasps:
+                turned = _reorient(backend, world, state, bid, out, regrasps[bid], opt, bar, observe)
+                if turned is None:
+                    state = state.with_q(tuple(backend.joint_positions()))
+                else:
+                    state = _add_block(backend, world, turned, bid, out, place, opt, bar, observe, regrasp=True)
+            else:
+                state = _add_block(backend, world, state, bid, out, place, opt, bar, observe)
             if out.pos_err_mm is not None:
                 at_place[bid] = np.asarray(state.placed[bid], dtype=float)
             if observe and bid in at_place:
@@ -382,6 +395,100 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         return new
     out.success = False
     return state
+
+
+def _reorient(  # noqa: PLR0913 - the build's working set, passed explicitly
+    backend: Backend,
+    world: PlanningWorld,
+    state: BuildState,
+    bid: str,
+    out: BlockOutcome,
+    plan: RegraspPlan,
+    opt: BuildOptions,
+    bar: _progress,
+    observe: bool,
+) -> BuildState | None:
+    """Put ``bid`` down in the regrasp area once per put-down of ``plan`` (:mod:`skills.regrasp`): grasp it
+    from above (in its pocket, then where it was put down), carry it above the put-down pose, set it down,
+    let go.  Returns the build state with it standing there (observed where the backend can see it), or
+    ``None`` when a put-down cannot be planned (``out.reason`` says why; the block is where it was, or in
+    the gripper above the area when only the put-down itself failed)."""
+    for k, pd in enumerate(plan.put_downs):
+        others = BuildState({b: T for b, T in state.placed.items() if b != bid}, None, state.q, None)
+        done = False
+        for attempt in range(opt.max_attempts):
+            out.attempts += 1
+            seed = opt.seed + 101 * attempt + 4999 * (k + 1)
+            state = state.with_q(tuple(backend.joint_positions()))
+            world.sync(state)
+            _announce(bar, opt, bid, "grasp")
+            skill = GraspSkill(seed=seed, candidates=lambda _bt, c=pd.grasps: c, regrasp=k > 0)
+            g = skill.plan(world, state, bid)
+            out.skills.append(_skill_outcome("grasp", g))
+            if not g:
+                out.reason = f"regrasp {k + 1}: grasp: {g.reason}"
+                continue
+            _emit_trajectories(opt, bid, "grasp", g)
+            skill.execute(g, backend)
+            out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
+            held = GraspSkill.next_state(g)
+            held_state = BuildState(others.placed, held.held, tuple(backend.joint_positions()), held.T_tcp_held)
+            world.sync(held_state)
+            lost = _grip_lost(backend, g, opt)
+            if k > 0 and not lost:
+                lost = _unstick(backend, world)  # it stands on the place table: ease it up first
+                held_state = held_state.with_q(tuple(backend.joint_positions()))
+                world.sync(held_state)
+            if lost:
+                out.reason = f"regrasp {k + 1}: grasp: {lost}"
+                _put_back(backend, g, world, state)
+                continue
+            chosen = g.data["grasp"]
+            T_down = next(T for gg, T in pd.options if gg is chosen)
+            _announce(bar, opt, bid, "transport")
+            transport = TransportSkill(seed=seed, preplace_offset=(0.0, 0.0, PUT_DOWN_HEIGHT))
+            check = PutDownSkill.descent_check(world, bid, chosen, T_down)
+            tr = transport.plan(world, held_state, bid, grasp=g, target=T_down, goal_check=check)
+            out.skills.append(_skill_outcome("transport", tr))
+            if not tr:
+                out.reason = f"regrasp {k + 1}: transport to the regrasp area: {tr.reason}"
+                _put_back(backend, g, world, state)
+                continue
+            _emit_trajectories(opt, bid, "transport", tr)
+            transport.execute(tr, backend)
+            out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
+            _announce(bar, opt, bid, "put_down")
+            at = TransportSkill.next_state(tr).with_q(tuple(backend.joint_positions()))
+            put = PutDownSkill()
+            pr = put.plan(world, at, bid, grasp=chosen, T_world_block=T_down)
+            if not pr:
+                out.skills.append(_skill_outcome("put_down", pr))
+                out.reason = f"regrasp {k + 1}: put_down: {pr.reason}"
+                return None
+            pr = put.execute(pr, backend)
+            out.skills.append(_skill_outcome("put_down", pr, float(pr.data.get("exec_s", 0.0))))
+            poses = backend.block_poses() if observe and isinstance(backend, ObservesBlocks) else {}
+            T_obs = np.asarray(poses[bid], dtype=float) if bid in poses else np.asarray(T_down, dtype=float)
+            state = BuildState({**others.placed, bid: T_obs}, None, tuple(backend.joint_positions()), None)
+            if observe:
+                state = _with_observed(state, poses)
+            world.sync(state)
+            entry = {**_put_down_entry(pd, chosen, T_down), "observed_at": [round(float(v), 4) for v in T_obs[:3, 3]]}
+            if observe:
+                entry["rot_err_deg"] = round(rotation_error_deg(T_obs, T_down), 3)
+            out.regrasps.append(entry)
+            done = True
+            break
+        if not done:
+            return None
+    out.reason = ""
+    return state
+
+
+def _put_down_entry(pd: Any, grasp: Any, T: np.ndarray) -> dict[str, Any]:
+    """A put-down as the report lists it: the rest's face and roll/pitch/yaw, the grasp, where (m, world)."""
+    return {"rest": pd.rest.name(), "rest_rpy_deg": list(pd.rest.rpy_deg), "grasp_approach": grasp.approach,
+            "grasp_closing": grasp.closing, "at": [round(float(v), 4) for v in T[:3, 3]]}  # fmt: skip
 
 
 def _grip_lost(backend: Backend, grasp: SkillResult, opt: BuildOptions) -> str:

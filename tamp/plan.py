@@ -25,7 +25,8 @@ from typing import Any
 import networkx as nx
 from tqdm import tqdm
 
-from tamp.graph import compile_graph, describe_edges, expand_step, to_dot, to_png
+from skills.regrasp import RegraspPlan, plan_all
+from tamp.graph import compile_graph, describe_edges, expand_step, mark_regrasps, to_dot, to_png
 from tamp.order import OrderResult, find_order
 from tamp.spec import Structure, load_spec
 
@@ -36,25 +37,31 @@ class PlanOutcome:
 
     ``structure`` picks its blocks in construction order, the first batch on
     the pickup table, when there is more than one batch (:func:`batched`).
+    ``regrasps``: the blocks that must be re-oriented on the way, their
+    put-downs in the regrasp area (:func:`skills.regrasp.plan_regrasps`).
     """
 
     structure: Structure
     graph: nx.DiGraph
     order: OrderResult
     timings: dict[str, float]
+    regrasps: dict[str, RegraspPlan] = dataclasses.field(default_factory=dict)
 
 
 def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0, progress: bool = False) -> PlanOutcome:
     """Load (unless given a ``Structure``), compile and order a structure.
 
     ``progress`` shows the order search's progress on stderr (where it is a terminal).  Raises
-    ``SpecError`` for an invalid spec and ``UnbuildableError`` (an
-    ``OrderError``) when no stable order exists.
+    ``SpecError`` for an invalid spec, ``UnbuildableError`` (an
+    ``OrderError``) when no stable order exists and ``PlanningError`` naming
+    the block when one that must be re-oriented has no regrasp sequence.
     """
     t0 = time.perf_counter()
     structure = spec if isinstance(spec, Structure) else load_spec(spec)
     t1 = time.perf_counter()
     graph = compile_graph(structure)
+    regrasps = plan_all(structure)
+    mark_regrasps(graph, {k: len(v) for k, v in regrasps.items()})
     t2 = time.perf_counter()
     # disable=None: no bar where stderr is not a terminal (a log, a pipe), so an error stays one line there
     bar = (
@@ -77,7 +84,7 @@ def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0, progr
             bar.close()
     t3 = time.perf_counter()
     timings = {"load_s": t1 - t0, "compile_s": t2 - t1, "order_s": t3 - t2, "total_s": t3 - t0}
-    return PlanOutcome(batched(structure, [s.block_id for s in order.order]), graph, order, timings)
+    return PlanOutcome(batched(structure, [s.block_id for s in order.order]), graph, order, timings, regrasps)
 
 
 def batched(structure: Structure, order: Sequence[str]) -> Structure:
@@ -125,7 +132,8 @@ def report_dict(outcome: PlanOutcome) -> dict[str, Any]:
                 "step": i + 1,
                 "block": step.block_id,
                 "type": s.block(step.block_id).type.name,
-                "skills": list(expand_step(step)),
+                "skills": list(expand_step(step, outcome.graph)),
+                "regrasps": outcome.regrasps[step.block_id].describe() if step.block_id in outcome.regrasps else [],
                 "prefix_stable": check.stable,
                 "max_displacement_mm": round(worst.displacement * 1000, 3) if worst else 0.0,
                 "max_rotation_deg": round(worst.rotation_deg, 3) if worst else 0.0,

@@ -39,9 +39,14 @@ Per block (``blocks``)
     bounding box between its placement and the end), ``disturbed``
     (moved more than :data:`DISTURBED_MM`), ``repairs`` (times it was picked
     up again and re-placed by the check after a placement) and
-    ``repair_reasons`` (why, one per repair); ``skills``: one entry per skill
-    run (``name``, ``success``, ``reason``, ``plan_s``, ``exec_s``,
-    ``controller`` for place).  Errors are of the block frame against its
+    ``repair_reasons`` (why, one per repair); ``regrasps``: one entry per
+    put-down in the regrasp area (:mod:`skills.regrasp`: ``rest`` the face it
+    was put down on, ``rest_rpy_deg``, ``grasp_approach`` / ``grasp_closing``
+    of the grasp that put it there, ``at`` the planned and ``observed_at``
+    the observed position, m world, ``rot_err_deg`` against the planned pose
+    where measured), empty for a block grasped directly; ``skills``: one entry
+    per skill run (``name`` in grasp, transport, put_down, place; ``success``,
+    ``reason``, ``plan_s``, ``exec_s``, ``controller`` for place).  Errors are of the block frame against its
     target pose in the spec (mm, degrees); null for a block that was never
     placed or where nothing is measured.
 """
@@ -53,10 +58,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-REPORT_VERSION = 3
+REPORT_VERSION = 4
 """Version of the JSON format; 2 added the at-placement errors, the disturbance of every block,
 ``blocks_failed``, ``blocks_disturbed`` and ``collapsed``; 3 added ``check_stop`` and the blocks'
-``repairs`` and ``repair_reasons``."""
+``repairs`` and ``repair_reasons``; 4 the blocks' ``regrasps`` and the ``put_down`` skill."""
 DISTURBED_MM = 1.0
 """A placed block that moves more than this (mm) after its own placement is disturbed."""
 COLLAPSED_MM = 20.0
@@ -65,7 +70,7 @@ COLLAPSED_MM = 20.0
 
 @dataclass
 class SkillOutcome:
-    """One skill run: ``name`` in {grasp, transport, place}.
+    """One skill run: ``name`` in {grasp, transport, put_down, place}.
 
     ``controller``: for ``place``, what placed the block ("scripted", the
     policy file's name such as "place_rect.pt", or "open-loop" on the UR10
@@ -97,6 +102,7 @@ class BlockOutcome:
     disturbed: bool = False
     repairs: int = 0
     repair_reasons: list[str] = field(default_factory=list)
+    regrasps: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
@@ -169,9 +175,14 @@ class BuildReport:
         rows = [head, "-" * len(head)]
         for b in self.blocks:
             moved = num(b.moved_after_place_mm) + ("*" if b.disturbed else " ")
+            turned = (
+                "regrasped via " + ", ".join(f"its {r['rest']} face" for r in b.regrasps) + ("; " if b.reason else "")
+                if b.regrasps
+                else ""
+            )
             rows.append(
                 f"{b.id:<14}{'yes' if b.success else 'no':<4}{num(b.pos_err_mm_at_place):>10}{num(b.pos_err_mm):>9}"
-                f"{num(b.rot_err_deg):>9}{moved:>10}{b.attempts:>9}  {b.reason}"
+                f"{num(b.rot_err_deg):>9}{moved:>10}{b.attempts:>9}  {turned}{b.reason}"
             )
         rows.append("-" * len(head))
         status = "success" if self.success else "FAILED"

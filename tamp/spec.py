@@ -639,7 +639,9 @@ def _validate_regrasp_area(ctx: _Ctx, s: Structure) -> None:
     (cx, cy), (sx, sy) = area
     tx, ty = s.scene.place_table_size
     if abs(cx) + sx / 2 > tx / 2 + 1e-9 or abs(cy) + sy / 2 > ty / 2 + 1e-9:
-        ctx.fail(path, f"reaches past the place table ({tx:g} x {ty:g} m centred on the place frame); move or shrink it")
+        ctx.fail(
+            path, f"reaches past the place table ({tx:g} x {ty:g} m centred on the place frame); move or shrink it"
+        )
     layout = analysis.Layout(s)
     m = REGRASP_CLEARANCE
     for b in s.blocks:
