@@ -52,7 +52,7 @@ from skills.place import CONTACT_MARGIN, DROP, FREE_MARGIN, _open_loop_plan
 from skills.placing.structure import release_opening
 from skills.placing.targets import finger_boxes_tcp
 from tamp.backends.base import Backend
-from tamp.errors import PlanningError
+from tamp.errors import RegraspError
 from tamp.rests import SAME_REST_DEG, Rest, angle_deg, down_of, rest_of, stable_rests
 from tamp.structure import Structure
 from tamp.world import Attachment, BuildState, PlanningWorld
@@ -205,7 +205,7 @@ def put_down_options(
 def plan_regrasps(structure: Structure, block_id: str, *, gripper: GripperModel = RH_P12_RN) -> RegraspPlan:
     """The fewest put-downs that bring ``block_id`` from its pickup rest to its target's down direction.
 
-    Raises :class:`tamp.errors.PlanningError` naming the block when there is none: no regrasp area, no
+    Raises :class:`tamp.errors.RegraspError` naming the block when there is none: no regrasp area, no
     stable rest its target's down direction can be reached in, or no grasp that links the rests.
     """
     t0 = time.perf_counter()
@@ -218,16 +218,16 @@ def plan_regrasps(structure: Structure, block_id: str, *, gripper: GripperModel 
         return RegraspPlan(block_id, pickup, (), {"plan_s": time.perf_counter() - t0})
     where = f"{structure.where(block_id)}: block {block_id!r}"
     if structure.scene.regrasp_area is None:
-        raise PlanningError(
+        raise RegraspError(
             f"{where} waits in its pocket on another face than it stands on at its target and must be regrasped; "
             "declare a free part of the place table as scene.regrasp_area"
         )
     if pickup is None:  # pragma: no cover - the spec loader checks pickup_rotation
-        raise PlanningError(f"{where}: its pickup orientation is not a stable rest")
+        raise RegraspError(f"{where}: its pickup orientation is not a stable rest")
     grasps = place_grasp_candidates(bt, gripper)
     rests = list(stable_rests(bt))
     if not any(_top_down(g, down_target) for g in grasps):
-        raise PlanningError(f"{where}: no regrasp sequence: no grasp holds it from above at its target")
+        raise RegraspError(f"{where}: no regrasp sequence: no grasp holds it from above at its target")
     start = next(i for i, r in enumerate(rests) if r.matches(np.asarray(pickup.down)))
     goal = {i for i, r in enumerate(rests) if r.matches(down_target)}
     # Breadth-first over rests, edges (put-downs) made as their rest is reached.
@@ -255,7 +255,7 @@ def plan_regrasps(structure: Structure, block_id: str, *, gripper: GripperModel 
         frontier = nxt
     if found is None:
         target = "no stable rest" if not goal else f"its {rests[min(goal)].name()} face"
-        raise PlanningError(
+        raise RegraspError(
             f"{where}: no regrasp sequence from its pickup rest (on its {pickup.name()} face) to its target's "
             f"(down: {target}) within {MAX_PUT_DOWNS} put-downs: no grasp from above puts it down on another face "
             f"with the gripper {TABLE_CLEARANCE * 1000:g} mm clear of the table and within reach; change its "

@@ -26,6 +26,12 @@ class OrderError(PlanningError):
     """No construction order keeps every intermediate structure stable."""
 
 
+class RegraspError(PlanningError, SpecError):
+    """A block waits in its pocket on another face than it stands on at its target and no regrasp sequence
+    re-orients it (:mod:`skills.regrasp`); both a ``PlanningError`` and a ``SpecError`` (the spec as written
+    cannot be built), like :class:`tamp.order.UnbuildableError`.  The message names the block."""
+
+
 class BackendError(TampError):
     """A backend (simulator or robot) failed or refused a command."""
 

@@ -53,7 +53,7 @@ def plan_structure(spec: str | Path | Structure, *, settle_s: float = 1.0, progr
 
     ``progress`` shows the order search's progress on stderr (where it is a terminal).  Raises
     ``SpecError`` for an invalid spec, ``UnbuildableError`` (an
-    ``OrderError``) when no stable order exists and ``PlanningError`` naming
+    ``OrderError``) when no stable order exists and ``RegraspError`` naming
     the block when one that must be re-oriented has no regrasp sequence.
     """
     t0 = time.perf_counter()

@@ -73,6 +73,15 @@ EXPECTED: dict[str, tuple[int | None, tuple[str, ...]]] = {
     ),
     "pocket_unknown_block.yaml": (3, ("scene.pickup.pockets", "unknown block 'bse'", "did you mean 'base'")),
     "pocket_off_table.yaml": (5, ("block 'a'", "does not fit on the pickup table", "(0.000, -0.300)")),
+    # regrasping (issue 18)
+    "pickup_rotation_unstable.yaml": (
+        5,
+        ("block 'tilted' (blocks[0].pickup_rotation)", "not stand a 'rect' block on a stable face", "[0.0, 0.0, 0.0]"),
+    ),
+    "regrasp_area_not_free.yaml": (4, ("scene.regrasp_area", "is not free: block 'a' (blocks[0])")),
+    "regrasp_area_off_table.yaml": (4, ("scene.regrasp_area", "reaches past the place table")),
+    "regrasp_no_area.yaml": (3, ("block 'soldier'", "must be regrasped", "scene.regrasp_area")),
+    "regrasp_impossible.yaml": (8, ("block 'slab': no regrasp sequence", "on its -z face", "its +x face")),
     # ordering
     "cycle_after.yaml": (2, ("ordering cycle: a -(after)-> b -(after)-> a",)),
     "cycle_support.yaml": (3, ("ordering cycle: base -(support)-> top -(after)-> base",)),
