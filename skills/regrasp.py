@@ -128,10 +128,12 @@ def _top_down(g: Grasp, down: np.ndarray) -> bool:
 
 def _gripper_low(T_world_tcp: np.ndarray, g: Grasp, gripper: GripperModel) -> float:
     """Lowest point (m, world z) of the fingers (opened to release), the gripper body and the wrist."""
-    boxes = list(finger_boxes_tcp(release_opening(float(g.width), gripper), gripper))
+    boxes: list[tuple[np.ndarray, np.ndarray]] = list(
+        finger_boxes_tcp(release_opening(float(g.width), gripper), gripper)
+    )
     off = float(gripper.tcp_offset)
-    for c, h in (_HOUSING, _WRIST):
-        boxes.append((np.array([c[0], c[1], c[2] - off]), np.array(h)))
+    for centre, half in (_HOUSING, _WRIST):
+        boxes.append((np.array([centre[0], centre[1], centre[2] - off]), np.array(half)))
     low = math.inf
     R, t = T_world_tcp[:3, :3], T_world_tcp[:3, 3]
     for c, h in boxes:

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from robots.kinematics import fk, ik
 from skills.base import SkillResult
-from skills.grasp import GraspSkill
+from skills.grasp import Grasp, GraspSkill
 from skills.motion import time_parameterize
 from skills.place import PlaceSkill
 from skills.regrasp import PUT_DOWN_HEIGHT, PutDownSkill, RegraspPlan, plan_all
@@ -37,6 +37,7 @@ from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
 from tamp.analysis import Layout, supports
 from tamp.backends.base import Backend, ObservesBlocks, RefillsPickup, Renders, ValidatesTrajectories, require
+from tamp.blocks import BlockType
 from tamp.errors import BackendError, BuildStopped, Interrupted, TampError
 from tamp.graph import AddBlock
 from tamp.order import construction_order
@@ -422,7 +423,7 @@ def _reorient(  # noqa: PLR0913 - the build's working set, passed explicitly
             state = state.with_q(tuple(backend.joint_positions()))
             world.sync(state)
             _announce(bar, opt, bid, "grasp")
-            skill = GraspSkill(seed=seed, candidates=lambda _bt, c=pd.grasps: c, regrasp=k > 0)
+            skill = GraspSkill(seed=seed, candidates=_fixed(pd.grasps), regrasp=k > 0)
             g = skill.plan(world, state, bid)
             out.skills.append(_skill_outcome("grasp", g))
             if not g:
@@ -483,6 +484,11 @@ def _reorient(  # noqa: PLR0913 - the build's working set, passed explicitly
             return None
     out.reason = ""
     return state
+
+
+def _fixed(grasps: list[Grasp]) -> Callable[[BlockType], list[Grasp]]:
+    """A ``candidates`` function for :class:`GraspSkill` that gives these grasps whatever the type."""
+    return lambda _bt: list(grasps)
 
 
 def _put_down_entry(pd: Any, grasp: Any, T: np.ndarray) -> dict[str, Any]:

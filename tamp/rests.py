@@ -88,14 +88,14 @@ def rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         axis = np.cross(a, [1.0, 0.0, 0.0])
         if np.linalg.norm(axis) < 1e-6:
             axis = np.cross(a, [0.0, 1.0, 0.0])
-        return Rotation.from_rotvec(math.pi * axis / np.linalg.norm(axis)).as_matrix()
+        return np.asarray(Rotation.from_rotvec(math.pi * axis / np.linalg.norm(axis)).as_matrix(), dtype=float)
     K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + K + K @ K / (1.0 + c)
+    return np.asarray(np.eye(3) + K + K @ K / (1.0 + c), dtype=float)
 
 
 def down_of(R_world_block: np.ndarray) -> np.ndarray:
     """The block-frame direction that points down (world -z) in orientation ``R_world_block``."""
-    return np.asarray(R_world_block, dtype=float).T @ np.array([0.0, 0.0, -1.0])
+    return np.asarray(np.asarray(R_world_block, dtype=float).T @ np.array([0.0, 0.0, -1.0]), dtype=float)
 
 
 def rest_of(block_type: BlockType, R_world_block: np.ndarray) -> Rest | None:

@@ -468,7 +468,7 @@ def _pickup_rotation(ctx: _Ctx, value: Any, path: Path_, bt: BlockType) -> Vec3 
             f"{list(value)} does not stand a {bt.name!r} block on a stable face (its down direction in the block "
             f"frame is ({d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f})); stable rests, any yaw added: {options}",
         )
-    return rot  # type: ignore[return-value]
+    return rot
 
 
 def _after(ctx: _Ctx, value: Any, path: Path_) -> tuple[str, ...]:

@@ -117,7 +117,7 @@ class Structure:
         """Orientation (3x3, world) of a block in its pickup pocket."""
         b = self.block(block_id)
         if b.pickup_rotation_deg is None:
-            return cast("np.ndarray", self.world_pose(block_id)[:3, :3])
+            return self.world_pose(block_id)[:3, :3]
         return pose_matrix((0.0, 0.0, 0.0), b.pickup_rotation_deg)[:3, :3]
 
     def where(self, block_id: str) -> str:
