@@ -1,6 +1,6 @@
 """Re-orienting blocks by regrasping (issue 18): stable rests from a block's shape, the regrasp planner, the
-extra steps in the plan, and the failure for a block with no regrasp sequence.  Planning only (no physics):
-the sim build of specs/regrasp_gate.yaml is run by hand (docs/specs.md, "Blocks that wait on another face")."""
+extra steps in the plan, and the failure for a block with no regrasp sequence.  Planning only (a second or
+less each), but for one sim build of a single brick (about 10 s)."""
 
 from __future__ import annotations
 
@@ -104,3 +104,24 @@ def test_pickup_rotation_turns_the_block_in_its_pocket():
     assert np.allclose(T[:3, :3], np.eye(3))  # lying flat, as pickup_rotation says
     assert T[2, 3] == pytest.approx(0.025 - 0.01)  # its lowest point pocket_depth below the table top
     assert not np.allclose(s.world_pose("soldier")[:3, :3], np.eye(3))
+
+
+def test_a_brick_that_waits_flat_is_stood_on_its_end_in_sim(tmp_path):
+    # The one full build here (about 10 s): pick flat, put down on its end, grasp again, place standing.
+    import json
+
+    from tamp.build import main
+
+    spec = tmp_path / "soldier.yaml"
+    spec.write_text(json.dumps({"blocks": [SOLDIER], "scene": AREA}))
+    report = tmp_path / "r.json"
+    rc = main([str(spec), "--backend", "sim", "--no-progress", "-q", "--out", str(tmp_path / "o"),
+               "--report", str(report)])  # fmt: skip
+    rep = json.loads(report.read_text())
+    (b,) = rep["blocks"]
+    assert rc == 0 and rep["success"], rep["message"]
+    assert b["pos_err_mm"] <= 2.0 and b["rot_err_deg"] <= 1.0, b
+    assert [s["name"] for s in b["skills"][:6]] == ["grasp", "transport", "put_down", "grasp", "transport", "place"]
+    (turn,) = b["regrasps"]
+    assert turn["rest"] in ("+x", "-x")
+    assert np.linalg.norm(np.subtract(turn["observed_at"], turn["at"])) < 0.005  # it stood where it was put
