@@ -51,7 +51,7 @@ from skills.motion import first_collision, time_parameterize
 from skills.place import CONTACT_MARGIN, DROP, FREE_MARGIN, _open_loop_plan
 from skills.placing.structure import release_opening
 from skills.placing.targets import finger_boxes_tcp
-from tamp.backends.base import Backend
+from tamp.backends.base import Backend, SteppedPhysics
 from tamp.errors import RegraspError
 from tamp.rests import SAME_REST_DEG, Rest, angle_deg, down_of, rest_of, stable_rests
 from tamp.structure import Structure
@@ -346,7 +346,13 @@ class PutDownSkill(Skill):
 
         t = move([q, q_mid], FREE_MARGIN, held, 0.25)
         t += move([q_mid, q_dn], CONTACT_MARGIN, held, 0.1)
+        bid = result.data["block_id"]
+        physics = isinstance(backend, SteppedPhysics)
+        if physics:  # as PlaceSkill does: no anchored finger contacts to drag the block as they let go
+            backend.set_block_anchored(bid, False)
         backend.set_gripper(release_opening(float(grasp.width), RH_P12_RN))
+        if physics:
+            backend.set_block_anchored(bid, True)  # it rests: no creeping, and fresh contacts for the regrasp
         if world is not None and world.state.held == result.data["block_id"]:
             qn = tuple(float(x) for x in backend.joint_positions())
             world.sync(world.state.with_placed(result.data["block_id"], result.data["T_world_block"], q=qn))
