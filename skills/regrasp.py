@@ -347,11 +347,10 @@ class PutDownSkill(Skill):
         t = move([q, q_mid], FREE_MARGIN, held, 0.25)
         t += move([q_mid, q_dn], CONTACT_MARGIN, held, 0.1)
         bid = result.data["block_id"]
-        physics = isinstance(backend, SteppedPhysics)
-        if physics:  # as PlaceSkill does: no anchored finger contacts to drag the block as they let go
+        if isinstance(backend, SteppedPhysics):  # as PlaceSkill: no anchored finger contacts drag it on release
             backend.set_block_anchored(bid, False)
         backend.set_gripper(release_opening(float(grasp.width), RH_P12_RN))
-        if physics:
+        if isinstance(backend, SteppedPhysics):
             backend.set_block_anchored(bid, True)  # it rests: no creeping, and fresh contacts for the regrasp
         if world is not None and world.state.held == result.data["block_id"]:
             qn = tuple(float(x) for x in backend.joint_positions())
