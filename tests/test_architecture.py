@@ -22,7 +22,7 @@ PACKAGES = ("robots", "tamp", "skills")
 
 FLOOR_2_TAMP = {
     "tamp.errors", "tamp.geometry", "tamp.blocks", "tamp.scene", "tamp.structure", "tamp.world",
-    "tamp.sim_scene", "tamp.reach", "tamp.backends", "tamp.parallel", "tamp.isolate",
+    "tamp.sim_scene", "tamp.reach", "tamp.backends", "tamp.parallel", "tamp.isolate", "tamp.rests",
 }  # fmt: skip
 """The modules (and packages) of ``tamp`` on floor 2; every other ``tamp`` module is floor 4."""
 
