@@ -68,6 +68,7 @@ from skills.placing.structure import (
     release_opening,
 )
 from skills.placing.targets import FINGER_DEPTH, PALM_GAP, finger_boxes_tcp, fingertip_depth
+from skills.timing import make_recheck, time_path
 from tamp.backends.base import Backend
 from tamp.blocks import BlockType
 from tamp.geometry import Convex, depth
@@ -716,7 +717,14 @@ class GraspSkill(Skill):
         try:
             # Each carries the clearance it is certified to keep everywhere (the re-check's
             # margin less half its resolution; nothing held yet), for a backend that validates again.
-            tr1 = time_parameterize(m1.path, vel, acc).checked_with(margin=certified(self.d_min, s1.fine_step))
+            recheck = make_recheck(
+                weights=weights,
+                fine_step=s1.fine_step,
+                clearance_fn=world.clearance_fn(cap=self.clearance_cap),
+                d_min=self.d_min,
+            )
+            tr1 = time_path(m1.path, vel, acc, timing=s1.timing, recheck=recheck, weights=weights)
+            tr1 = tr1.checked_with(margin=certified(self.d_min, s1.fine_step))
             tr2 = time_parameterize(m2.path, vel * self.approach_speed, acc * self.approach_speed).checked_with(
                 margin=certified(self.d_min_approach, s2.fine_step)
             )
@@ -802,7 +810,8 @@ def recheck(
     step: float = 0.002,
 ) -> bool:
     """Whether a trajectory's waypoints path is free at ``margin`` (m), checked every ``step`` (m of sweep)."""
-    path = traj.waypoints if traj.waypoints is not None else traj.q
+    # A toppra trajectory leaves the corners: its executed path is the polyline through its samples.
+    path = traj.waypoints if traj.waypoints is not None and traj.timing == "rest_to_rest" else traj.q
     weights = world.sweep_radii(held)
     cf = world.collision_fn(margin=margin, held=held, ignore_fixture=ignore_fixture)
     return first_collision(path, cf, weights=weights, step=step) is None

@@ -70,7 +70,12 @@ class Trajectory:
 
     ``t`` (N,) s from 0, strictly increasing; ``q`` (N, 6) rad; ``qd`` (N, 6)
     rad/s; ``qdd`` (N, 6) rad/s^2.  ``waypoints`` (M, 6) rad are the corners
-    of the checked path it follows (the motion stops at each).
+    of the checked path it follows.  ``timing`` says how it was timed:
+    ``"rest_to_rest"`` (the motion stops at each waypoint and stays on the
+    checked segments) or ``"toppra"`` (it moves through blends near the
+    corners; the polyline through its samples ``q`` was re-checked, see
+    :mod:`skills.timing`); ``timing_stats``: durations (s) of both timings,
+    the seconds they took and why toppra was not used, where known.
 
     How it was checked, for a backend that validates it again before sending
     it (the UR10 backend, :mod:`tamp.backends.ur10`): ``margin`` (m), the
@@ -92,6 +97,8 @@ class Trajectory:
     margin: float | None = None
     held: Attachment | None = None
     ignore_fixture: bool = False
+    timing: str = "rest_to_rest"
+    timing_stats: dict[str, Any] = field(default_factory=dict)
 
     def checked_with(
         self, *, margin: float, held: Attachment | None = None, ignore_fixture: bool = False
@@ -342,6 +349,11 @@ class PlannerSettings:
     ``time_limit``; ``star_range`` (rad) is the longest edge it grows toward
     a sample).  Every algorithm plans with the same collision function, and
     its path is smoothed, re-checked and timed the same way.
+
+    ``timing``: how the skills time a free-space motion with several
+    segments, ``"rest_to_rest"`` (ruckig, stopping at each waypoint) or
+    ``"toppra"`` (time-optimal through the via points, re-checked, rest to
+    rest where that fails; :mod:`skills.timing`).
     """
 
     step: float = 0.01
@@ -359,10 +371,13 @@ class PlannerSettings:
     algorithm: str = "rrt_connect"
     optimize_time: float = 1.0
     star_range: float = 0.5
+    timing: str = "rest_to_rest"
 
     def __post_init__(self) -> None:
         if self.algorithm not in PLANNERS:
             raise ValueError(f"unknown planner {self.algorithm!r}; choose one of {', '.join(PLANNERS)}")
+        if self.timing not in ("rest_to_rest", "toppra"):
+            raise ValueError(f"unknown timing {self.timing!r}; use rest_to_rest or toppra")
 
 
 PLANNERS: dict[str, str] = {

@@ -69,18 +69,25 @@ class AddBlockSkills(NamedTuple):
 
 
 def add_block_skills(
-    *, seed: int, place: PlaceSkill, regrasp: bool = False, planner: str = "rrt_connect"
+    *,
+    seed: int,
+    place: PlaceSkill,
+    regrasp: bool = False,
+    planner: str = "rrt_connect",
+    timing: str = "rest_to_rest",
 ) -> AddBlockSkills:
     """The skills for one attempt, planning with ``seed``; ``place`` is shared across attempts (its policy
     is loaded once).  ``regrasp``: the block is picked up from where it was placed, to be re-placed
     (:class:`~skills.grasp.GraspSkill`'s ``regrasp``; its lift is :data:`REPAIR_LIFT` in
     :data:`REPAIR_LIFT_SEGMENT` steps, checked with :data:`REPAIR_LIFT_MARGIN`).  ``planner``: the
-    transport's search algorithm (a key of :data:`skills.motion.PLANNERS`)."""
-    settings = replace(DEFAULT_SETTINGS, algorithm=planner)
+    transport's search algorithm (a key of :data:`skills.motion.PLANNERS`).  ``timing``: how grasp and
+    transport time their free-space motions (:attr:`skills.motion.PlannerSettings.timing`)."""
+    settings = replace(DEFAULT_SETTINGS, algorithm=planner, timing=timing)
     transport = (
         TransportSkill(seed=seed, settings=settings, lift=REPAIR_LIFT, d_min_lift=REPAIR_LIFT_MARGIN,
                        lift_segment=REPAIR_LIFT_SEGMENT)
         if regrasp
         else TransportSkill(seed=seed, settings=settings)
     )  # fmt: skip
-    return AddBlockSkills(GraspSkill(seed=seed, among_placed=True, regrasp=regrasp), transport, place)
+    grasp = GraspSkill(seed=seed, among_placed=True, regrasp=regrasp, settings=replace(DEFAULT_SETTINGS, timing=timing))
+    return AddBlockSkills(grasp, transport, place)

@@ -48,6 +48,7 @@ from skills.motion import (
     time_parameterize,
     via_candidates,
 )
+from skills.timing import make_recheck, time_path
 from tamp.backends.base import Backend
 from tamp.world import Attachment, BuildState, PlanningWorld
 
@@ -276,9 +277,16 @@ class TransportSkill(Skill):
                     tr_lift = tr_lift.checked_with(
                         margin=certified(self.d_min_lift, self.lift_step), held=att, ignore_fixture=True
                     )
-                    tr = time_parameterize(m.path, vel, acc).checked_with(
-                        margin=certified(self.d_min, s.fine_step), held=att
+                    # Timed as the settings say; a toppra trajectory's executed path is re-checked
+                    # exactly like the planned one (same clearance, d_min and resolution).
+                    recheck = make_recheck(
+                        weights=weights,
+                        fine_step=s.fine_step,
+                        clearance_fn=world.clearance_fn(cap=self.clearance_cap, held=att),
+                        d_min=self.d_min,
                     )
+                    tr = time_path(m.path, vel, acc, timing=s.timing, recheck=recheck, weights=weights)
+                    tr = tr.checked_with(margin=certified(self.d_min, s.fine_step), held=att)
                 except ValueError as exc:
                     return SkillResult.fail(self.name, Failure.TIMING, str(exc))
                 stats = {

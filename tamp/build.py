@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import math
 import os
 import signal
@@ -122,6 +123,14 @@ def make_parser() -> argparse.ArgumentParser:
         help="transport planner where the straight line is blocked: 'rrt_connect' (the via points' or RRT-connect's "
         "first path, then shortcuts) or 'rrt_star' (RRT* from that path for 1 s more: shorter paths, asymptotically "
         "optimal) (default: rrt_connect)",
+    )
+    parser.add_argument(
+        "--timing",
+        choices=("rest_to_rest", "toppra"),
+        default="rest_to_rest",
+        help="how free-space motions are timed: 'rest_to_rest' (ruckig, stopping at each waypoint of the checked "
+        "path) or 'toppra' (time-optimal through the via points, its executed path re-checked at the same margin, "
+        "rest to rest where that fails) (default: rest_to_rest)",
     )
     parser.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
@@ -297,9 +306,11 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
         raise SpecError(f"--uncertainty {args.uncertainty} models a real cell in simulation; the {args.backend} "
                         "backend is one: drop --uncertainty")  # fmt: skip
     _check_policy(outcome, args)
+    if args.timing == "toppra" and importlib.util.find_spec("toppra") is None:
+        raise SpecError("--timing toppra needs the toppra package: pip install 'tamp-assembly[timing]' (or toppra)")
     opts = BuildOptions(
         max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed, uncertainty=args.uncertainty,
-        trust_policy=args.trust_policy, planner=args.planner,
+        trust_policy=args.trust_policy, planner=args.planner, timing=args.timing,
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
         on_refill=None if args.backend == "sim" else ask_refill,

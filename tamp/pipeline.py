@@ -103,6 +103,7 @@ class BuildOptions:
     tolerance_deg: float = SUCCESS_ROT_DEG  # ... or turned more (deg)
     max_repairs: int = 2  # re-placements per build step before the build stops (see build)
     grip_check: bool = False  # stop when the closed fingers hold nothing (a gripper that measures its width)
+    timing: str = "rest_to_rest"  # free-space motions: "rest_to_rest" (ruckig) or "toppra" (skills.timing)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -322,7 +323,8 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
         state = state.with_q(tuple(backend.joint_positions()))
         world.sync(state)
         _announce(bar, opt, bid, "grasp")
-        grasp_skill, transport, place = add_block_skills(seed=seed, place=place, regrasp=regrasp, planner=opt.planner)
+        grasp_skill, transport, place = add_block_skills(seed=seed, place=place, regrasp=regrasp, planner=opt.planner,
+                                                         timing=opt.timing)  # fmt: skip
         g = grasp_skill.plan(world, state, bid)
         out.skills.append(_skill_outcome("grasp", g))
         if not g:

@@ -165,6 +165,35 @@ def _check_collisions(
             )
 
 
+def validate_limits(
+    t: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    *,
+    vel_max: np.ndarray,
+    acc_max: np.ndarray,
+    rtol: float = _REL_TOL,
+) -> None:
+    """Refuse samples whose velocity or acceleration exceeds its limit (relative slack ``rtol``).
+
+    ``t`` (N,) s, ``qd`` (N, dof) rad/s, ``qdd`` (N, dof) rad/s^2 -- typically a
+    trajectory sampled far more densely than it is sent, to catch what
+    happens between the samples; ``vel_max``/``acc_max`` (dof,).  Raises
+    :class:`TrajectoryRejected` naming the joint, time and value.
+    """
+    t = np.asarray(t, dtype=float)
+    for name, a, lim, unit in (("velocity", qd, vel_max, "rad/s"), ("acceleration", qdd, acc_max, "rad/s^2")):
+        a = np.asarray(a, dtype=float)
+        lim = np.asarray(lim, dtype=float)
+        bad = ~(np.abs(a) <= lim * (1.0 + rtol))
+        if np.any(bad):
+            i, j = (int(v) for v in np.argwhere(bad)[0])
+            raise TrajectoryRejected(
+                f"trajectory rejected: at t={t[i]:.4f} s joint {j} {name} {a[i, j]:.4f} {unit} exceeds its "
+                f"limit {lim[j]:.4f} {unit}"
+            )
+
+
 def validate_trajectory(
     traj: TimedTrajectory,
     q_actual: np.ndarray,
