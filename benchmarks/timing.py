@@ -1,13 +1,18 @@
 """Trajectory timing benchmark: rest-to-rest ruckig vs toppra through the via points, per shipped build.
 
-    python benchmarks/timing.py --json PATH [--specs NAME ...] [--seed S] [--max-attempts N]
+    python benchmarks/timing.py --json PATH [--specs NAME ...] [--seed S] [--build] [--max-attempts N]
 
 Each spec (default: every shipped one) is planned (:func:`tamp.plan.plan_structure`)
-and built in simulation (:class:`tamp.backends.sim.SimBackend`,
-:func:`tamp.pipeline.build`) with ``BuildOptions(timing="toppra")``: every
-free-space motion of grasp and transport with several segments is timed by
-toppra (:mod:`skills.timing`) and re-checked, rest to rest where that fails.
-Every trajectory the build executes is recorded: the ones timed with
+and, block by block in the construction order, its grasp and transport are
+planned with ``timing="toppra"`` (plan only: each block is then put at its
+target in the planning world and the next grasp starts where the transport
+ended, above it; the pickup batches are refilled as in a build; placing is
+not planned).  With ``--build`` the spec is built in simulation instead
+(:class:`tamp.backends.sim.SimBackend`, :func:`tamp.pipeline.build`,
+``BuildOptions(timing="toppra")``; much slower).  Every free-space motion of
+grasp and transport with several segments is timed by toppra
+(:mod:`skills.timing`) and re-checked, rest to rest where that fails.
+Every trajectory is recorded: the ones timed with
 ``time_path`` carry the duration of *both* timings of the same checked path
 (``timing_stats``), so the two sums are over identical paths; the others
 (lifts, approaches, placing motions: one straight segment each, the same
@@ -22,7 +27,8 @@ per multi-segment motion to time it, toppra's including its re-check and
 any retry); ``limit_violations``: trajectories that fail
 :func:`tamp.backends.validation.validate_trajectory` or whose samples
 break the velocity or acceleration limits (must be 0); the build's
-``success``, ``blocks`` and ``exec_time_s``.  Prints a table and the JSON
+``success`` and ``blocks`` (planned, or built), ``exec_time_s`` (``--build``:
+the simulated build's robot time).  Prints a table and the JSON
 and writes the JSON to ``--json``.
 """
 
@@ -44,13 +50,16 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from robots.models import UR10  # noqa: E402
+from skills.grasp import GraspSkill  # noqa: E402
+from skills.sequence import add_block_skills  # noqa: E402
 from tamp.backends.sim import SimBackend  # noqa: E402
 from tamp.backends.validation import validate_limits, validate_trajectory  # noqa: E402
 from tamp.build import resolve_spec, shipped_specs  # noqa: E402
 from tamp.errors import TrajectoryRejected  # noqa: E402
 from tamp.pipeline import BuildEvent, BuildOptions, build  # noqa: E402
-from tamp.plan import plan_structure  # noqa: E402
+from tamp.plan import plan_structure, with_batch  # noqa: E402
 from tamp.sim_scene import build_sim_scene  # noqa: E402
+from tamp.world import BuildState, PlanningWorld  # noqa: E402
 
 
 def _violation(traj: Any) -> str | None:
@@ -62,8 +71,52 @@ def _violation(traj: Any) -> str | None:
     return None
 
 
-def time_spec(name: str, *, seed: int, max_attempts: int) -> dict[str, Any]:
-    """Build one spec in simulation with toppra timing; both timings' sums over its trajectories."""
+def plan_only(
+    structure: Any, order: list[str], *, seed: int, max_attempts: int
+) -> tuple[list[tuple[str, str, Any]], list[str]]:
+    """Grasp and transport of every block in ``order``, planned with toppra timing; (trajectories, failures)."""
+    trajs: list[tuple[str, str, Any]] = []
+    failed: list[str] = []
+    scene = structure.scene
+    loaded = scene.loaded_batch if len(scene.batches()) > 1 else None
+    world = PlanningWorld(structure)
+    state = BuildState()
+    try:
+        for bid in order:
+            if loaded is not None and scene.batch_of(bid) != loaded:
+                loaded = scene.batch_of(bid)
+                world.close()
+                world = PlanningWorld(with_batch(structure, loaded))
+            q_end, why = state.q, ""
+            for attempt in range(max_attempts):  # the build's seeds per attempt (tamp.pipeline)
+                world.sync(state)
+                skills = add_block_skills(seed=seed + 101 * attempt, place=None, timing="toppra")  # type: ignore[arg-type]
+                g = skills.grasp.plan(world, state, bid)
+                if not g:
+                    why = f"{bid} grasp: {g.reason}"
+                    continue
+                held = GraspSkill.next_state(g)
+                held_state = BuildState(dict(state.placed), held.held, held.q, held.T_tcp_held)
+                world.sync(held_state)
+                tr = skills.transport.plan(world, held_state, bid, grasp=g)
+                if not tr:
+                    why = f"{bid} transport: {tr.reason}"
+                    continue
+                trajs += [(bid, "grasp", t) for t in g.trajectories]
+                trajs += [(bid, "transport", t) for t in tr.trajectories]
+                q_end, why = tuple(float(x) for x in tr.trajectories[-1].q[-1]), ""
+                break
+            if why:
+                failed.append(why)
+            placed = {**state.placed, bid: np.asarray(structure.world_pose(bid), dtype=float)}
+            state = BuildState(placed, None, q_end, None)
+    finally:
+        world.close()
+    return trajs, failed
+
+
+def time_spec(name: str, *, seed: int, max_attempts: int, sim: bool) -> dict[str, Any]:
+    """One spec with toppra timing (planned, or built in simulation); both timings' sums over its trajectories."""
     t0 = time.perf_counter()
     outcome = plan_structure(resolve_spec(name))
     structure = outcome.structure
@@ -73,9 +126,16 @@ def time_spec(name: str, *, seed: int, max_attempts: int) -> dict[str, Any]:
         if ev.kind == "trajectory":
             trajs.append((str(ev.block), str(ev.skill), ev.data["trajectory"]))
 
-    opts = BuildOptions(max_attempts=max_attempts, seed=seed, progress=False, timing="toppra", on_event=on_event)
-    with SimBackend(scene_builder=lambda client: build_sim_scene(client, structure)) as backend:
-        report = build(structure, backend, order=outcome.order.order, options=opts)
+    if sim:
+        opts = BuildOptions(max_attempts=max_attempts, seed=seed, progress=False, timing="toppra", on_event=on_event)
+        with SimBackend(scene_builder=lambda client: build_sim_scene(client, structure)) as backend:
+            report = build(structure, backend, order=outcome.order.order, options=opts)
+        success, placed, message = bool(report.success), sum(b.success for b in report.blocks), report.message
+        exec_s: float | None = round(report.exec_time_s, 2)
+    else:
+        ids = [s.block_id for s in outcome.order.order]
+        trajs, failed = plan_only(structure, ids, seed=seed, max_attempts=max_attempts)
+        success, placed, message, exec_s = not failed, len(ids) - len(failed), "; ".join(failed), None
     rr = tp = 0.0
     multi = used = 0
     rr_ms: list[float] = []
@@ -100,11 +160,11 @@ def time_spec(name: str, *, seed: int, max_attempts: int) -> dict[str, Any]:
             used += 1
         else:
             fallbacks.append(f"{bid} {skill}: {st.get('fallback', '')}")
-    placed = sum(b.success for b in report.blocks)
     return {
         "spec": structure.name,
-        "success": bool(report.success),
-        "blocks": f"{placed}/{len(report.order)}",
+        "mode": "sim build" if sim else "plan only",
+        "success": success,
+        "blocks": f"{placed}/{len(outcome.order.order)}",
         "trajectories": len(trajs),
         "multi_segment": multi,
         "toppra_used": used,
@@ -117,9 +177,9 @@ def time_spec(name: str, *, seed: int, max_attempts: int) -> dict[str, Any]:
         "limit_violations": len(violations),
         "violations": violations,
         "fallbacks": fallbacks,
-        "exec_time_s": round(report.exec_time_s, 2),
+        "exec_time_s": exec_s,
         "wall_s": round(time.perf_counter() - t0, 1),
-        "message": report.message,
+        "message": message,
     }
 
 
@@ -141,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, required=True, metavar="PATH", help="write the JSON summary here")
     ap.add_argument("--specs", nargs="+", metavar="NAME", help="specs to build (default: every shipped spec)")
     ap.add_argument("--seed", type=int, default=0, help="planner seed (default: 0)")
+    ap.add_argument("--build", action="store_true", help="build each spec in simulation (default: plan only)")
     ap.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     args = ap.parse_args(argv)
     import toppra  # noqa: F401  (imported once here, so the per-motion times do not include the import)
@@ -148,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     names = args.specs or sorted(Path(n).stem for n in shipped_specs())
     rows = []
     for name in names:
-        rows.append(time_spec(name, seed=args.seed, max_attempts=args.max_attempts))
+        rows.append(time_spec(name, seed=args.seed, max_attempts=args.max_attempts, sim=args.build))
         r = rows[-1]
         print(f"{r['spec']}: {r['rest_to_rest_s']:.2f} s -> {r['toppra_s']:.2f} s ({r['saved_pct']:.1f}% saved), "
               f"{r['toppra_used']}/{r['multi_segment']} by toppra, build {'ok' if r['success'] else 'FAILED'}",
@@ -158,6 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "benchmark": "timing",
         "seed": args.seed,
+        "mode": "sim build" if args.build else "plan only",
+        "command": "python benchmarks/timing.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
         "total_rest_to_rest_s": round(total_rr, 2),
         "total_toppra_s": round(total_tp, 2),

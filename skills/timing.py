@@ -51,6 +51,8 @@ import numpy as np
 
 from robots.models import UR10, RobotModel
 from skills.motion import Config, Trajectory, first_collision, time_parameterize, waypoints
+from tamp.backends.validation import validate_limits, validate_trajectory
+from tamp.errors import TrajectoryRejected
 from tamp.geometry import Vector, Vectors
 
 TIMINGS = ("rest_to_rest", "toppra")
@@ -278,8 +280,6 @@ def toppra_trajectory(
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    from tamp.backends.validation import validate_limits, validate_trajectory
-
     toppra.setup_logging("WARNING")
     geo = BlendedPath(path, weights=weights, blend_tol=blend_tol)
     vmax = np.asarray(vel_max, dtype=float)
@@ -332,8 +332,6 @@ def time_path(
     both durations (s), the seconds each took, and why toppra was not used.
     Raises ``ValueError`` for a bad path or timing.
     """
-    from tamp.errors import TrajectoryRejected
-
     if timing not in TIMINGS:
         raise ValueError(f"unknown timing {timing!r}; use one of {', '.join(TIMINGS)}")
     t0 = time.perf_counter()
