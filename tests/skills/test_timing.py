@@ -14,6 +14,8 @@ from skills.sequence import add_block_skills
 from skills.timing import BlendedPath, certify_polyline, make_recheck, time_path, toppra_trajectory
 from tamp.backends.validation import validate_limits, validate_trajectory
 from tamp.errors import TrajectoryRejected
+from tamp.spec import parse_spec
+from tamp.world import HOME_Q, BuildState, PlanningWorld
 
 VEL, ACC = np.asarray(UR10.vel_max), np.asarray(UR10.acc_max)
 W = np.ones(6)  # toy problems: 1 m of "sweep" per radian
@@ -141,3 +143,30 @@ def test_the_build_passes_its_timing_to_grasp_and_transport():
     skills = add_block_skills(seed=0, place=None, timing="toppra")  # type: ignore[arg-type]
     assert skills.grasp.settings.timing == "toppra" and skills.transport.settings.timing == "toppra"
     assert add_block_skills(seed=0, place=None).transport.settings.timing == "rest_to_rest"  # type: ignore[arg-type]
+
+
+def test_in_a_planning_world_the_executed_toppra_path_keeps_the_certified_clearance():
+    s = parse_spec({"name": "w", "blocks": [{"id": "a", "type": "rect", "position": [0, 0, 0.025]}]})
+    with PlanningWorld(s) as w:
+        w.sync(BuildState(placed={"a": s.world_pose("a")}))
+        weights = w.sweep_radii()
+        home = np.asarray(HOME_Q)
+        path = np.array([home, home + [0.6, 0.1, 0, 0, 0, 0], home + [1.2, 0.1, -0.1, 0, 0, 0.2]])
+        d_min, fine = 0.005, 0.004
+        recheck = make_recheck(weights=weights, fine_step=fine, clearance_fn=w.clearance_fn(cap=0.05), d_min=d_min)
+        assert recheck(path) is None
+        tr = time_path(path, VEL, ACC, timing="toppra", recheck=recheck, weights=weights)
+        assert tr.timing == "toppra", tr.timing_stats
+        _dense_check(tr)
+        # An independent check of the samples' polyline at the certified clearance, every 2 mm of sweep.
+        assert first_collision(tr.q, w.collision_fn(margin=d_min - fine / 2), weights=weights, step=0.002) is None
+
+
+def test_the_cli_takes_a_timing():
+    from tamp import build as build_cli
+
+    assert build_cli.make_parser().parse_args(["rect_stack_2"]).timing == "rest_to_rest"
+    assert build_cli.make_parser().parse_args(["rect_stack_2", "--timing", "toppra"]).timing == "toppra"
+    with pytest.raises(SystemExit) as exc:
+        build_cli.make_parser().parse_args(["rect_stack_2", "--timing", "fast"])
+    assert exc.value.code == 2
