@@ -207,16 +207,27 @@ def main(argv: list[str] | None = None) -> int:
     import toppra  # noqa: F401  (imported once here, so the per-motion times do not include the import)
 
     names = args.specs or sorted(Path(n).stem for n in shipped_specs())
-    rows = []
+    rows: list[dict[str, Any]] = []
+    summary: dict[str, Any] = {}
     for name in names:
         rows.append(time_spec(name, seed=args.seed, max_attempts=args.max_attempts, sim=args.build))
         r = rows[-1]
         print(f"{r['spec']}: {r['rest_to_rest_s']:.2f} s -> {r['toppra_s']:.2f} s ({r['saved_pct']:.1f}% saved), "
               f"{r['toppra_used']}/{r['multi_segment']} by toppra, build {'ok' if r['success'] else 'FAILED'}",
               flush=True)  # fmt: skip
+        summary = _summary(rows, args, argv)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")  # after each spec: a long run keeps its part
+    print(_table(rows))
+    print(json.dumps(summary, indent=2))
+    return 0 if summary["limit_violations"] == 0 else 1
+
+
+def _summary(rows: list[dict[str, Any]], args: argparse.Namespace, argv: list[str] | None) -> dict[str, Any]:
     total_rr = sum(r["rest_to_rest_s"] for r in rows)
     total_tp = sum(r["toppra_s"] for r in rows)
-    summary = {
+    multi = [r for r in rows if r["multi_segment"]]
+    return {
         "benchmark": "timing",
         "seed": args.seed,
         "mode": "sim build" if args.build else "plan only",
@@ -224,16 +235,16 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
         "total_rest_to_rest_s": round(total_rr, 2),
         "total_toppra_s": round(total_tp, 2),
+        "total_saved_s": round(total_rr - total_tp, 2),
         "total_saved_pct": round(100 * (total_rr - total_tp) / total_rr, 1) if total_rr > 0 else 0.0,
+        "multi_segment": sum(r["multi_segment"] for r in rows),
+        "toppra_used": sum(r["toppra_used"] for r in rows),
+        "mean_toppra_ms": round(
+            sum(r["toppra_ms"] * r["multi_segment"] for r in multi) / max(1, sum(r["multi_segment"] for r in multi)), 1
+        ),  # fmt: skip
         "limit_violations": sum(r["limit_violations"] for r in rows),
         "specs": rows,
     }
-    print(_table(rows))
-    text = json.dumps(summary, indent=2)
-    print(text)
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(text + "\n")
-    return 0 if summary["limit_violations"] == 0 else 1
 
 
 if __name__ == "__main__":
