@@ -32,6 +32,8 @@ from tamp.world import HOME_Q, BuildState, PlanningWorld
 from tests.backends.test_ur10 import fake_backend
 
 EMULATOR_HOST = "127.0.0.231"  # this module's own loopback address
+# Its tests share that address: under pytest-xdist they run on one worker, one after another.
+pytestmark = pytest.mark.xdist_group("test_ur10_build")
 
 
 @pytest.fixture(scope="module")

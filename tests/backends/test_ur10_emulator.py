@@ -25,6 +25,8 @@ from tamp.errors import ConnectionFailed, RobotStopped, TrajectoryRejected
 from tests.backends.test_ur10_grippers import FakeSchunkServer
 
 _hosts = itertools.count(160)
+# Its tests share that address: under pytest-xdist they run on one worker, one after another.
+pytestmark = pytest.mark.xdist_group("test_ur10_emulator")
 
 
 def smooth(q0, q1, duration=0.5, n=51):

@@ -46,10 +46,14 @@ FULL = os.environ.get("TAMP_FULL_MATRIX") == "1"
 # Not in the default suite: streamed in real time against the emulator, the subset took 3-8 min on
 # the loaded 2-core development machine and 2 of its 6 cases were flaky there (docs/real_cell.md).
 # TAMP_FAULT_MATRIX=1 runs the subset, TAMP_FULL_MATRIX=1 all 24 cases.
-pytestmark = pytest.mark.skipif(
-    not FULL and os.environ.get("TAMP_FAULT_MATRIX") != "1",
-    reason="the emulator fault matrix runs with TAMP_FAULT_MATRIX=1 (subset) or TAMP_FULL_MATRIX=1 (all cases)",
-)
+# Its cases share HOST: under pytest-xdist they run on one worker, one after another.
+pytestmark = [
+    pytest.mark.skipif(
+        not FULL and os.environ.get("TAMP_FAULT_MATRIX") != "1",
+        reason="the emulator fault matrix runs with TAMP_FAULT_MATRIX=1 (subset) or TAMP_FULL_MATRIX=1 (all cases)",
+    ),
+    pytest.mark.xdist_group("test_ur10_fault_matrix"),
+]
 PHASES = ("grasp", "transport", "place", "between")
 
 

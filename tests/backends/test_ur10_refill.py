@@ -13,6 +13,8 @@ import pytest
 from tamp.build import main
 
 EMULATOR_HOST = "127.0.0.247"  # this module's own loopback address
+# Its tests share that address: under pytest-xdist they run on one worker, one after another.
+pytestmark = pytest.mark.xdist_group("test_ur10_refill")
 
 SPEC = """\
 name: stack_one_pocket

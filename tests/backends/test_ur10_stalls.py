@@ -30,6 +30,8 @@ from tamp.build import main
 from tamp.errors import ConnectionFailed
 
 HOST = "127.0.0.232"  # this module's own loopback address
+# Its tests share that address: under pytest-xdist they run on one worker, one after another.
+pytestmark = pytest.mark.xdist_group("test_ur10_stalls")
 PROBE_S, SETUP_S = 0.8, 1.2
 
 # (service, stage) -> words of the one-line error

@@ -30,6 +30,8 @@ from tamp.view import scene as scene_mod  # noqa: E402
 from tamp.view.live import LiveSession, replay_path  # noqa: E402
 
 EMULATOR_HOST = "127.0.0.235"  # this module's own loopback address
+# Its tests share that address: under pytest-xdist they run on one worker, one after another.
+pytestmark = pytest.mark.xdist_group("test_ur10_view")
 
 
 def free_port() -> int:
