@@ -28,7 +28,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from robots.kinematics import fk, ik
-from skills.base import SkillResult
+from skills.base import Skill, SkillResult
 from skills.grasp import Grasp, GraspSkill
 from skills.motion import time_parameterize
 from skills.place import PlaceSkill
@@ -332,20 +332,10 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             if g.data.get("at_target"):
                 break  # no grasp fits among the placed blocks: another seed will not change that
             continue
-        _emit_trajectories(opt, bid, "grasp", g)
-        grasp_skill.execute(g, backend)
-        out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
-        held = GraspSkill.next_state(g)
-        # Held, the block is no longer where it was placed (a regrasp) or in its pocket.
-        held_state = BuildState(others.placed, held.held, tuple(backend.joint_positions()), held.T_tcp_held)
-        world.sync(held_state)  # the block is in the gripper now (the ur10 backend validates against this)
-        lost = _grip_lost(backend, g, opt)
-        if regrasp and not lost:
-            # A placed block rests on its support (and may touch its neighbours): ease it up first,
-            # so that transport's lift starts clear of what it stood on.
-            lost = _unstick(backend, world)
-            held_state = held_state.with_q(tuple(backend.joint_positions()))
-            world.sync(held_state)
+        _execute_motion(backend, opt, out, bid, "grasp", grasp_skill, g)
+        # A placed block rests on its support (and may touch its neighbours): eased up first, so that
+        # transport's lift starts clear of what it stood on.
+        held_state, lost = _take_hold(backend, world, g, others, opt, ease_up=regrasp)
         if lost:
             out.reason = f"grasp: {lost}"
             _put_back(backend, g, world, state)
@@ -359,9 +349,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             out.reason = f"transport: {tr.reason}"
             _put_back(backend, g, world, state)
             continue
-        _emit_trajectories(opt, bid, "transport", tr)
-        transport.execute(tr, backend)
-        out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
+        _execute_motion(backend, opt, out, bid, "transport", transport, tr)
         _announce(bar, opt, bid, "place")
         t0 = time.perf_counter()
         # The placed blocks as observed (the grasp's state), the arm where transport left it.
@@ -434,17 +422,9 @@ def _reorient(  # noqa: PLR0913 - the build's working set, passed explicitly
             if not g:
                 out.reason = f"regrasp {k + 1}: grasp: {g.reason}"
                 continue
-            _emit_trajectories(opt, bid, "grasp", g)
-            skill.execute(g, backend)
-            out.skills[-1].exec_s = round(sum(tr.duration for tr in g.trajectories), 3)
-            held = GraspSkill.next_state(g)
-            held_state = BuildState(others.placed, held.held, tuple(backend.joint_positions()), held.T_tcp_held)
-            world.sync(held_state)
-            lost = _grip_lost(backend, g, opt)
-            if k > 0 and not lost:
-                lost = _unstick(backend, world)  # it stands on the place table: ease it up first
-                held_state = held_state.with_q(tuple(backend.joint_positions()))
-                world.sync(held_state)
+            _execute_motion(backend, opt, out, bid, "grasp", skill, g)
+            # After the first put-down it stands on the place table: eased up first.
+            held_state, lost = _take_hold(backend, world, g, others, opt, ease_up=k > 0)
             if lost:
                 out.reason = f"regrasp {k + 1}: grasp: {lost}"
                 _put_back(backend, g, world, state)
@@ -460,9 +440,7 @@ def _reorient(  # noqa: PLR0913 - the build's working set, passed explicitly
                 out.reason = f"regrasp {k + 1}: transport to the regrasp area: {tr.reason}"
                 _put_back(backend, g, world, state)
                 continue
-            _emit_trajectories(opt, bid, "transport", tr)
-            transport.execute(tr, backend)
-            out.skills[-1].exec_s = round(sum(x.duration for x in tr.trajectories), 3)
+            _execute_motion(backend, opt, out, bid, "transport", transport, tr)
             _announce(bar, opt, bid, "put_down")
             at = TransportSkill.next_state(tr).with_q(tuple(backend.joint_positions()))
             put = PutDownSkill()
@@ -500,6 +478,34 @@ def _put_down_entry(pd: Any, grasp: Any, T: np.ndarray) -> dict[str, Any]:
     """A put-down as the report lists it: the rest's face and roll/pitch/yaw, the grasp, where (m, world)."""
     return {"rest": pd.rest.name(), "rest_rpy_deg": list(pd.rest.rpy_deg), "grasp_approach": grasp.approach,
             "grasp_closing": grasp.closing, "at": [round(float(v), 4) for v in T[:3, 3]]}  # fmt: skip
+
+
+def _execute_motion(  # noqa: PLR0913 - the build's working set, passed explicitly
+    backend: Backend, opt: BuildOptions, out: BlockOutcome, bid: str, name: str, skill: Skill, result: SkillResult
+) -> None:
+    """Run a planned grasp or transport: its trajectories to the viewer, then on the backend; the time they
+    take goes into the outcome's last skill entry (the one for ``result``)."""
+    _emit_trajectories(opt, bid, name, result)
+    skill.execute(result, backend)
+    out.skills[-1].exec_s = round(sum(tr.duration for tr in result.trajectories), 3)
+
+
+def _take_hold(
+    backend: Backend, world: PlanningWorld, g: SkillResult, others: BuildState, opt: BuildOptions, *, ease_up: bool
+) -> tuple[BuildState, str]:
+    """After an executed grasp: the build state with the block in the gripper (no longer where it stood),
+    synced into the planning world (the ur10 backend validates against it), and why the grip is lost
+    ("" when held).  ``ease_up``: the block stood on something it may stick to, so it is first lifted
+    straight off it (:func:`_unstick`)."""
+    held = GraspSkill.next_state(g)
+    held_state = BuildState(others.placed, held.held, tuple(backend.joint_positions()), held.T_tcp_held)
+    world.sync(held_state)
+    lost = _grip_lost(backend, g, opt)
+    if ease_up and not lost:
+        lost = _unstick(backend, world)
+        held_state = held_state.with_q(tuple(backend.joint_positions()))
+        world.sync(held_state)
+    return held_state, lost
 
 
 def _grip_lost(backend: Backend, grasp: SkillResult, opt: BuildOptions) -> str:

@@ -43,16 +43,14 @@ def reference_pairs(
     import numpy as np
 
     env = PlaceBlockEnv(**{**env_kwargs, "exact_reset": True})
-    observations, actions = [], []
+    observations = []
     try:
         for seed in held_out_seeds(episodes):
             obs, _ = env.reset(seed=seed)
-            action, _ = predictor.predict(obs, deterministic=True)
             observations.append([float(x) for x in np.asarray(obs, dtype=np.float32).ravel()])
-            actions.append([round(float(x), 6) for x in np.asarray(action).ravel()])
     finally:
         env.close()
-    return observations, actions
+    return observations, actions_on(predictor, observations)
 
 
 def reference_actions(predictor: Policy, env_kwargs: dict, episodes: int = REFERENCE_EPISODES) -> list[list[float]]:
