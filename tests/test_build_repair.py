@@ -11,11 +11,14 @@ import pybullet as p
 import pytest
 
 from robots.kinematics import fk
+from skills.grasp import GraspSkill
+from skills.sequence import REPAIR_LIFT, add_block_skills
+from skills.transport import TransportSkill
 from tamp.backends.sim import SimBackend
 from tamp.pipeline import BuildOptions, _deviation, _resting_on, build
 from tamp.sim_scene import build_sim_scene
 from tamp.spec import parse_spec
-from tamp.world import BuildState
+from tamp.world import BuildState, PlanningWorld
 
 KNOCK_M = 0.02  # the injected disturbance: the block slides 20 mm along the place frame's y
 
@@ -120,11 +123,6 @@ def test_a_brick_between_touching_neighbours_is_lifted_out_for_a_repair():
     # A row of bricks end to end, 0.1 mm apart (as the pyramid's courses stood under `cell`): the
     # repair's lift slides the middle one out along its neighbours' faces, which a pocket's lift
     # (2 mm clearance) refuses.
-    from skills.grasp import GraspSkill
-    from skills.sequence import REPAIR_LIFT, add_block_skills
-    from skills.transport import TransportSkill
-    from tamp.world import PlanningWorld
-
     row = parse_spec({"name": "row", "blocks": [
         {"id": "l", "type": "rect", "position": [-0.1001, 0.0, 0.025]},
         {"id": "m", "type": "rect", "position": [0.0, 0.0, 0.025]},
