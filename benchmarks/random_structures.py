@@ -1,7 +1,8 @@
 """Random-structure benchmark: structures nobody tuned, planned and (with --build) built in simulation.
 
     python benchmarks/random_structures.py --n N --seed S [--build] [--uncertainty P]
-                                           [--place-policy C] [--max-blocks K] --json PATH
+                                           [--place-policy C] [--max-blocks K]
+                                           [--workers W [--address auto|HOST:PORT]] --json PATH
 
 Structure ``i`` is :func:`tamp.generate.random_spec` with seed ``S + i``
 (columns, crossed bricks, SL towers, SL blocks on bricks and running-bond
@@ -11,7 +12,10 @@ spec; each one valid and standing as a whole).  Each is planned
 stands) and, with ``--build``, built on a fresh
 :class:`tamp.backends.sim.SimBackend` by :func:`tamp.pipeline.build`.
 One structure is one call of :func:`run_structure` (no state is shared
-between calls, so they can run in parallel).
+between calls, so they can run in parallel): ``--workers W`` spreads the
+structures over W Ray workers (:func:`tamp.parallel.map_ordered`; a local
+Ray with this machine's cores, or the cluster at ``--address``), in rounds
+of W, and gives the serial run's records but for the timings.
 
 Per structure: ``planned``, ``built`` (the build report's success: every
 block within 5 mm / 3 deg and none moved more than 1 mm after its
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import json
 import os
 import platform
@@ -45,6 +50,7 @@ if str(ROOT) not in sys.path:
 from tamp.backends.sim import SimBackend  # noqa: E402
 from tamp.errors import TampError  # noqa: E402
 from tamp.generate import random_spec, spec_yaml  # noqa: E402
+from tamp.parallel import ParallelError, import_ray, init_ray, map_ordered  # noqa: E402
 from tamp.pipeline import BuildOptions, build  # noqa: E402
 from tamp.plan import plan_structure  # noqa: E402
 from tamp.sim_scene import build_sim_scene  # noqa: E402
@@ -178,6 +184,26 @@ def _table(rows: list[dict[str, Any]], summary: dict[str, Any], build_it: bool) 
     return "\n".join(lines)
 
 
+def _summary_record(args: argparse.Namespace, argv: list[str] | None, rows: list[dict[str, Any]],
+                    *, wall_s: float) -> dict[str, Any]:  # fmt: skip
+    return {
+        "benchmark": "random_structures",
+        "command": "python benchmarks/random_structures.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "n": args.n,
+        "seed": args.seed,
+        "build": args.build,
+        "place_policy": args.place_policy,
+        "uncertainty": args.uncertainty,
+        "max_blocks": args.max_blocks,
+        "workers": args.workers,
+        "address": args.address,
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
+        "wall_s": round(wall_s, 1),
+        "summary": summarize(rows, build_it=args.build),
+        "structures": rows,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=10, metavar="N", help="number of structures (default: 10)")
@@ -190,41 +216,50 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-attempts", type=int, default=3, metavar="N", help="tries per block (default: 3)")
     ap.add_argument("--max-blocks", type=int, default=10, metavar="K", help="most blocks a structure (default: 10)")
     ap.add_argument("--specs-out", type=Path, metavar="DIR", help="also write each generated spec here")
+    ap.add_argument("--workers", type=int, default=1, metavar="W",
+                    help="structures at once, on Ray workers (default: 1, serial, no Ray)")  # fmt: skip
+    ap.add_argument("--address", metavar="A",
+                    help="Ray cluster to run on: 'auto' or HOST:PORT (default: a local Ray)")  # fmt: skip
     ap.add_argument("--json", type=Path, required=True, metavar="PATH", help="write the JSON here")
     args = ap.parse_args(argv)
     if args.n < 1:
         ap.error("--n: give at least 1 structure")
+    if args.workers < 1:
+        ap.error(f"--workers must be at least 1, got {args.workers}")
     if not 1 <= args.max_blocks <= 24:
         ap.error("--max-blocks: give 1 to 24 (the default scene has 24 pickup pockets)")
-    rows = []
+    one = functools.partial(run_structure, build_it=args.build, place_policy=args.place_policy,
+                            uncertainty=args.uncertainty, max_attempts=args.max_attempts,
+                            max_blocks=args.max_blocks, spec_dir=args.specs_out)  # fmt: skip
+    parallel = args.workers > 1 or args.address is not None
+    seeds = list(range(args.seed, args.seed + args.n))
+    step = args.workers if parallel else 1
+    rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
-    for seed in range(args.seed, args.seed + args.n):
-        rows.append(run_structure(seed, build_it=args.build, place_policy=args.place_policy,
-                                  uncertainty=args.uncertainty, max_attempts=args.max_attempts,
-                                  max_blocks=args.max_blocks, spec_dir=args.specs_out))  # fmt: skip
-        r = rows[-1]
-        state = "built" if r["built"] else ("planned" if r["planned"] and not args.build else "FAILED")
-        print(f"seed {seed}: {r['blocks_total']} blocks, {state}"
-              + "".join(f"; {f['block']}: {f['reason']}" for f in r["failures"][:3]), flush=True)  # fmt: skip
-        # Written after every structure, so that a long run that is stopped still leaves its results.
-        summary = {
-            "benchmark": "random_structures",
-            "command": "python benchmarks/random_structures.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "n": args.n,
-            "seed": args.seed,
-            "build": args.build,
-            "place_policy": args.place_policy,
-            "uncertainty": args.uncertainty,
-            "max_blocks": args.max_blocks,
-            "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},
-            "wall_s": round(time.perf_counter() - t0, 1),
-            "summary": summarize(rows, build_it=args.build),
-            "structures": rows,
-        }
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
-        tmp.write_text(json.dumps(summary, indent=2) + "\n")
-        tmp.replace(args.json)
+    started = False
+    try:
+        if parallel:
+            started = init_ray(args.address)  # once for the run, not once per round
+        for i in range(0, len(seeds), step):
+            batch = seeds[i : i + step]
+            got = map_ordered(one, batch, workers=args.workers, address=args.address) if parallel else [one(batch[0])]
+            for seed, r in zip(batch, got, strict=True):
+                rows.append(r)
+                state = "built" if r["built"] else ("planned" if r["planned"] and not args.build else "FAILED")
+                print(f"seed {seed}: {r['blocks_total']} blocks, {state}"
+                      + "".join(f"; {f['block']}: {f['reason']}" for f in r["failures"][:3]), flush=True)  # fmt: skip
+            # Written after every round, so that a long run that is stopped still leaves its results.
+            summary = _summary_record(args, argv, rows, wall_s=time.perf_counter() - t0)
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            tmp = args.json.with_suffix(args.json.suffix + ".tmp")
+            tmp.write_text(json.dumps(summary, indent=2) + "\n")
+            tmp.replace(args.json)
+    except ParallelError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if started:
+            import_ray().shutdown()
     print(_table(rows, summary["summary"], args.build))
     s = summary["summary"]
     return 0 if (s["built"] if args.build else s["planned"]) == s["structures"] else 1
