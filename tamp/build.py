@@ -393,6 +393,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     2: a user error, or a fault of the robot/backend that stopped the build (one line on stderr);
     130: Ctrl-C; 143: SIGTERM (the arm stopped, the partial report written).
     """
+    status = _main(argv)
+    ur10 = sys.modules.get("tamp.backends.ur10.connection")
+    if argv is None and ur10 is not None:
+        # The command line: if a ur_rtde call never returned, leave with this status at exit
+        # rather than run its destructors under the call (see connection.call_bounded).
+        ur10.exit_status(status)
+    return status
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = make_parser().parse_args(argv)
     previous = (
         signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() else None

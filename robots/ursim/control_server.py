@@ -34,6 +34,7 @@ _METHOD_OPS = {
     "resume_data",
     "stall",
     "unstall",
+    "go_silent",
     "move_by_hand",
     "load_script",
     "set_contact_surfaces",

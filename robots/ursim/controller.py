@@ -291,6 +291,9 @@ class ControllerCore:
         self.scripts: list[str] = []
         self.triggers: list[Trigger] = []
         self.watchdog: tuple[str, float, float] | None = None  # (field, min_freq, armed_at)
+        #: command name -> action run (once, under the lock) when the control script next takes it,
+        #: before it answers; see ``URControllerEmulator.go_silent``.
+        self.command_hooks: dict[str, Callable[[], None]] = {}
         self.field_updates: dict[str, float] = {}
         self.history: collections.deque[np.ndarray] = collections.deque(maxlen=int(self.rate * 10) + 1)
         self._q_prev = self.arm.q.copy()
@@ -308,7 +311,11 @@ class ControllerCore:
         log.info("[%8.3f] %s", self.time, msg)
 
     def record_command(self, cmd: int, args: dict[str, Any]) -> None:
-        self.commands.append(CommandRecord(self.time, cmd, COMMAND_NAMES.get(cmd, f"CMD_{cmd}"), args))
+        name = COMMAND_NAMES.get(cmd, f"CMD_{cmd}")
+        self.commands.append(CommandRecord(self.time, cmd, name, args))
+        hook = self.command_hooks.pop(name, None)
+        if hook is not None:
+            hook()
 
     # ---------------------------------------------------------- RTDE inputs
 

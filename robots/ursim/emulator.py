@@ -33,6 +33,7 @@ from robots.ursim.arm import tcp_pose
 from robots.ursim.contact import CONTACT_STIFFNESS
 from robots.ursim.control_server import handle_control_request
 from robots.ursim.controller import (
+    COMMAND_NAMES,
     CommandRecord,
     ControllerCore,
     RobotMode,
@@ -204,6 +205,7 @@ class URControllerEmulator:
         self._drop_requested = False
         self._input_owner: dict[str, _RTDEConn] = {}
         self._stalls: dict[str, str | None] = {}  # service -> stage where its new connections go silent
+        self._silent_on = ""  # the command a pending go_silent waits for
         self._started = threading.Event()
         #: True once the service loop has died of an exception (the CLI then exits with status 3).
         self.crashed = False
@@ -584,9 +586,46 @@ class URControllerEmulator:
             self.core.event(f"fault injected: {service} connections stall at {at or 'accept'}")
 
     def unstall(self) -> None:
-        """New connections answer again (those already stalled stay silent)."""
+        """New connections answer again (those already stalled stay silent); cancels a pending :meth:`go_silent`."""
         with self.core.lock:
             self._stalls.clear()
+            self.core.command_hooks.pop(self._silent_on, None)
+
+    def go_silent(self, on_command: str | None = None) -> None:
+        """Every open client connection goes silent, now or when the control script takes ``on_command``.
+
+        A network that goes away without closing anything (a pulled cable):
+        the RTDE, script-port and dashboard connections stay open, what
+        their clients send is read and dropped, nothing more is sent back
+        (not even what was queued), and new connections stall at accept.
+        ``on_command`` (a name from :meth:`command_names`, e.g.
+        ``"SET_WATCHDOG"``) waits for the next such command: the script takes
+        it (it is recorded and takes effect) but its answer never arrives.
+        The program and the arm go on (and the controller's RTDE watchdog,
+        if armed, stops the program when the inputs stop).  :meth:`unstall`
+        lets new connections answer again; those silenced stay silent.
+        """
+        if on_command is not None and on_command not in COMMAND_NAMES.values():
+            raise ValueError(f"unknown control script command {on_command!r}")
+        with self.core.lock:
+            if on_command is None:
+                self._silence_all()
+                return
+            self.core.command_hooks.pop(self._silent_on, None)
+            self._silent_on = on_command
+            self.core.command_hooks[on_command] = self._silence_all
+            self.core.event(f"fault injected: connections go silent at the next {on_command}")
+
+    def _silence_all(self) -> None:
+        # under the core lock (a caller's thread or the loop's, inside the command)
+        for c in self._conns:
+            if c.service != "control":
+                c.stalled = True
+                c.outbuf.clear()
+        for service in self.ports:
+            if service != "control":
+                self._stalls[service] = None
+        self.core.event(f"fault injected: {sum(c.service != 'control' for c in self._conns)} connection(s) silent")
 
     def move_by_hand(self, q: Sequence[float]) -> None:
         """Move the arm by hand (teach / freedrive mode only)."""

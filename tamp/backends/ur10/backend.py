@@ -93,6 +93,7 @@ from tamp.backends.validation import validate_trajectory
 
 if TYPE_CHECKING:  # a type only (the planning world is built on the scene, not on backends)
     from tamp.world import Attachment, PlanningWorld
+from tamp.backends.ur10 import connection
 from tamp.backends.ur10.connection import (
     ROBOT_MODE_RUNNING,
     ROBOT_MODES,
@@ -223,6 +224,36 @@ class UR10Backend(Backend):
         except RuntimeError as exc:
             raise self._lost(during, f"{method}: {str(exc).strip()}") from None
 
+    def _command(self, method: str, *args: Any, during: str = "a command") -> Any:
+        """``self._c.<method>(*args)`` for a command whose reply ur_rtde waits for, bounded in time.
+
+        ur_rtde waits without a timeout for the control script's answer to
+        these (``setWatchdog``, ``servoStop``, ``speedStop``, ``stopJ``,
+        ``stopScript``, ``teachMode``, ``endTeachMode``, ``zeroFtSensor``), and
+        blocks for minutes when the connection goes silent meanwhile; the
+        streamed ``servoJ``/``speedJ`` do not wait.  After
+        ``connection.COMMAND_TIMEOUT`` s: ``ConnectionFailed`` naming the host
+        and the command; the control interface is then abandoned
+        (:func:`~tamp.backends.ur10.connection.call_bounded`): nothing is sent
+        through it any more, :meth:`fault` reports the lost connection and
+        :meth:`close` leaves it alone.
+        """
+        if connection.abandoned(self._c):
+            raise self._lost(during, f"{method}: an earlier command is still waiting for its answer")
+        try:
+            return connection.call_bounded(
+                getattr(self._c, method), *args, seconds=connection.COMMAND_TIMEOUT,
+                what=f"to ur_rtde's {method} during {during}", who=f"UR controller at {self.host}:{RTDE_PORT}",
+                hint="the connection went silent or the controller stalled; nothing more is sent through it "
+                "(the ur_rtde watchdog stops the program if it is armed) — check the network cable and the "
+                "controller, then run the build again",
+            )  # fmt: skip
+        except ConnectionFailed:
+            self._mode = "idle"
+            raise
+        except RuntimeError as exc:
+            raise self._lost(during, f"{method}: {str(exc).strip()}") from None
+
     def fault(self, during: str = "a command") -> BackendError | None:
         """The controller fault that forbids motion now, as the error to raise, or None.
 
@@ -231,6 +262,8 @@ class UR10Backend(Backend):
         than running, the ur_rtde control script not running.
         """
         r, c = self._r, self._c
+        if connection.abandoned(c):  # a command through it never got its answer
+            return self._lost(during, "the control interface stopped answering")
         try:
             if not (r.isConnected() and c.isConnected()):
                 return self._lost(during)
@@ -298,14 +331,14 @@ class UR10Backend(Backend):
         """
         a = self.config.stop_deceleration
         with contextlib.suppress(Exception):
-            if not self._c.isConnected():
+            if connection.abandoned(self._c) or not self._c.isConnected():
                 pass
             elif self._mode == "servo":
-                self._c.servoStop(a)
+                self._command("servoStop", a, during="stopping the arm")
             elif self._mode == "speed":
-                self._c.speedStop(a)
+                self._command("speedStop", a, during="stopping the arm")
             else:
-                self._c.stopJ(a)
+                self._command("stopJ", a, during="stopping the arm")
         self._mode = "idle"
 
     def _stop_for(self, err: BackendError) -> BackendError:
@@ -515,7 +548,7 @@ class UR10Backend(Backend):
         # Every servoJ rewrites the watched command register, so while we stream the
         # watchdog stays quiet; if the stream stops (a crash, a pulled cable) for
         # 1/watchdog_hz s the controller stops the program and with it the arm.
-        if watchdog and not self._call("_c", "setWatchdog", cfg.watchdog_hz, during=during):
+        if watchdog and not self._command("setWatchdog", cfg.watchdog_hz, during=during):
             raise self._stop_for(
                 self.fault(during) or RobotStopped(f"UR10 at {self.host}: ur_rtde rejected setWatchdog")
             )
@@ -606,11 +639,11 @@ class UR10Backend(Backend):
 
     def _finish_servo(self, watchdog: bool) -> None:
         during = "the end of a trajectory"
-        ok = self._call("_c", "servoStop", self.config.stop_deceleration, during=during)
+        ok = self._command("servoStop", self.config.stop_deceleration, during=during)
         self._mode = "idle"
         if watchdog:
             # Frequency 0 turns the controller's RTDE watchdog off (idle: no commands stream).
-            self._call("_c", "setWatchdog", 0.0, during=during)
+            self._command("setWatchdog", 0.0, during=during)
         if not ok:
             raise self._stop_for(
                 self.fault("the end of a trajectory")
@@ -684,7 +717,7 @@ class UR10Backend(Backend):
         """Take the present reading as zero (``zeroFtSensor``; hold the arm still)."""
         self._ensure_open()
         self.check("zeroing the force/torque sensor")
-        if not self._call("_c", "zeroFtSensor", during="zeroing the force/torque sensor"):
+        if not self._command("zeroFtSensor", during="zeroing the force/torque sensor"):
             raise self.fault("zeroing the force/torque sensor") or RobotStopped(
                 f"UR10 at {self.host}: ur_rtde rejected zeroFtSensor"
             )
@@ -826,7 +859,7 @@ class UR10Backend(Backend):
         """Free-drive the arm by hand inside the block (``teachMode`` / ``endTeachMode``)."""
         self._ensure_open()
         self.check("teach mode")
-        if not self._call("_c", "teachMode", during="teach mode"):
+        if not self._command("teachMode", during="teach mode"):
             raise self.fault("teach mode") or RobotStopped(f"UR10 at {self.host}: ur_rtde refused teach mode")
         self._teach = True
         try:
@@ -834,7 +867,7 @@ class UR10Backend(Backend):
         finally:
             self._teach = False
             with contextlib.suppress(Exception):
-                self._c.endTeachMode()
+                self._command("endTeachMode", during="leaving teach mode")
 
     # -- safety / lifetime -----------------------------------------------------
     def stop(self) -> None:
@@ -855,13 +888,18 @@ class UR10Backend(Backend):
             self._halt()
         if self._teach:
             with contextlib.suppress(Exception):
-                self._c.endTeachMode()
+                self._command("endTeachMode", during="leaving teach mode")
         if self.gripper is not None:
             with contextlib.suppress(Exception):
                 self.gripper.disconnect()
-        with contextlib.suppress(Exception):
-            if self._c.isConnected() and self._c.isProgramRunning():
-                self._c.stopScript()
+        if connection.abandoned(self._c):
+            # A command through it never got its answer: ur_rtde may still be inside that call, so the
+            # interface is neither disconnected nor destroyed (connection.call_bounded keeps it).
+            self._rtde.control = None
+        else:
+            with contextlib.suppress(Exception):
+                if self._c.isConnected() and self._c.isProgramRunning():
+                    self._command("stopScript", during="closing the connection")
         self._rtde.disconnect()
         # Drop our references now, so ur_rtde's destructors (which join its threads) run here
         # rather than at some later garbage collection.

@@ -4,14 +4,18 @@ speed slider, and the controller's safety and robot modes.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import logging
 import math
+import os
 import signal
 import socket
 import struct
 import threading
+import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +38,12 @@ DASHBOARD_PORT = 29999
 SETUP_TIMEOUT = 5.0
 """How long (s) ur_rtde may take to set up its interfaces after the probe (handshakes, the control
 script's upload and start) before the connection counts as stalled."""
+
+
+COMMAND_TIMEOUT = 3.0
+"""How long (s) ur_rtde may wait for the control script's reply to a command (``setWatchdog``,
+``servoStop``, ``stopScript``, ...; a healthy controller answers within a few cycles) before the
+connection counts as stalled (see :func:`call_bounded`)."""
 
 
 SCRIPT_STOP_GRACE = 0.1
@@ -230,6 +240,107 @@ def bounded_wait(seconds: float, what: str, *, who: str, hint: str) -> Iterator[
         signal.signal(signal.SIGALRM, previous)
     if fired:  # the bounded code swallowed the alarm's exception, or ur_rtde's came first
         raise _Stalled(message())
+
+
+_ABANDONED: list[tuple[Any, threading.Thread]] = []
+"""(object, worker) of every :func:`call_bounded` call that never returned: the object stays
+referenced here for good, so that it is never destroyed while its call is in flight."""
+
+_exit_status: int | None = None
+
+
+def abandoned(obj: object) -> bool:
+    """Whether a :func:`call_bounded` call on ``obj`` ran out of time (it may still be in flight)."""
+    return any(o is obj for o, _ in _ABANDONED)
+
+
+def call_bounded(fn: Callable[..., Any], *args: Any, seconds: float, what: str, who: str, hint: str,
+                 owner: object = None) -> Any:  # fmt: skip
+    """``fn(*args)``, waiting at most ``seconds`` s for it to return; ``ConnectionFailed`` after that.
+
+    For ur_rtde calls that wait for the controller's reply without a
+    timeout (``RTDEControlInterface.setWatchdog``, ``servoStop``, ...: each
+    blocks for minutes when the connection goes silent while it waits).
+    ``fn`` runs in a daemon worker thread (ur_rtde's bindings release the
+    GIL while they wait, so this thread keeps running) and is never
+    interrupted: :func:`bounded_wait`'s ``SIGALRM`` inside such a call left
+    the ur_rtde object to crash in its destructor.  When the time runs out,
+    ``owner`` (default: ``fn``'s ``__self__``, the ur_rtde interface) is
+    *abandoned*: kept referenced for good (see :func:`abandoned`; it must not
+    be used, disconnected or destroyed while the call may still be in
+    flight), and at the interpreter's exit the process leaves with
+    ``os._exit`` (see :func:`exit_status`), so no destructor runs under the
+    stuck call.  The error is one line: ``"{who}: no answer within
+    {seconds} s {what} — {hint}"``.  Exceptions of ``fn`` are raised here.
+    A signal handler's exception (Ctrl-C, SIGTERM) while waiting is raised
+    once the call has returned or its time has run out, never with the call
+    in flight and its object still in use.
+    """
+    box: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            box["value"] = fn(*args)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=work, name=f"tamp: {what}", daemon=True)
+    deadline = time.monotonic() + seconds
+    interrupted: BaseException | None = None
+    worker.start()
+    while worker.is_alive():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            worker.join(left)
+        except BaseException as exc:  # a signal handler's exception: wait for the call first
+            interrupted = interrupted or exc
+    try:
+        if worker.is_alive():
+            _abandon(getattr(fn, "__self__", fn) if owner is None else owner, worker)
+            if interrupted is not None:
+                raise interrupted
+            raise ConnectionFailed(f"{who}: no answer within {seconds:g} s {what} — {hint}")
+        if interrupted is not None:
+            raise interrupted
+        if "error" in box:
+            raise box.pop("error")
+        return box.get("value")
+    finally:  # a traceback that outlives the call must not keep the ur_rtde object alive
+        del fn, args, owner
+
+
+def _abandon(obj: object, worker: threading.Thread) -> None:
+    if not _ABANDONED:
+        atexit.register(_leave)
+    _ABANDONED.append((obj, worker))
+
+
+def exit_status(status: int) -> None:
+    """The exit status of the command line now ending (``tamp.build``'s ``main``), for :func:`_leave`.
+
+    Only a command line sets it: a program that uses the backend as a
+    library (or a test) keeps its own exit path.
+    """
+    global _exit_status
+    _exit_status = status
+
+
+def _leave() -> None:
+    """At exit, with a ur_rtde call still in flight: flush and leave with ``os._exit(status)``.
+
+    A normal interpreter exit would run the C++ destructors (static ones
+    included) while ur_rtde's threads still work on the abandoned object.
+    Without a status from :func:`exit_status` the exit goes on as usual.
+    """
+    if not any(w.is_alive() for _, w in _ABANDONED) or _exit_status is None:
+        return
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(_exit_status)
 
 
 def set_speed_slider(io: Any, config: UR10Config) -> None:
