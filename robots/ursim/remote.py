@@ -384,7 +384,7 @@ class EmulatorProcess:
         self.call("unstall")
 
     def go_silent(self, on_command: str | None = None) -> None:
-        """Every open connection goes silent, now or at the next ``on_command`` (see ``URControllerEmulator.go_silent``)."""
+        """Every open connection goes silent, now or at the next ``on_command`` (``URControllerEmulator.go_silent``)."""
         self.call("go_silent", on_command=on_command)
 
     def move_by_hand(self, q: Sequence[float]) -> None:

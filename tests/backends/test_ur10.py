@@ -4,6 +4,7 @@ path against fake ur_rtde interfaces (validation, preview, rejection, faults).""
 from __future__ import annotations
 
 import argparse
+import signal
 import socket
 import subprocess
 import sys
@@ -24,6 +25,7 @@ from tamp.backends.ur10 import (
     UR10Backend,
     UR10Config,
     add_ur10_arguments,
+    connection,
     load_ur10_config,
     pose_vector_to_matrix,
     probe_controller,
@@ -627,6 +629,81 @@ def test_an_exception_inside_ur_rtde_counts_as_a_lost_connection():
     with pytest.raises(ConnectionFailed, match=r"lost the connection .* \(read: End of file\)"):
         b.execute_trajectory(smooth(Q0, Q0 + 0.1))
     assert c.names().count("servoJ") == 3
+
+
+@pytest.mark.parametrize(
+    ("stuck", "before"),
+    [("setWatchdog", []), ("servoStop", ["setWatchdog", "servoJ"])],
+    ids=["setWatchdog-before-the-stream", "servoStop-at-its-end"],
+)
+def test_a_command_whose_answer_never_comes_fails_in_bounded_time_and_its_interface_is_left_alone(
+    monkeypatch, stuck, before
+):
+    """ur_rtde waits without a timeout for the control script's answer to a command: bounded, and
+    the interface stuck in that call is never used, disconnected or destroyed afterwards."""
+    monkeypatch.setattr(connection, "COMMAND_TIMEOUT", 0.3)
+    b, c, r = fake_backend()
+    release, entered = threading.Event(), threading.Event()
+    original = getattr(c, stuck)
+
+    def blocks(*args):  # what ur_rtde does when the connection goes silent: wait for good
+        c._log(stuck, *args)
+        entered.set()
+        release.wait(30.0)
+        return original(*args)
+
+    setattr(c, stuck, blocks)
+    try:
+        start = time.monotonic()
+        with pytest.raises(ConnectionFailed) as exc:
+            b.execute_trajectory(smooth(Q0, Q0 + 0.1, duration=0.1, n=11))
+        took = time.monotonic() - start
+        msg = str(exc.value)
+        assert entered.is_set() and 0.3 <= took < 2.0, f"{took:.2f} s"
+        assert f"UR controller at fake:30004: no answer within 0.3 s to ur_rtde's {stuck}" in msg and "\n" not in msg
+        assert connection.abandoned(c)
+        assert sorted(set(c.names()) - {stuck}) == sorted(set(before))  # nothing after it (no setWatchdog(0))
+        # the stuck interface is never used again: the fault is named without asking it, nothing is sent
+        n = len(c.calls)
+        assert "lost the connection" in str(b.fault())
+        b.stop()
+        with pytest.raises(ConnectionFailed, match="the control interface stopped answering"):
+            b.zero_wrench()
+        b.close()
+        assert len(c.calls) == n  # close() neither stopped its script nor disconnected it
+        assert not r.connected  # the receive interface was disconnected
+    finally:
+        release.set()
+
+
+def test_call_bounded_returns_raises_and_defers_a_signal_until_the_call_has_returned():
+    assert connection.call_bounded(lambda a, b: a + b, 2, 3, seconds=1.0, what="w", who="x", hint="h") == 5
+    with pytest.raises(KeyError, match="inner"):
+        connection.call_bounded(lambda: {}["inner"], seconds=1.0, what="w", who="x", hint="h")
+
+    class Interrupt(Exception):
+        pass
+
+    def on_alarm(signum, frame):
+        raise Interrupt
+
+    returned = threading.Event()
+
+    def slow():
+        time.sleep(0.3)
+        returned.set()
+        return "done"
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.05)
+        with pytest.raises(Interrupt):  # a Ctrl-C or SIGTERM while it waits...
+            connection.call_bounded(slow, seconds=2.0, what="w", who="x", hint="h")
+        assert returned.is_set()  # ...is raised once the call has returned, not with it in flight
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+    assert not connection.abandoned(slow)
 
 
 def test_preview_without_a_display_is_a_named_error(monkeypatch):

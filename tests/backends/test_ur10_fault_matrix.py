@@ -17,7 +17,8 @@ The suite runs each fault once, the phases rotated across them; ``TAMP_FULL_MATR
 cases.  A connection dropped while ur_rtde's ``setWatchdog`` (the call before each stream) waits for
 its reply blocked the build (321 s for one case; over a minute in ``setWatchdog`` in another run) in
 a first version of this test, which dropped it 50 ms into the trajectory call (so this test drops
-it 0.4 s in): a bounded-waits gap of the backend, not covered here.  Real-time streaming on a
+it 0.4 s in); that wait is bounded now (``connection.call_bounded``) and tested in
+tests/backends/test_ur10_stalls.py.  Real-time streaming on a
 heavily loaded machine can trip the backend's tracking check first; the waits are generous but
 bounded.
 """

@@ -9,15 +9,22 @@ the control interface, the control script's upload).  The timeouts are shortened
 fast; the defaults (3 s probe + 5 s setup) stay under 10 s.  The suite runs one stage of each kind
 (the issue's own case, a stall after the version, is the CLI test); ``TAMP_FULL_MATRIX=1`` runs
 every stage (about 30 s more: the script-port stage waits out ur_rtde's own 5 s script wait).
+After the connection, a controller that goes silent while ur_rtde waits for the control script's
+answer to a command (``setWatchdog`` before the first stream; ``EmulatorProcess.go_silent``) is
+bounded by ``connection.call_bounded``: a ``tamp.build`` process, so that its exit is checked too.
 """
 
 from __future__ import annotations
 
 import gc
+import json
 import os
 import socket
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -151,3 +158,43 @@ def test_a_gripper_that_stalls_while_connecting_fails_in_bounded_time(emu, monke
     assert "the schunk_egh gripper of the UR10 at 127.0.0.232: no answer within 0.5 s" in msg and "\n" not in msg
     assert took < 3.0, f"{took:.2f} s"
     assert emu.wait_until(lambda e: e.client_count("rtde") == 0, timeout=3.0)  # the arm's connection was closed
+
+
+def test_a_controller_that_goes_silent_while_setwatchdog_waits_stops_the_build_in_bounded_time(emu, tmp_path):
+    """ur_rtde's setWatchdog blocked a build for minutes when the connection went silent while it waited
+    for the control script's answer; interrupting it (SIGALRM) made ur_rtde crash in its destructor.
+    Now: one line naming setWatchdog within COMMAND_TIMEOUT (3 s), the partial report, exit status 2."""
+    emu.unstall()
+    emu.go_silent(on_command="SET_WATCHDOG")  # the script takes the command; its answer never arrives
+    n_before = len(emu.commands)
+    report = tmp_path / "report.json"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("TAMP_UR_", "TAMP_GRIPPER"))}
+    env.update(XDG_CONFIG_HOME=str(tmp_path / "config"), PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    cmd = [sys.executable, "-m", "tamp.build", "rect_stack_2", "--backend", "ur10", "--host", HOST,
+           "--gripper-driver", "fake", "--speed-scaling", "1", "--yes", "--no-progress",
+           "--report", str(report), "--out", str(tmp_path / "out")]  # fmt: skip
+    start = time.monotonic()
+    try:
+        run = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=40.0)
+    except subprocess.TimeoutExpired as exc:
+        pytest.fail(f"tamp.build hung: no exit within {exc.timeout:g} s (setWatchdog unbounded?)")
+    finally:
+        emu.unstall()
+    took = time.monotonic() - start
+    names = [c.name for c in emu.commands[n_before:]]  # (a STOP_SCRIPT of the previous test's client may come first)
+    assert names[-1:] == ["SET_WATCHDOG"] and names.count("SET_WATCHDOG") == 1, names  # silent exactly there
+    assert run.returncode == 2, f"exit status {run.returncode} (-11/139: a segfault): {run.stderr[-600:]}"
+    assert "Traceback" not in run.stderr and "Segmentation" not in run.stderr, run.stderr
+    lines = [ln for ln in run.stderr.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1, run.stderr
+    assert (
+        f"error: stopped at block 'base' during grasp: UR controller at {HOST}:30004: no answer within 3 s "
+        "to ur_rtde's setWatchdog" in lines[0]
+    ), lines[0]
+    rep = json.loads(report.read_text())
+    stopped = rep["stopped"]
+    assert (stopped["block"], stopped["skill"], stopped["exit_status"]) == ("base", "grasp", 2)
+    assert "setWatchdog" in stopped["fault"] and stopped["fault_type"] == "ConnectionFailed"
+    assert rep["wall_s"] < 10.0, f"{rep['wall_s']} s from the build's start (connecting included) to the stop"
+    assert took < 30.0, f"{took:.1f} s for the whole process (start-up and planning included)"
+    assert emu.wait_until(lambda e: e.client_count("rtde") == 0, timeout=5.0)  # its connections closed with it

@@ -4,7 +4,7 @@
 module              what lives there
 ==================  =========================================================
 ``backend``         :class:`UR10Backend`: validation, servoJ streaming, faults
-``connection``      reaching the controller: probe, RTDE interfaces, slider
+``connection``      reaching the controller: probe, RTDE interfaces, slider, bounded calls
 ``gripper``         the cell's gripper driver, or :class:`FakeGripper`
 ``preview``         showing a trajectory before it is sent (:class:`SimPreview`)
 ``__main__``        ``python -m tamp.backends.ur10``: a connection check

@@ -35,6 +35,9 @@ How a trajectory reaches the arm
    otherwise) and ``RobotStopped`` / ``ConnectionFailed`` names the fault.
    A ur_rtde watchdog (``watchdog_hz``) makes the controller stop the
    program if the stream stalls, e.g. on a dropped network cable.
+   The commands around a stream whose reply ur_rtde waits for without a
+   timeout (``setWatchdog``, ``servoStop``, ...) are bounded to
+   ``connection.COMMAND_TIMEOUT`` s (:meth:`UR10Backend._command`).
 
 Wrist force/torque and force-guarded placing
 --------------------------------------------
@@ -242,7 +245,7 @@ class UR10Backend(Backend):
             raise self._lost(during, f"{method}: an earlier command is still waiting for its answer")
         try:
             return connection.call_bounded(
-                getattr(self._c, method), *args, seconds=connection.COMMAND_TIMEOUT,
+                getattr(self._c, method), *args, seconds=connection.COMMAND_TIMEOUT, owner=self._c,
                 what=f"to ur_rtde's {method} during {during}", who=f"UR controller at {self.host}:{RTDE_PORT}",
                 hint="the connection went silent or the controller stalled; nothing more is sent through it "
                 "(the ur_rtde watchdog stops the program if it is armed) — check the network cable and the "

@@ -12,8 +12,8 @@ import os
 import signal
 import socket
 import struct
-import threading
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -242,8 +242,8 @@ def bounded_wait(seconds: float, what: str, *, who: str, hint: str) -> Iterator[
         raise _Stalled(message())
 
 
-_ABANDONED: list[tuple[Any, threading.Thread]] = []
-"""(object, worker) of every :func:`call_bounded` call that never returned: the object stays
+_ABANDONED: list[tuple[Any, threading.Event]] = []
+"""(object, set when the call returns) of every :func:`call_bounded` call that never returned: the object stays
 referenced here for good, so that it is never destroyed while its call is in flight."""
 
 _exit_status: int | None = None
@@ -277,28 +277,31 @@ def call_bounded(fn: Callable[..., Any], *args: Any, seconds: float, what: str, 
     in flight and its object still in use.
     """
     box: dict[str, Any] = {}
+    done = threading.Event()  # not Thread.join: an interrupted join marks a running thread as ended
 
-    def work() -> None:
+    def work(f: Callable[..., Any], a: tuple[Any, ...]) -> None:
         try:
-            box["value"] = fn(*args)
+            box["value"] = f(*a)
         except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
             box["error"] = exc
+        finally:
+            del f, a  # its traceback keeps this frame: not the ur_rtde object
+            done.set()
 
-    worker = threading.Thread(target=work, name=f"tamp: {what}", daemon=True)
     deadline = time.monotonic() + seconds
     interrupted: BaseException | None = None
-    worker.start()
-    while worker.is_alive():
+    threading.Thread(target=work, args=(fn, args), name=f"tamp: {what}", daemon=True).start()
+    while not done.is_set():
         left = deadline - time.monotonic()
         if left <= 0:
             break
         try:
-            worker.join(left)
+            done.wait(left)
         except BaseException as exc:  # a signal handler's exception: wait for the call first
             interrupted = interrupted or exc
     try:
-        if worker.is_alive():
-            _abandon(getattr(fn, "__self__", fn) if owner is None else owner, worker)
+        if not done.is_set():
+            _abandon(getattr(fn, "__self__", fn) if owner is None else owner, done)
             if interrupted is not None:
                 raise interrupted
             raise ConnectionFailed(f"{who}: no answer within {seconds:g} s {what} — {hint}")
@@ -311,10 +314,10 @@ def call_bounded(fn: Callable[..., Any], *args: Any, seconds: float, what: str, 
         del fn, args, owner
 
 
-def _abandon(obj: object, worker: threading.Thread) -> None:
+def _abandon(obj: object, done: threading.Event) -> None:
     if not _ABANDONED:
         atexit.register(_leave)
-    _ABANDONED.append((obj, worker))
+    _ABANDONED.append((obj, done))
 
 
 def exit_status(status: int) -> None:
@@ -330,11 +333,12 @@ def exit_status(status: int) -> None:
 def _leave() -> None:
     """At exit, with a ur_rtde call still in flight: flush and leave with ``os._exit(status)``.
 
-    A normal interpreter exit would run the C++ destructors (static ones
-    included) while ur_rtde's threads still work on the abandoned object.
+    A normal interpreter exit runs the C++ destructors (static ones
+    included) and may free what ur_rtde's threads still use for the abandoned
+    object (no crash was seen in a few tries, but nothing rules one out).
     Without a status from :func:`exit_status` the exit goes on as usual.
     """
-    if not any(w.is_alive() for _, w in _ABANDONED) or _exit_status is None:
+    if all(done.is_set() for _, done in _ABANDONED) or _exit_status is None:
         return
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr):
