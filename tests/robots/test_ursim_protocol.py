@@ -7,6 +7,7 @@ installed.  Loopback addresses 127.0.0.60 to 127.0.0.89 belong to them.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import struct
@@ -215,6 +216,42 @@ def test_data_delay_and_suspension(emu):
     assert np.sum(steps > 0.009) == 1
     assert np.allclose(steps[steps <= 0.009], 0.008)
     c.close()
+
+
+@at("127.0.0.71")
+def test_go_silent_keeps_connections_open_and_answers_nothing(emu):
+    c = RawRTDE(emu.host)
+    assert c.version()
+    c.setup_outputs(["timestamp"], 125)
+    c.send("S")
+    c.recv_type("S")
+    c.recv_type("U")  # data flows
+    dash = socket.create_connection((emu.host, 29999), timeout=2.0)
+    assert dash.recv(64).startswith(b"Connected")
+    with pytest.raises(ValueError, match="unknown control script command"):
+        emu.go_silent(on_command="NO_SUCH_COMMAND")
+    emu.go_silent()
+    c.buf.clear()
+    c.s.settimeout(0.3)
+    end = time.monotonic() + 1.0
+    with contextlib.suppress(TimeoutError):  # what was already on its way may still arrive
+        while time.monotonic() < end:
+            c.s.recv(65536)
+    with pytest.raises(TimeoutError):  # then nothing, and the connection stays open
+        c.s.recv(65536)
+    dash.settimeout(0.3)
+    dash.sendall(b"robotmode\n")
+    with pytest.raises(TimeoutError):
+        dash.recv(64)
+    late = socket.create_connection((emu.host, 29999), timeout=0.3)  # new connections: accepted, silent
+    with pytest.raises(TimeoutError):
+        late.recv(64)
+    assert emu.client_count("rtde") == 1 and emu.client_count("dashboard") == 2
+    emu.unstall()  # new connections answer again
+    again = socket.create_connection((emu.host, 29999), timeout=2.0)
+    assert again.recv(64).startswith(b"Connected")
+    for s in (c.s, dash, late, again):
+        s.close()
 
 
 # ------------------------------------------------------------- script ports
