@@ -189,6 +189,14 @@ def _scene(spec: str | None) -> Scene:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the calibration; returns the exit status (2 with one line on stderr for a ``TampError``)."""
+    status = _main(argv)
+    ur10 = sys.modules.get("tamp.backends.ur10.connection")
+    if argv is None and ur10 is not None:  # the command line: see tamp.build.main
+        ur10.exit_status(status)
+    return status
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = make_parser().parse_args(argv)
     try:
         return _run(args)
