@@ -163,7 +163,7 @@ def test_a_gripper_that_stalls_while_connecting_fails_in_bounded_time(emu, monke
 def test_a_controller_that_goes_silent_while_setwatchdog_waits_stops_the_build_in_bounded_time(emu, tmp_path):
     """ur_rtde's setWatchdog blocked a build for minutes when the connection went silent while it waited
     for the control script's answer; interrupting it (SIGALRM) made ur_rtde crash in its destructor.
-    Now: one line naming setWatchdog within COMMAND_TIMEOUT (3 s), the partial report, exit status 2."""
+    Now: one line naming setWatchdog within COMMAND_TIMEOUT (5 s), the partial report, exit status 2."""
     emu.unstall()
     emu.go_silent(on_command="SET_WATCHDOG")  # the script takes the command; its answer never arrives
     n_before = len(emu.commands)
@@ -188,7 +188,7 @@ def test_a_controller_that_goes_silent_while_setwatchdog_waits_stops_the_build_i
     lines = [ln for ln in run.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1, run.stderr
     assert (
-        f"error: stopped at block 'base' during grasp: UR controller at {HOST}:30004: no answer within 3 s "
+        f"error: stopped at block 'base' during grasp: UR controller at {HOST}:30004: no answer within 5 s "
         "to ur_rtde's setWatchdog" in lines[0]
     ), lines[0]
     rep = json.loads(report.read_text())

@@ -40,7 +40,7 @@ SETUP_TIMEOUT = 5.0
 script's upload and start) before the connection counts as stalled."""
 
 
-COMMAND_TIMEOUT = 3.0
+COMMAND_TIMEOUT = 5.0
 """How long (s) ur_rtde may wait for the control script's reply to a command (``setWatchdog``,
 ``servoStop``, ``stopScript``, ...; a healthy controller answers within a few cycles) before the
 connection counts as stalled (see :func:`call_bounded`)."""
