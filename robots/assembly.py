@@ -87,9 +87,15 @@ class RobotHandle:
         self.command_opening(width)
 
     def command_opening(self, width: float, *, force: float | None = None) -> None:
-        """Position-control the fingers towards ``width`` (m), force-limited (N)."""
+        """Position-control the fingers towards ``width`` (m), force-limited (N).
+
+        A command that opens the fingers first drops their cached contacts
+        (:meth:`forget_finger_contacts`).
+        """
         half = float(np.clip(width, 0.0, self.gripper.stroke)) / 2
         f = self.gripper.sim_grip_force if force is None else min(force, self.gripper.grip_force)
+        if 2 * half > self.opening() + 1e-3:
+            self.forget_finger_contacts()
         for j in self.finger_joints:
             p.setJointMotorControl2(
                 self.body,
@@ -100,6 +106,29 @@ class RobotHandle:
                 maxVelocity=self.gripper.finger_speed,
                 physicsClientId=self.client,
             )
+
+    def forget_finger_contacts(self) -> None:
+        """Drop Bullet's cached contact points between the fingers and whatever they touch.
+
+        Bullet keeps a pair's contact points from step to step (its persistent
+        manifold, warm-started with their last impulses).  A held block can
+        leave points at a finger pad's edge whose normals are 40-50 deg off the
+        pad's; told to open, the fingers then stay shut against 30-70 N from
+        those points, even with no friction and without the finger coupling,
+        and carry the block away (a brick beside its neighbour in a wall, at
+        yaw 60 deg).  Switching the pair's collision off and on again discards
+        the points; the next step finds the true contacts anew.  Called when
+        the fingers are told to open (:meth:`command_opening`, and the
+        placing env's release).
+        """
+        c = self.client
+        for j in self.finger_joints:
+            pairs = {(cp[2], cp[4]) for cp in p.getContactPoints(bodyA=self.body, linkIndexA=j, physicsClientId=c)}
+            for other, link in pairs:
+                if other == self.body:
+                    continue
+                p.setCollisionFilterPair(self.body, other, j, link, 0, physicsClientId=c)
+                p.setCollisionFilterPair(self.body, other, j, link, 1, physicsClientId=c)
 
     def opening(self) -> float:
         """Current distance between the finger pads (m)."""

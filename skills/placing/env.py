@@ -845,6 +845,10 @@ class PlaceBlockEnv(gymnasium.Env):
         if closure == self._closure_cmd and force == self._finger_force:
             return
         g = self.robot.gripper
+        if 2 * half > sum(self._q_fingers) + 1e-3 and closure < self._closure_cmd:
+            # Letting go: drop the grip's cached contacts (they can hold the fingers shut; see
+            # RobotHandle.forget_finger_contacts).
+            self.robot.forget_finger_contacts()
         for j, f in zip(self._fingers, force, strict=False):
             if f:
                 p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)

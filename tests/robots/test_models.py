@@ -10,7 +10,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from robots.assembly import load_robot
+from robots.assembly import RobotHandle, load_robot
 from robots.kinematics import ik_tcp
 from robots.models import GRIPPERS, UR10, data_path
 from robots.urdfgen import render_all
@@ -137,3 +137,44 @@ def test_unknown_gripper_is_named():
             load_robot(c, gripper="robotiq")
     finally:
         p.disconnect(c)
+
+
+def test_opening_drops_the_grip_s_cached_contacts_and_only_them(client, monkeypatch):
+    # Bullet keeps a pair's contact points between steps; stale ones at a pad's edge can hold the
+    # fingers shut (RobotHandle.forget_finger_contacts).  Forgetting them must clear the cache, not
+    # the collision: the next step finds the contacts again and the block stays held.
+    h = load_robot(client)
+    q = _hold_pose(h, np.array([0, -1.57, 1.57, -1.57, -1.57, 0]))
+    h.set_arm(q)
+    _servo_arm(h, q, client)
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05, 0.025, 0.025], physicsClientId=client)
+    block = p.createMultiBody(0.15, col, basePosition=[0.7, 0, 0.3], physicsClientId=client)
+    h.set_opening(0.052)
+    h.command_opening(0.0)
+    for _ in range(120):
+        p.stepSimulation(physicsClientId=client)
+
+    def cached():
+        return [cp for j in h.finger_joints
+                for cp in p.getContactPoints(h.body, block, linkIndexA=j, physicsClientId=client)]  # fmt: skip
+
+    assert len(cached()) >= 2
+    h.forget_finger_contacts()
+    assert cached() == []
+    p.stepSimulation(physicsClientId=client)
+    assert len(cached()) >= 2  # the pair still collides
+    for _ in range(120):
+        p.stepSimulation(physicsClientId=client)
+    pos, _ = p.getBasePositionAndOrientation(block, physicsClientId=client)
+    assert np.linalg.norm(np.asarray(pos) - h.tcp_pose()[:3, 3]) < 0.01  # still held
+
+    calls = []
+    real = RobotHandle.forget_finger_contacts
+    monkeypatch.setattr(RobotHandle, "forget_finger_contacts", lambda self: (calls.append(1), real(self))[1])
+    h.command_opening(0.0)  # squeezing harder: the grip's contacts are kept
+    assert calls == []
+    h.command_opening(0.08)  # opening
+    assert calls == [1]
+    for _ in range(240):
+        p.stepSimulation(physicsClientId=client)
+    assert h.opening() == pytest.approx(0.08, abs=1e-3)

@@ -104,7 +104,10 @@ def test_draw_depends_on_the_seed_alone_and_knobs_do_not_share_draws():
 
 @pytest.mark.parametrize("block", ["rect", "sl"])
 def test_none_rollouts_equal_the_ones_recorded_before_the_model(block):
-    """Recorded with the env before issue 12 (tests/skills/data, exact_reset, scripted, 3 seeds).
+    """Recorded with the env before issue 12 (tests/skills/data, exact_reset, scripted, 3 seeds;
+    the SL entries again on 2026-12-21, when letting go began to drop the grip's cached contacts,
+    ``RobotHandle.forget_finger_contacts``: the SL block ended 0.11-0.20 mm elsewhere, rect did not
+    change; ``python tests/skills/test_uncertainty.py --record sl`` rewrites them).
 
     ``uncertainty="none"`` must be the env without the model, bit for bit, on any machine.
     Against the recording the rollouts are equal on the machine that recorded them; on other
@@ -284,3 +287,31 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         env.close()
     finally:
         p.disconnect(c)
+
+
+def _record(blocks: list[str]) -> None:
+    """Rewrite the recorded ``none`` rollouts of ``blocks`` in :data:`DATA` with today's env."""
+    data = dict(np.load(DATA))
+    for block in blocks:
+        env = PlaceBlockEnv(block=block, exact_reset=True)
+        pol = ScriptedPlacer.for_env(env)
+        for seed in (1000000, 1000001, 7):
+            obs, _ = env.reset(seed=seed)
+            got, acts, done = [obs], [], False
+            while not done:
+                a = pol(obs)
+                obs, _, done, _, _ = env.step(a)
+                got.append(obs)
+                acts.append(a)
+            data[f"{block}_{seed}_obs"] = np.array(got, dtype=np.float32)
+            data[f"{block}_{seed}_act"] = np.array(acts, dtype=np.float32)
+        env.close()
+    np.savez_compressed(DATA, **data)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:2] != ["--record"] or not set(sys.argv[2:]) <= {"rect", "sl"} or len(sys.argv) < 3:
+        raise SystemExit("usage: python tests/skills/test_uncertainty.py --record {rect,sl} [...]")
+    _record(sys.argv[2:])
