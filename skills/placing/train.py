@@ -3,7 +3,10 @@
 Uses stable-baselines3's TD3 as it is.  Every ``--eval-every`` environment
 steps the policy is evaluated on held-out seeds (never used in training, see
 ``skills.placing``), like the paper's figure 5; the curve goes to
-``DIR/eval.csv`` and ``DIR/curve.png``.  Checkpoints (model + replay buffer +
+``DIR/eval.csv`` and ``DIR/curve.png``, and, when the ``tensorboard`` package
+is installed (``pip install '.[train]'``), with stable-baselines3's own
+training scalars to TensorBoard logs in ``DIR/tb`` (``tensorboard --logdir
+DIR/tb``; the held-out numbers under ``eval/``).  Checkpoints (model + replay buffer +
 step count) are written to ``DIR/checkpoint*``; a restarted run with the same
 ``--out`` resumes from the last one.
 
@@ -302,6 +305,10 @@ class _Periodic:
 
             def _evaluate(self, n: int) -> None:
                 row = evaluate_into_csv(self.model, self.cfg, self.out, n, self.wall())
+                for k, v in row.items():
+                    if k != "steps":
+                        self.logger.record(f"eval/{k}", v)
+                self.logger.dump(n)  # the held-out point now, with the training scalars so far
                 # Keep the best policy on the held-out seeds: success first, then
                 # the paper's cost (what TD3 minimises; it includes the pose error).
                 score = (-row["success_rate"], row["cost_mean"])
@@ -397,6 +404,16 @@ def _training_envs(cfg: TrainConfig, out: Path) -> Any:
     return venv
 
 
+def tensorboard_dir(out: Path) -> str | None:
+    """``out/tb`` for TensorBoard logs when the ``tensorboard`` package is installed, else None (a note once)."""
+    import importlib.util
+
+    if importlib.util.find_spec("tensorboard") is None:
+        print(f"note: no TensorBoard logs ({out / 'tb'}): pip install '.[train]' (or tensorboard)", file=sys.stderr)
+        return None
+    return str(out / "tb")
+
+
 def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bool = False) -> Path:
     """Train (or resume) and return the path of the final model zip.
 
@@ -426,11 +443,12 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
             print("actor reset to 'add nothing'", file=sys.stderr)
     else:
         model = _make_model(cfg, env)
+    model.tensorboard_log = tensorboard_dir(out)
     remaining = max(0, cfg.steps - int(model.num_timesteps))
     t0 = time.time()
     cb = _Periodic(cfg, out, t0, wall_before)
     if remaining:
-        model.learn(remaining, callback=cb, reset_num_timesteps=False, progress_bar=progress)
+        model.learn(remaining, callback=cb, reset_num_timesteps=False, progress_bar=progress, tb_log_name="td3")
     wall = wall_before + time.time() - t0
     final = out / f"place_{cfg.block}.zip"
     model.save(final)

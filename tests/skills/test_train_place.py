@@ -45,6 +45,22 @@ def test_smoke_run_writes_model_curve_and_resumes(tmp_path):
     train(_small(steps=450), tmp_path, progress=False)
     meta = json.loads((tmp_path / "place_rect.train.json").read_text())
     assert meta["steps"] == 450
+    # TensorBoard logs next to the CSV: the held-out points of both runs, at their step counts
+    pytest.importorskip("tensorboard")  # in the test extra; optional for users ('.[train]')
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    csv_rows = [dict(zip(rows[0].split(","), r.split(","), strict=True)) for r in
+                (tmp_path / "eval.csv").read_text().strip().splitlines()[1:]]  # fmt: skip
+    points = {}
+    for run in sorted((tmp_path / "tb").iterdir()):
+        acc = EventAccumulator(str(run))
+        acc.Reload()
+        if "eval/pos_err_mm_mean" in acc.Tags()["scalars"]:
+            points.update({e.step: e.value for e in acc.Scalars("eval/pos_err_mm_mean")})
+    want = {int(r["steps"]): float(r["pos_err_mm_mean"]) for r in csv_rows if int(r["steps"]) > 0}
+    assert want and set(want) <= set(points)
+    for step, v in want.items():
+        assert points[step] == pytest.approx(v, rel=1e-5)
 
 
 def test_zero_initialised_residual_starts_at_the_script(tmp_path):
