@@ -74,7 +74,9 @@ same way in reverse: the first 10 mm at ``CONTACT_MARGIN``, the rest at
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -120,6 +122,52 @@ FREE_MARGIN = 0.002
 
 CONTACT_MARGIN = -0.0005
 """Collision margin (m) near the placement: contact allowed, a modelled overlap deeper than 0.5 mm refused."""
+
+DESCENT_STEP = 0.02
+"""Spacing (m) of the configurations :func:`descent_check` checks on the way down."""
+
+DESCENT_MARGIN = 0.001
+"""Clearance (m) the arm must keep on the way down (:func:`descent_check`); the fingers keep 2 mm at the
+target by the choice of grasp (:data:`skills.grasp.GRIPPER_CLEARANCE`)."""
+
+
+def descent_check(world: PlanningWorld, block_id: str, grasp: Grasp) -> Callable[[np.ndarray], str]:
+    """For :class:`skills.transport.TransportSkill`'s ``goal_check``: why placing from a pre-place
+    configuration would fail, ``""`` when it will not.
+
+    The placing controller moves the TCP down to the target in Cartesian space, on the arm branch it
+    starts on; an IK branch can be collision-free at pre-place and still run the arm into the table on
+    the way down (a column 0.23 m beside the arm's base: the shoulder near -pi, the upper arm met the
+    table 25 cm above the target and the brick was let go from there at the time limit).  Checked:
+    the TCP on the straight line from the pre-place pose to :data:`DROP` above the target, every
+    :data:`DESCENT_STEP`, has an IK solution on the same branch (no joint jumps more than 0.5 rad
+    between neighbours), and the robot (without the held block, which meets its support by design)
+    keeps :data:`DESCENT_MARGIN` from everything there.
+    """
+    structure = world.structure
+    Tf = np.asarray(world.robot.gripper.T_flange_tcp, dtype=float)
+    T_end = np.asarray(structure.world_pose(block_id), dtype=float).copy()
+    T_end[2, 3] += DROP
+    T_end = T_end @ np.asarray(grasp.T_block_tcp, dtype=float)
+    cf = world.collision_fn(margin=DESCENT_MARGIN)
+
+    def check(q: np.ndarray) -> str:
+        q_prev = np.asarray(q, dtype=float)
+        p0 = (fk(q_prev) @ Tf)[:3, 3]
+        n = max(1, math.ceil(float(np.linalg.norm(T_end[:3, 3] - p0)) / DESCENT_STEP))
+        for k in range(1, n + 1):
+            T = T_end.copy()
+            T[:3, 3] = p0 + (T_end[:3, 3] - p0) * (k / n)
+            q_k = ik(T @ np.linalg.inv(Tf), seed=q_prev).nearest(q_prev)
+            if q_k is None or float(np.max(np.abs(q_k - q_prev))) > 0.5:
+                return f"no IK on its arm branch {T[2, 3] - T_end[2, 3]:.3f} m above the target on the way down"
+            if cf(q_k):
+                why = world.describe_collisions(q_k, margin=DESCENT_MARGIN)
+                return f"on the way down, {T[2, 3] - T_end[2, 3]:.3f} m above the target: {why}"
+            q_prev = q_k
+        return ""
+
+    return check
 
 
 @dataclass(frozen=True)
@@ -448,4 +496,4 @@ def _released_at_target(world: PlanningWorld, backend: Backend, block_id: str, T
         world.sync(state.with_placed(block_id, T_target, q=q))
 
 
-__all__ = ["POLICY_DIR", "PlaceSkill", "PolicyMissing", "load_policy", "shipped_policy"]
+__all__ = ["POLICY_DIR", "PlaceSkill", "descent_check", "PolicyMissing", "load_policy", "shipped_policy"]

@@ -31,7 +31,7 @@ from robots.kinematics import fk, ik
 from skills.base import Skill, SkillResult
 from skills.grasp import Grasp, GraspSkill
 from skills.motion import time_parameterize
-from skills.place import PlaceSkill
+from skills.place import PlaceSkill, descent_check
 from skills.regrasp import PUT_DOWN_HEIGHT, PutDownSkill, RegraspPlan, plan_all
 from skills.sequence import add_block_skills
 from skills.transport import TransportSkill
@@ -341,7 +341,7 @@ def _add_block(  # noqa: PLR0913 - the build's working set, passed explicitly
             _put_back(backend, g, world, state)
             continue
         _announce(bar, opt, bid, "transport")
-        tr = transport.plan(world, held_state, bid, grasp=g)
+        tr = transport.plan(world, held_state, bid, grasp=g, goal_check=descent_check(world, bid, g.data["grasp"]))
         out.skills.append(_skill_outcome("transport", tr))
         out.skills[-1].planner = transport.settings.algorithm
         out.skills[-1].solved_by = tr.stats.get("solved_by")

@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robots.kinematics import fk
+from robots.kinematics import fk, ik_tcp
 from robots.models import RH_P12_RN, UR10, data_path
 from skills import GraspSkill, SkillResult, TransportSkill
 from skills.base import Failure
 from skills.grasp import FINGER_DEPTH, PALM_GAP, Grasp, fingertip_depth, grasp_candidates
 from skills.motion import first_collision
+from skills.place import descent_check
 from tamp.blocks import BUILTIN_TYPES
 from tamp.errors import PlanningError
 from tamp.geometry import Convex, face_contact, parts_overlap
@@ -324,3 +325,30 @@ def test_every_block_of_every_shipped_spec_plans(name):
             # Placed where planned; the next grasp starts at this pre-place configuration.
             state = BuildState(placed={**state.placed, bid: s.world_pose(bid)}, q=tuple(t.q_goal))
     assert math.isfinite(t.duration)
+
+
+def test_descent_check_turns_down_an_arm_branch_that_meets_the_table_on_the_way_down():
+    # A column 0.23 m beside the arm's base: half the pre-place IK branches that are free up there run
+    # the upper arm into the place table on the way down (a random structure, seed 11, tipped its
+    # second brick over from 0.25 m when the placing controller could not descend).
+    spec = {"name": "near_base", "blocks": [
+        {"id": "c0", "type": "rect", "position": [0.02925, -0.23009, 0.025], "rotation": [0, 0, 53.253]},
+        {"id": "c1", "type": "rect", "position": [0.02925, -0.23009, 0.075], "rotation": [0, 0, 53.253]}]}  # fmt: skip
+    s = parse_spec(spec, source="<near_base>")
+    with PlanningWorld(s) as w:
+        g = GraspSkill(seed=0).plan(w, BuildState(placed={"c0": s.world_pose("c0")}), "c1")
+        assert g.success, g.reason
+        grasp, after = g.data["grasp"], g.data["state_after"]
+        w.sync(after)
+        ts = TransportSkill(seed=0)
+        Tf = w.robot.gripper.T_flange_tcp
+        sols = ik_tcp(ts.preplace_tcp(w, "c1", grasp), Tf, UR10, seed=np.asarray(after.q)).solutions
+        att = Attachment("c1", grasp.T_tcp_block, width=float(grasp.width))
+        free = [q for q in sols if not w.collision_fn(margin=ts.d_min, held=att)(q)]
+        check = descent_check(w, "c1", grasp)
+        whys = [check(q) for q in free]
+        assert any(y == "" for y in whys)
+        assert any("on the way down" in y and "upper_arm_link vs place table" in y for y in whys), whys
+        t = ts.plan(w, after, "c1", grasp=g, goal_check=check)
+        assert t.success, t.reason
+        assert check(t.trajectories[-1].q[-1]) == ""  # the pre-place configuration it chose
