@@ -32,6 +32,20 @@ from tamp.sim_scene import block_pose, set_anchored
 HOME_Q = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
 """A safe start configuration: TCP pointing down above the workspace."""
 
+SOLVER_ITERATIONS = 200
+"""Most contact-solver iterations per physics step (Bullet stops an island early once it has converged).
+
+A structure's contacts must converge every step, or it does not stand still: Bullet then leaves each
+island with the impulses of its last iteration, and the structure creeps to another near-rest pose
+whenever its contacts or their order change (a contact point made or dropped, the arm's links
+entering or leaving the broadphase), by more the taller it is.  Measured on ``sl_tower`` (seven SL
+blocks set on their targets, 3 s at rest and an arm motion): at 50 iterations the tower's island
+used all 50 every step (residual 1.5e-5, Bullet's threshold 1e-7) and its blocks moved up to
+0.28 mm, 0.07 mm at 100, 0.004 mm at 200; converged it needs 420-480.  Built at 50, the tower
+jumped between such poses by 0.4 deg while the arm was at the pickup table, and ``s5`` moved
+1.6 mm while ``s6`` was placed.  A wall of 13 bricks converges in 70 iterations.
+"""
+
 
 @dataclass(frozen=True)
 class TrackingStats:
@@ -60,7 +74,7 @@ class SimBackend(Backend):
         time_step: float = 1.0 / 240.0,
         q_start: np.ndarray | None = None,
         scene_builder: Callable[[int], dict[str, int]] | None = None,
-        solver_iterations: int = 50,
+        solver_iterations: int = SOLVER_ITERATIONS,
     ) -> None:
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         self._closed = False

@@ -1,0 +1,75 @@
+"""A built structure stands still in the sim backend: its contacts converge every physics step.
+
+The seven-block SL tower set on its targets (friction anchors on, as after a placement) must not
+move while it stands and while the arm swings past: at the backend's old 50 solver iterations its
+island never converged and the blocks crept 0.3-0.6 mm within 1 s (see tamp.backends.sim.SOLVER_ITERATIONS).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from skills.motion import time_parameterize
+from tamp.backends.sim import SOLVER_ITERATIONS, SimBackend
+from tamp.blocks import set_block_pose
+from tamp.geometry import quat_xyzw_from_matrix
+from tamp.sim_scene import build_sim_scene, set_anchored
+from tamp.spec import load_spec
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+
+
+def _standing_tower(solver_iterations: int = SOLVER_ITERATIONS) -> tuple[SimBackend, dict[str, np.ndarray]]:
+    structure = load_spec(SPECS / "sl_tower.yaml")
+    backend = SimBackend(scene_builder=lambda c: build_sim_scene(c, structure), solver_iterations=solver_iterations)
+    for bid in structure.ids:
+        T = structure.world_pose(bid)
+        body = backend.block_body(bid)
+        set_block_pose(backend.client, body, [float(v) for v in T[:3, 3]], quat_xyzw_from_matrix(T[:3, :3]))
+        p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=backend.client)
+        set_anchored(backend.client, body, True)
+    corners = {bid: structure.block(bid).type.bbox_vertices() for bid in structure.ids}
+    return backend, corners
+
+
+def _corner_motion_mm(corners: dict[str, np.ndarray], A: dict[str, np.ndarray], B: dict[str, np.ndarray]) -> float:
+    """The largest distance (mm) any block's bounding-box corner moved from poses ``A`` to ``B``."""
+    moved = 0.0
+    for bid, V in corners.items():
+        a = V @ A[bid][:3, :3].T + A[bid][:3, 3]
+        b = V @ B[bid][:3, :3].T + B[bid][:3, 3]
+        moved = max(moved, float(np.max(np.linalg.norm(a - b, axis=1))))
+    return moved * 1000.0
+
+
+def _swing_the_arm(backend: SimBackend) -> None:
+    q0 = backend.joint_positions()
+    model = backend.robot.robot
+    q1 = q0 + np.array([0.6, 0.2, -0.2, 0.0, 0.0, 0.0])
+    traj = time_parameterize([q0, q1, q0], np.asarray(model.vel_max) * 0.5, np.asarray(model.acc_max))
+    backend.execute_trajectory(traj)
+
+
+def test_an_sl_tower_stands_still_at_rest_and_while_the_arm_moves() -> None:
+    backend, corners = _standing_tower()
+    with backend:
+        backend.settle(0.3)  # the contacts of the teleported blocks form
+        start = backend.block_poses()
+        backend.settle(1.0)
+        assert _corner_motion_mm(corners, start, backend.block_poses()) < 0.1
+        _swing_the_arm(backend)
+        backend.settle(0.2)
+        assert _corner_motion_mm(corners, start, backend.block_poses()) < 0.1
+
+
+def test_the_same_tower_creeps_when_the_solver_stops_before_its_contacts_converge() -> None:
+    # The cause the iteration cap removes: at the backend's former 50 iterations the same tower moves.
+    backend, corners = _standing_tower(solver_iterations=50)
+    with backend:
+        backend.settle(0.3)
+        start = backend.block_poses()
+        backend.settle(1.0)
+        assert _corner_motion_mm(corners, start, backend.block_poses()) > 0.1
