@@ -353,9 +353,12 @@ def voxel_type(
         raise ValueError("voxels are not face-connected; a block must be one piece")
     arr = np.array(sorted(cellset), dtype=float)
     centre = (arr.min(axis=0) + arr.max(axis=0) + 1.0) / 2.0 * unit
-    boxes = tuple(
-        (_vec((lo + hi) / 2.0 * unit - centre), _vec((hi - lo) / 2.0 * unit)) for lo, hi in merge_voxels(list(cellset))
-    )
+    # The fewest boxes over the six growth orders (the first order that gives them): every box is a
+    # child of the body's compound shape, and more of them make more contact manifolds, points and
+    # seams for the contact solver (see tamp.backends.sim.SOLVER_ITERATIONS): SL is 3 boxes, not 4.
+    orders: list[tuple[int, int, int]] = [(a, b, c) for a, b, c in itertools.permutations(range(3))]
+    cover = min((merge_voxels(list(cellset), order=o) for o in orders), key=len)
+    boxes = tuple((_vec((lo + hi) / 2.0 * unit - centre), _vec((hi - lo) / 2.0 * unit)) for lo, hi in cover)
     volume = len(cellset) * unit**3
     m = _mass_of(volume, mass, density)
     com, inertia = _boxes_mass_properties(boxes, m)

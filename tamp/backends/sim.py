@@ -32,18 +32,22 @@ from tamp.sim_scene import block_pose, set_anchored
 HOME_Q = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
 """A safe start configuration: TCP pointing down above the workspace."""
 
-SOLVER_ITERATIONS = 200
+SOLVER_ITERATIONS = 100
 """Most contact-solver iterations per physics step (Bullet stops an island early once it has converged).
 
-A structure's contacts must converge every step, or it does not stand still: Bullet then leaves each
+A structure's contacts must converge every step, or it does not stand still: Bullet then leaves the
 island with the impulses of its last iteration, and the structure creeps to another near-rest pose
 whenever its contacts or their order change (a contact point made or dropped, the arm's links
-entering or leaving the broadphase), by more the taller it is.  Measured on ``sl_tower`` (seven SL
-blocks set on their targets, 3 s at rest and an arm motion): at 50 iterations the tower's island
-used all 50 every step (residual 1.5e-5, Bullet's threshold 1e-7) and its blocks moved up to
-0.28 mm, 0.07 mm at 100, 0.004 mm at 200; converged it needs 420-480.  Built at 50, the tower
-jumped between such poses by 0.4 deg while the arm was at the pickup table, and ``s5`` moved
-1.6 mm while ``s6`` was placed.  A wall of 13 bricks converges in 70 iterations.
+entering or leaving the broadphase), by more the taller it is.  Measured on ``sl_tower`` (its seven
+SL blocks set on their targets, anchored, 3 s at rest and an arm swing; the largest movement of a
+block's centre of mass): with the SL block made of 4 boxes and 50 iterations (the backend before)
+the tower's island used all 50 every step (residual 1.5e-5 against Bullet's threshold 1e-7) and a
+block moved 0.28 mm (0.07 mm at 100, 0.004 mm at 200); built so, the tower jumped between such
+poses by up to 0.4 deg while the arm was at the pickup table, and ``s5`` moved 1.6 mm while ``s6``
+was placed.  With SL as 3 boxes (:func:`tamp.blocks.voxel_type`: fewer contact manifolds and seams)
+it moves 0.105 mm at 50 iterations and 0.004 mm at 100, for about the time per step the 4 boxes took
+at 50.  200 is not used: better-converged finger friction drags a brick put down on its end 7 mm
+as the fingers let go (``tests/skills/test_regrasp.py``).  A wall of 13 bricks converges in 70.
 """
 
 

@@ -1,8 +1,9 @@
 """A built structure stands still in the sim backend: its contacts converge every physics step.
 
 The seven-block SL tower set on its targets (friction anchors on, as after a placement) must not
-move while it stands and while the arm swings past: at the backend's old 50 solver iterations its
-island never converged and the blocks crept 0.3-0.6 mm within 1 s (see tamp.backends.sim.SOLVER_ITERATIONS).
+move while it stands and while the arm swings past.  At the backend's old 50 solver iterations its
+island never converged and a block corner crept 0.35 mm within 1 s (0.6 mm with SL as 4 boxes);
+see tamp.backends.sim.SOLVER_ITERATIONS.
 """
 
 from __future__ import annotations
