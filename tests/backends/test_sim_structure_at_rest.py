@@ -1,9 +1,10 @@
 """A built structure stands still in the sim backend: its contacts converge every physics step.
 
-The seven-block SL tower set on its targets (friction anchors on, as after a placement) must not
-move while it stands and while the arm swings past.  At the backend's old 50 solver iterations its
-island never converged and a block corner crept 0.35 mm within 1 s (0.6 mm with SL as 4 boxes);
-see tamp.backends.sim.SOLVER_ITERATIONS.
+The seven-block SL tower set on its targets (friction anchors on, as after a placement): with 100
+solver iterations its contacts converge and it stands still while it stands and while the arm swings
+past; at the backend's default 50 its island does not converge and it creeps, but with SL as 3 boxes
+by well under the 1 mm a build allows (a block corner 0.35 mm within 1 s; with SL as 4 boxes 0.6 mm).
+See tamp.backends.sim.SOLVER_ITERATIONS.
 """
 
 from __future__ import annotations
@@ -54,23 +55,24 @@ def _swing_the_arm(backend: SimBackend) -> None:
     backend.execute_trajectory(traj)
 
 
-def test_an_sl_tower_stands_still_at_rest_and_while_the_arm_moves() -> None:
-    backend, corners = _standing_tower()
+def _moved_at_rest_and_after_a_swing(solver_iterations: int) -> tuple[float, float]:
+    backend, corners = _standing_tower(solver_iterations)
     with backend:
         backend.settle(0.3)  # the contacts of the teleported blocks form
         start = backend.block_poses()
         backend.settle(1.0)
-        assert _corner_motion_mm(corners, start, backend.block_poses()) < 0.1
+        at_rest = _corner_motion_mm(corners, start, backend.block_poses())
         _swing_the_arm(backend)
         backend.settle(0.2)
-        assert _corner_motion_mm(corners, start, backend.block_poses()) < 0.1
+        return at_rest, _corner_motion_mm(corners, start, backend.block_poses())
 
 
-def test_the_same_tower_creeps_when_the_solver_stops_before_its_contacts_converge() -> None:
-    # The cause the iteration cap removes: at the backend's former 50 iterations the same tower moves.
-    backend, corners = _standing_tower(solver_iterations=50)
-    with backend:
-        backend.settle(0.3)
-        start = backend.block_poses()
-        backend.settle(1.0)
-        assert _corner_motion_mm(corners, start, backend.block_poses()) > 0.1
+def test_an_sl_tower_stands_still_at_rest_and_while_the_arm_moves_when_its_contacts_converge() -> None:
+    at_rest, after_swing = _moved_at_rest_and_after_a_swing(100)
+    assert at_rest < 0.1 and after_swing < 0.1
+
+
+def test_at_the_default_iterations_the_tower_creeps_but_well_inside_the_build_s_1_mm() -> None:
+    at_rest, after_swing = _moved_at_rest_and_after_a_swing(SOLVER_ITERATIONS)
+    assert at_rest > 0.1  # not converged: the reason 100 stands still
+    assert after_swing < 0.5  # SL as 3 boxes; as 4 boxes it was 0.6 mm in the first second
