@@ -38,6 +38,7 @@ from typing import Any
 import pytest
 
 pytest.importorskip("rtde_control")
+from robots.ursim.emulator import DEFAULT_Q0
 from robots.ursim.remote import EmulatorProcess
 from tamp import build as build_cli
 from tamp.backends.ur10 import UR10Backend
@@ -124,13 +125,22 @@ def _dashboard(host: str, command: str) -> str:
 
 
 def _recover(emu: EmulatorProcess) -> None:
-    """Back to a controller a build can connect to: safety normal, running, no clients, listening."""
+    """Back to a controller a build can connect to: safety normal, running, no clients, listening, and the
+    arm where the emulator started (a case stopped mid-grasp leaves it at the block, where the next build's
+    first plan would start in collision with it)."""
     emu.allow_connections()
     emu.release_emergency_stop()
     emu.power_on()
     assert emu.wait_until(lambda e: e.client_count("rtde") == 0, timeout=10.0), "a client is still connected"
     _dashboard(emu.host, "unlock protective stop")
     assert emu.wait_until(lambda e: e.safety_mode.name == "NORMAL" and e.robot_mode.name == "RUNNING", timeout=10.0)
+    if max(abs(a - b) for a, b in zip(emu.actual_q, DEFAULT_Q0, strict=True)) > 1e-3:
+        # Freedrive, as an operator would: a program that holds teach mode while the arm is moved by hand.
+        emu.load_script("teach_mode()\nsleep(1.0)\nend_teach_mode()\n")
+        assert emu.wait_until(lambda e: e.teach_mode, timeout=5.0), "teach mode did not start"
+        emu.move_by_hand(DEFAULT_Q0)
+        assert emu.wait_until(lambda e: not e.teach_mode, timeout=5.0), "teach mode did not end"
+    assert max(abs(a - b) for a, b in zip(emu.actual_q, DEFAULT_Q0, strict=True)) < 1e-3
 
 
 @pytest.mark.parametrize(("fault", "phase"), CASES)
