@@ -66,6 +66,7 @@ def build_sim_scene(client: int, structure: Structure) -> dict[str, int]:
                 (kt.size[0] / 2, kt.size[1] / 2, kt.thickness / 2), rgba=(0.6, 0.5, 0.45, 1))  # fmt: skip
     blocks: dict[str, int] = {}
     extents = _pocket_extents(structure)
+    all_extents = dict(extents)
     for i, b in enumerate(structure.blocks):
         T = np.asarray(structure.pocket_pose(b.id), dtype=float)
         if scene.stored(b.id):  # a later batch's block: on a shelf in the store, far from the arm
@@ -73,23 +74,66 @@ def build_sim_scene(client: int, structure: Structure) -> dict[str, int]:
             lo, hi = corners.min(axis=0), corners.max(axis=0)
             _static_box(client, ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] - 0.01),
                         ((hi[0] - lo[0]) / 2 + 0.02, (hi[1] - lo[1]) / 2 + 0.02, 0.01))  # fmt: skip
-        for lo, hi in extents.pop(scene.pocket_assignment()[b.id], ()):  # its pocket's rim, once
+        key = scene.pocket_assignment()[b.id]
+        for lo, hi in extents.pop(key, ()):  # its pocket's rim, once
             zc, hz = slab_top + depth / 2, depth / 2
             w = RIM_WIDTH
-            cx, cy = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
-            hx, hy = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
-            for centre, half in (
-                ((cx, hi[1] + w / 2, zc), (hx + w, w / 2, hz)),
-                ((cx, lo[1] - w / 2, zc), (hx + w, w / 2, hz)),
-                ((hi[0] + w / 2, cy, zc), (w / 2, hy, hz)),
-                ((lo[0] - w / 2, cy, zc), (w / 2, hy, hz)),
+            others = [e for k, es in all_extents.items() if k != key for e in es]
+            for rlo, rhi in (
+                ((lo[0] - w, hi[1]), (hi[0] + w, hi[1] + w)),
+                ((lo[0] - w, lo[1] - w), (hi[0] + w, lo[1])),
+                ((hi[0], lo[1]), (hi[0] + w, hi[1])),
+                ((lo[0] - w, lo[1]), (lo[0], hi[1])),
             ):
-                _static_box(client, centre, half, rgba=(0.45, 0.38, 0.33, 1))
+                clipped = _clip_rim(np.array(rlo), np.array(rhi), np.asarray(lo[:2]), np.asarray(hi[:2]), others)
+                if clipped is not None:
+                    a, z = clipped
+                    _static_box(client, ((a[0] + z[0]) / 2, (a[1] + z[1]) / 2, zc),
+                                ((z[0] - a[0]) / 2, (z[1] - a[1]) / 2, hz), rgba=(0.45, 0.38, 0.33, 1))  # fmt: skip
         colour = (0.85, 0.55 + 0.3 * (i % 2), 0.3, 1.0)
         body = b.type.create_body(client, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3]), rgba=colour)
         p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, frictionAnchor=1, physicsClientId=client)
         blocks[b.id] = body  # anchored: see set_anchored
     return blocks
+
+
+def _clip_rim(
+    lo: np.ndarray, hi: np.ndarray, own_lo: np.ndarray, own_hi: np.ndarray,
+    others: list[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """A rim box's (x, y) rectangle ``lo``-``hi`` cut back, away from its own pocket, so that it stays out of
+    every other pocket's extents ``others``; None when less than 1 mm of it is left.
+
+    Pockets of blocks turned by an arbitrary yaw are wider than their pitch allows a rim each: a full
+    rim would stand inside the neighbouring block (2.6 mm, a random structure's bricks at 142 deg), and
+    the contact, solved at the start, flung the brick off the fingers when it was lifted."""
+    lo, hi = lo.copy(), hi.copy()
+    # The rim's edge along its own pocket stays; any of its other three edges may be cut back.
+    fixed = {(1, "lo")} if lo[1] >= own_hi[1] - 1e-12 else {(1, "hi")} if hi[1] <= own_lo[1] + 1e-12 else set()
+    fixed |= {(0, "lo")} if lo[0] >= own_hi[0] - 1e-12 else {(0, "hi")} if hi[0] <= own_lo[0] + 1e-12 else set()
+    for olo, ohi in others:
+        olo, ohi = np.asarray(olo[:2]), np.asarray(ohi[:2])
+        if not (np.all(lo < ohi) and np.all(olo < hi)):
+            continue  # no overlap
+        best: tuple[float, np.ndarray, np.ndarray] | None = None
+        for axis in (0, 1):
+            for edge in ("lo", "hi"):
+                if (axis, edge) in fixed:
+                    continue
+                a, z = lo.copy(), hi.copy()
+                if edge == "hi":
+                    z[axis] = min(z[axis], olo[axis])
+                else:
+                    a[axis] = max(a[axis], ohi[axis])
+                area = float(np.prod(np.maximum(z - a, 0.0)))
+                if best is None or area > best[0]:
+                    best = (area, a, z)
+        if best is None:
+            return None
+        _, lo, hi = best
+    if np.any(hi - lo < 0.001):
+        return None
+    return lo, hi
 
 
 def _pocket_extents(structure: Structure) -> dict[tuple[float, float], list[tuple[np.ndarray, np.ndarray]]]:
