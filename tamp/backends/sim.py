@@ -32,23 +32,23 @@ from tamp.sim_scene import block_pose, set_anchored
 HOME_Q = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
 """A safe start configuration: TCP pointing down above the workspace."""
 
-SOLVER_ITERATIONS = 50
+SOLVER_ITERATIONS = 100
 """Most contact-solver iterations per physics step (Bullet stops an island early once it has converged).
 
-A structure's contacts converge only with more iterations, and an island that does not converge
+A structure's contacts converge only with enough iterations, and an island that does not converge
 creeps to another near-rest pose whenever its contacts or their order change (a contact point made
 or dropped, the arm's links entering or leaving the broadphase), by more the taller it is.  Measured
 on ``sl_tower`` (its seven SL blocks set on their targets, anchored, 3 s at rest and an arm swing; the
 largest movement of a block's centre of mass): with the SL block made of 4 boxes and 50 iterations
-the tower's island used all 50 every step (residual 1.5e-5 against Bullet's threshold 1e-7) and a
-block moved 0.28 mm (0.07 mm at 100, 0.004 mm at 200).  With SL as 3 boxes
-(:func:`tamp.blocks.voxel_type`: fewer contact manifolds and seams) it moves 0.105 mm at 50 and
-0.004 mm at 100.  The cap stays at 50 all the same: at 100, 5 of 28 random structures
-(``benchmarks/random_structures.py --seed 10``) lost a brick from the fingers during a transport
-(it flew 0.5-1.1 m), structures that build at 50; with the release's stale finger contacts dropped
-(:meth:`robots.assembly.RobotHandle.forget_finger_contacts`) ``sl_tower`` builds at 50 for the
-seeds tried.  The option ``solver_iterations`` sets it per backend.  A wall of 13 bricks converges
-in 70.
+(the backend before 2026-12-21) the tower's island used all 50 every step (residual 1.5e-5 against
+Bullet's threshold 1e-7) and a block moved 0.28 mm (0.07 mm at 100, 0.004 mm at 200).  With SL as 3
+boxes (:func:`tamp.blocks.voxel_type`: fewer contact manifolds and seams) it moves 0.105 mm at 50 and
+0.004 mm at 100.  Builds of ``sl_tower`` under ``cell`` with ``guarded``: both seeds tried at 100, none
+at 50 (an SL block seating moved the one below 1.2-1.3 mm).  30 random structures
+(``benchmarks/random_structures.py --n 30 --seed 10``): 29 built at 100 and at 50, 26 and 28 of them
+within 2 mm / 1 deg.  (Before the pocket rims stopped standing inside neighbouring blocks,
+:func:`tamp.sim_scene._clip_rim`, 100 had lost more bricks from the fingers than 50.)  200 is not
+used: about twice the cost per step of 100.  The option ``solver_iterations`` sets it per backend.
 """
 
 

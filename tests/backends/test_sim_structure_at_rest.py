@@ -1,9 +1,9 @@
 """A built structure stands still in the sim backend: its contacts converge every physics step.
 
-The seven-block SL tower set on its targets (friction anchors on, as after a placement): with 100
-solver iterations its contacts converge and it stands still while it stands and while the arm swings
-past; at the backend's default 50 its island does not converge and it creeps, but with SL as 3 boxes
-by well under the 1 mm a build allows (a block corner 0.35 mm within 1 s; with SL as 4 boxes 0.6 mm).
+The seven-block SL tower set on its targets (friction anchors on, as after a placement): at the
+backend's default 100 solver iterations its contacts converge and it stands still while it stands and
+while the arm swings past; at 50 (the backend before) its island does not converge and it creeps, with
+SL as 3 boxes by well under the 1 mm a build allows (a block corner 0.35 mm within 1 s; 0.6 mm as 4 boxes).
 See tamp.backends.sim.SOLVER_ITERATIONS.
 """
 
@@ -68,11 +68,12 @@ def _moved_at_rest_and_after_a_swing(solver_iterations: int) -> tuple[float, flo
 
 
 def test_an_sl_tower_stands_still_at_rest_and_while_the_arm_moves_when_its_contacts_converge() -> None:
-    at_rest, after_swing = _moved_at_rest_and_after_a_swing(100)
+    assert SOLVER_ITERATIONS >= 100
+    at_rest, after_swing = _moved_at_rest_and_after_a_swing(SOLVER_ITERATIONS)
     assert at_rest < 0.1 and after_swing < 0.1
 
 
-def test_at_the_default_iterations_the_tower_creeps_but_well_inside_the_build_s_1_mm() -> None:
-    at_rest, after_swing = _moved_at_rest_and_after_a_swing(SOLVER_ITERATIONS)
-    assert at_rest > 0.1  # not converged: the reason 100 stands still
+def test_at_50_iterations_the_tower_creeps_but_well_inside_the_build_s_1_mm() -> None:
+    at_rest, after_swing = _moved_at_rest_and_after_a_swing(50)
+    assert at_rest > 0.1  # not converged: the reason for 100
     assert after_swing < 0.5  # SL as 3 boxes; as 4 boxes it was 0.6 mm in the first second
