@@ -242,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
             started = init_ray(args.address)  # once for the run, not once per round
         for i in range(0, len(seeds), step):
             batch = seeds[i : i + step]
-            got = map_ordered(one, batch, workers=args.workers, address=args.address) if parallel else [one(batch[0])]
+            got = map_ordered(one, batch, workers=args.workers, address=args.address)  # serial: a plain loop
             for seed, r in zip(batch, got, strict=True):
                 rows.append(r)
                 state = "built" if r["built"] else ("planned" if r["planned"] and not args.build else "FAILED")

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import importlib.util
 import json
 import math
 import sys
@@ -406,8 +407,6 @@ def _training_envs(cfg: TrainConfig, out: Path) -> Any:
 
 def tensorboard_dir(out: Path) -> str | None:
     """``out/tb`` for TensorBoard logs when the ``tensorboard`` package is installed, else None (a note once)."""
-    import importlib.util
-
     if importlib.util.find_spec("tensorboard") is None:
         print(f"note: no TensorBoard logs ({out / 'tb'}): pip install '.[train]' (or tensorboard)", file=sys.stderr)
         return None

@@ -15,13 +15,16 @@ from robots.models import UR10
 from skills.base import Failure
 from skills.motion import (
     PlannerSettings,
+    StarStats,
     Trajectory,
+    _ellipsoid_sampler,
     certify_path,
     first_collision,
     make_extend_fn,
     path_length,
     plan_joint_path,
     plan_motion,
+    rrt_star,
     smooth_and_check,
     sweep,
     time_parameterize,
@@ -221,8 +224,6 @@ def test_rrt_star_refines_a_via_point_path_and_rrt_connect_keeps_it():
 
 
 def test_rrt_star_alone_and_its_informed_samples():
-    from skills.motion import StarStats, _ellipsoid_sampler, rrt_star
-
     rng = np.random.default_rng(0)
     a, b = np.array([-1.0, 0.5, 0.2]), np.array([1.0, -0.5, 0.0])
     sample = _ellipsoid_sampler(a, b, rng)

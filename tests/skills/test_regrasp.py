@@ -4,6 +4,8 @@ less each), but for one sim build of a single brick (about 10 s)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,7 @@ from robots.models import RH_P12_RN
 from skills.regrasp import TABLE_CLEARANCE, _gripper_low, _top_down, plan_regrasps
 from skills.sequence import step_skill_names
 from tamp.blocks import RECT, voxel_type
-from tamp.build import resolve_spec
+from tamp.build import main, resolve_spec
 from tamp.errors import PlanningError, RegraspError, SpecError
 from tamp.graph import to_dot
 from tamp.plan import plan_structure, report_dict
@@ -108,10 +110,6 @@ def test_pickup_rotation_turns_the_block_in_its_pocket():
 
 def test_a_brick_that_waits_flat_is_stood_on_its_end_in_sim(tmp_path):
     # The one full build here (about 10 s): pick flat, put down on its end, grasp again, place standing.
-    import json
-
-    from tamp.build import main
-
     spec = tmp_path / "soldier.yaml"
     spec.write_text(json.dumps({"blocks": [SOLDIER], "scene": AREA}))
     report = tmp_path / "r.json"

@@ -12,6 +12,7 @@ from robots.models import UR10
 from skills.motion import PlannerSettings, first_collision, time_parameterize
 from skills.sequence import add_block_skills
 from skills.timing import BlendedPath, certify_polyline, make_recheck, time_path, toppra_trajectory
+from tamp import build as build_cli
 from tamp.backends.validation import validate_limits, validate_trajectory
 from tamp.errors import TrajectoryRejected
 from tamp.spec import parse_spec
@@ -163,8 +164,6 @@ def test_in_a_planning_world_the_executed_toppra_path_keeps_the_certified_cleara
 
 
 def test_the_cli_takes_a_timing():
-    from tamp import build as build_cli
-
     assert build_cli.make_parser().parse_args(["rect_stack_2"]).timing == "rest_to_rest"
     assert build_cli.make_parser().parse_args(["rect_stack_2", "--timing", "toppra"]).timing == "toppra"
     with pytest.raises(SystemExit) as exc:
