@@ -40,6 +40,9 @@ HULL_MARGIN = 1e-4
 MAX_MESH_FACES = 20_000
 """Most triangles a mesh block type may have (more makes the convex split and SAT slow)."""
 
+MAX_PARTS = 16
+"""Most boxes or convex parts of one block type: PyBullet keeps at most 16 child shapes in one
+compound collision shape (``createCollisionShapeArray``) and silently drops the rest."""
 MAX_MESH_BYTES = 64 * 1024 * 1024
 """Largest mesh file read (bytes); :data:`MAX_MESH_FACES` triangles need far less."""
 
@@ -358,6 +361,11 @@ def voxel_type(
     # seams for the contact solver (see tamp.backends.sim.SOLVER_ITERATIONS): SL is 3 boxes, not 4.
     orders: list[tuple[int, int, int]] = [(a, b, c) for a, b, c in itertools.permutations(range(3))]
     cover = min((merge_voxels(list(cellset), order=o) for o in orders), key=len)
+    if len(cover) > MAX_PARTS:
+        raise ValueError(
+            f"voxels need {len(cover)} boxes; a block may have at most {MAX_PARTS} (PyBullet's limit per "
+            "collision shape): use fewer cells or a simpler shape"
+        )
     boxes = tuple((_vec((lo + hi) / 2.0 * unit - centre), _vec((hi - lo) / 2.0 * unit)) for lo, hi in cover)
     volume = len(cellset) * unit**3
     m = _mass_of(volume, mass, density)
@@ -532,6 +540,11 @@ def _convex_parts(mesh: trimesh.Trimesh) -> tuple[tuple[Vec3, ...], ...]:
         parts = _read_obj_objects(Path(dst))
     if not parts:
         raise ValueError("convex decomposition of the mesh gave no parts")
+    if len(parts) > MAX_PARTS:
+        raise ValueError(
+            f"convex decomposition of the mesh gave {len(parts)} parts; a block may have at most {MAX_PARTS} "
+            "(PyBullet's limit per collision shape)"
+        )
     # V-HACD's hulls bulge a little past the mesh; keep them inside its
     # bounding box so flat faces (a bottom resting on the table) stay exact.
     lo, hi = mesh.bounds

@@ -23,8 +23,9 @@ Why it is fast (collision checks dominate planning time):
 * every shape is a primitive: the arm's cylinders are loaded as true
   cylinders (not the convex hulls PyBullet makes of them by default), the
   gripper and the blocks are boxes;
-* all static obstacles are merged into *one* compound body whose bounding
-  volume tree culls far-away boxes in C; the robot's base and shoulder never
+* all static obstacles are merged into *one* body (:func:`compound_body`: 16
+  shapes in its base and in each of its links, PyBullet's limit per compound
+  shape) whose bounding volume trees cull far-away boxes in C; the robot's base and shoulder never
   move (cylinders about the first joint's axis), so copies of them join it and
   their self-collision pairs come for free;
 * the gripper (housing and fingers, rigid on the flange for a given opening)
@@ -56,7 +57,7 @@ import pybullet as p
 
 from robots.assembly import RobotHandle
 from robots.models import GRIPPERS, UR10, data_path
-from tamp.blocks import BlockType
+from tamp.blocks import MAX_PARTS, BlockType
 from tamp.geometry import Vector, matrix_from_quat_xyzw, quat_xyzw_from_matrix
 from tamp.structure import Structure
 
@@ -227,6 +228,57 @@ class Obstacle:
 def _pose_pq(T: np.ndarray) -> tuple[list[float], tuple[float, float, float, float]]:
     T = np.asarray(T, dtype=float)
     return [float(x) for x in T[:3, 3]], quat_xyzw_from_matrix(T[:3, :3])
+
+
+COMPOUND_SHAPES_MAX = MAX_PARTS
+"""The most child shapes PyBullet keeps in one ``createCollisionShapeArray`` (16); it drops the
+rest *silently*, so :func:`compound_body` spreads longer lists over links."""
+
+
+def compound_body(client: int, shapes: Sequence[Shape]) -> int:
+    """A static body (mass 0) made of ``shapes`` (world frame; boxes and cylinders), however many.
+
+    The shapes go into the base and, :data:`COMPOUND_SHAPES_MAX` at a time, into links on fixed joints,
+    so ``getClosestPoints`` against the body (all links: leave the link index out, or pass -2) sees every
+    one.  One ``createCollisionShapeArray`` of more than 16 shapes would keep the first 16 only.
+    """
+    if not shapes:
+        raise ValueError("compound_body needs at least one shape")
+    n = COMPOUND_SHAPES_MAX
+    parts = []
+    for k in range(0, len(shapes), n):
+        chunk = shapes[k : k + n]
+        parts.append(
+            p.createCollisionShapeArray(
+                shapeTypes=[p.GEOM_BOX if kind == "box" else p.GEOM_CYLINDER for kind, _, _, _ in chunk],
+                halfExtents=[list(d) if kind == "box" else [0.0, 0.0, 0.0] for kind, _, d, _ in chunk],
+                radii=[d[0] if kind == "cylinder" else 0.0 for kind, _, d, _ in chunk],
+                lengths=[d[1] if kind == "cylinder" else 0.0 for kind, _, d, _ in chunk],
+                collisionFramePositions=[list(c) for _, c, _, _ in chunk],
+                collisionFrameOrientations=[list(q) for _, _, _, q in chunk],
+                physicsClientId=client,
+            )
+        )
+    links = len(parts) - 1
+    body = p.createMultiBody(
+        0.0,
+        parts[0],
+        -1,
+        [0, 0, 0],
+        [0, 0, 0, 1],
+        linkMasses=[0.0] * links,
+        linkCollisionShapeIndices=parts[1:],
+        linkVisualShapeIndices=[-1] * links,
+        linkPositions=[[0.0, 0.0, 0.0]] * links,
+        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * links,
+        linkInertialFramePositions=[[0.0, 0.0, 0.0]] * links,
+        linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * links,
+        linkParentIndices=[0] * links,
+        linkJointTypes=[p.JOINT_FIXED] * links,
+        linkJointAxis=[[0.0, 0.0, 1.0]] * links,
+        physicsClientId=client,
+    )
+    return cast("int", body)
 
 
 def _block_shapes(bt: BlockType, T_world_block: np.ndarray) -> tuple[Shape, ...]:
@@ -488,19 +540,11 @@ class PlanningWorld:
         self._env_nofix = self._compound([o for o in obstacles if not o.fixture])
 
     def _compound(self, obstacles: Sequence[Obstacle]) -> int:
+        """One static body of every shape of ``obstacles`` (see :func:`compound_body`)."""
         shapes = [s for o in obstacles for s in o.shapes]
         if not shapes:
             shapes = [_box((0.0, 0.0, -100.0), (0.01, 0.01, 0.01))]
-        shape = p.createCollisionShapeArray(
-            shapeTypes=[p.GEOM_BOX if k == "box" else p.GEOM_CYLINDER for k, _, _, _ in shapes],
-            halfExtents=[list(d) if k == "box" else [0.0, 0.0, 0.0] for k, _, d, _ in shapes],
-            radii=[d[0] if k == "cylinder" else 0.0 for k, _, d, _ in shapes],
-            lengths=[d[1] if k == "cylinder" else 0.0 for k, _, d, _ in shapes],
-            collisionFramePositions=[list(c) for _, c, _, _ in shapes],
-            collisionFrameOrientations=[list(q) for _, _, _, q in shapes],
-            physicsClientId=self.client,
-        )
-        return cast("int", p.createMultiBody(0.0, shape, -1, [0, 0, 0], [0, 0, 0, 1], physicsClientId=self.client))
+        return compound_body(self.client, shapes)
 
     def sync(self, state: BuildState) -> None:
         """Make the world show ``state``: obstacles, arm configuration, held block.
@@ -751,7 +795,7 @@ class PlanningWorld:
             if closest(proxy, env_all, margin, physicsClientId=c):
                 return True
             for a in self._tool_partners:
-                if closest(proxy, b, margin, -1, a, physicsClientId=c):
+                if closest(proxy, b, margin, -2, a, physicsClientId=c):  # -2: every link of the proxy
                     return True
             separate = separate or (held is not None and near)
         for la, lb in self._arm_pairs:
@@ -808,7 +852,7 @@ class PlanningWorld:
             proxy, near = self._place_proxy(None if separate else held)
             d = low(closest(proxy, env_all, d, physicsClientId=c))
             for a in self._tool_partners:
-                d = low(closest(proxy, b, d, -1, a, physicsClientId=c))
+                d = low(closest(proxy, b, d, -2, a, physicsClientId=c))
             if d < stop_below:
                 return d
             separate = separate or (held is not None and near)
