@@ -92,8 +92,9 @@ def build_sim_scene(client: int, structure: Structure) -> dict[str, int]:
                                 ((z[0] - a[0]) / 2, (z[1] - a[1]) / 2, hz), rgba=(0.45, 0.38, 0.33, 1))  # fmt: skip
         colour = (0.85, 0.55 + 0.3 * (i % 2), 0.3, 1.0)
         body = b.type.create_body(client, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3]), rgba=colour)
-        p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, frictionAnchor=1, physicsClientId=client)
-        blocks[b.id] = body  # anchored: see set_anchored
+        p.changeDynamics(body, -1, lateralFriction=BLOCK_FRICTION, frictionAnchor=1,
+                         activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, physicsClientId=client)  # fmt: skip
+        blocks[b.id] = body  # anchored and allowed to sleep: see set_anchored
     return blocks
 
 
@@ -170,13 +171,27 @@ def set_anchored(client: int, body: int, on: bool) -> None:
     afterwards, so the block's contacts are dropped (it is moved far away for
     one collision pass and back, nothing simulated in between) and made
     again, anchored, at the next step.
+
+    Blocks may also fall asleep (Bullet's deactivation: 2 s below its velocity thresholds), and
+    :func:`build_sim_scene` lets them.  Awake, a column of SL blocks placed 0.4 mm off its targets
+    walks by about 0.5 mm a minute under the contact solver's jitter (``mixed_field`` ended a
+    150 s build with a block 1.1 mm from where it was placed); asleep it stays.  A sleeping block
+    wakes when something awake touches it (the fingers, a block placed on it); a block teleported
+    by code must be woken (:func:`wake`), as this function and the refill do.
     """
     p.changeDynamics(body, -1, frictionAnchor=int(on), physicsClientId=client)
+    wake(client, body)
     if on:
         pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=client)
         p.resetBasePositionAndOrientation(body, (pos[0], pos[1], pos[2] + 10.0), quat, physicsClientId=client)
         p.performCollisionDetection(physicsClientId=client)
         p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=client)
+
+
+def wake(client: int, body: int) -> None:
+    """Wake a block that may be asleep (see :func:`set_anchored`); it may fall asleep again."""
+    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=client)
+    p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, physicsClientId=client)
 
 
 def block_pose(client: int, body: int) -> np.ndarray:
