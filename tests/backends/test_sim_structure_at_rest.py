@@ -77,3 +77,22 @@ def test_at_50_iterations_the_tower_creeps_but_well_inside_the_build_s_1_mm() ->
     at_rest, after_swing = _moved_at_rest_and_after_a_swing(50)
     assert at_rest > 0.1  # not converged: the reason for 100
     assert after_swing < 0.5  # SL as 3 boxes; as 4 boxes it was 0.6 mm in the first second
+
+
+
+def test_blocks_fall_asleep_and_set_anchored_wakes_a_block_it_moved() -> None:
+    """Blocks at rest fall asleep (awake, SL columns placed 0.4 mm off walk about 0.5 mm a minute:
+    mixed_field's col0_2 moved 1.1 mm over its build, see tamp.sim_scene.set_anchored); a sleeping
+    block lifted by code stays in the air until woken, and set_anchored wakes the block it re-anchors."""
+    structure = load_spec(SPECS / "rect_stack_2.yaml")
+    with SimBackend(scene_builder=lambda c: build_sim_scene(c, structure)) as backend:
+        c, body = backend.client, backend.block_body(structure.ids[0])
+        backend.settle(3.0)  # 2 s below Bullet's thresholds: asleep
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        up = (pos[0], pos[1], pos[2] + 0.05)
+        p.resetBasePositionAndOrientation(body, up, orn, physicsClientId=c)
+        backend.settle(0.5)
+        assert p.getBasePositionAndOrientation(body, physicsClientId=c)[0][2] > pos[2] + 0.049  # asleep: it hangs
+        set_anchored(c, body, True)
+        backend.settle(1.0)
+        assert abs(p.getBasePositionAndOrientation(body, physicsClientId=c)[0][2] - pos[2]) < 0.001  # woken: it fell back
