@@ -1,16 +1,19 @@
-"""End to end: `python -m tamp.build SPEC --backend sim --place-policy scripted` builds shipped specs.
+"""End to end: `python -m tamp.build SPEC --backend sim --place-policy scripted` builds every shipped spec.
 
 Each build plans the structure, then grasps, transports and places every
 block in the PyBullet simulation with the scripted placing controller; the
-report must say every block sits within 5 mm and 3 deg of its target.
-rect_stack_2 is the paper's two-block task; rect_cantilever (4 blocks, a
-brick held across its length because its neighbour leaves no room for a
-finger) is the next smallest.  A few seconds each.
+report must say every block sits within 5 mm and 3 deg of its target and no
+placed block moved by more than 1 mm.  Every file in ``specs/`` is built, from
+rect_stack_2 (the paper's two-block task, a few seconds) to running_bond_long
+(45 bricks in two batches with a refill, 5-7 minutes on one core).  That one
+runs where ``TAMP_LONG_BUILDS=1`` is set, as ``.ci/run`` does in a step after
+the suite, so that the suite itself stays near 10 minutes on 2 cores.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -19,6 +22,18 @@ from tamp.build import main
 from tamp.report import REPORT_VERSION
 
 POS_MM, ROT_DEG = 5.0, 3.0
+SPECS = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "specs").glob("*.yaml"))
+LONG = {"running_bond_long"}  # minutes of build: see the module docstring
+SPEC_PARAMS = [
+    pytest.param(
+        s,
+        marks=pytest.mark.skipif(
+            s in LONG and os.environ.get("TAMP_LONG_BUILDS") != "1",
+            reason="a build of minutes: set TAMP_LONG_BUILDS=1 (.ci/run does, after the suite)",
+        ),
+    )
+    for s in SPECS
+]
 
 
 def _build(tmp_path: Path, spec: str, *extra: str, policy: str = "scripted") -> dict:
@@ -29,7 +44,11 @@ def _build(tmp_path: Path, spec: str, *extra: str, policy: str = "scripted") -> 
     return json.loads(report.read_text())
 
 
-@pytest.mark.parametrize("spec", ["rect_stack_2", "rect_cantilever"])
+def test_every_shipped_spec_is_built_here() -> None:
+    assert len(SPECS) >= 9 and {"rect_stack_2", "sl_tower", "mixed_field", "running_bond_long"} <= set(SPECS)
+
+
+@pytest.mark.parametrize("spec", SPEC_PARAMS)
 def test_builds_within_tolerance(tmp_path: Path, spec: str) -> None:
     rep = _build(tmp_path, spec)
     assert rep["success"], rep["message"]

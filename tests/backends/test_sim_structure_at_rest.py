@@ -79,7 +79,6 @@ def test_at_50_iterations_the_tower_creeps_but_well_inside_the_build_s_1_mm() ->
     assert after_swing < 0.5  # SL as 3 boxes; as 4 boxes it was 0.6 mm in the first second
 
 
-
 def test_blocks_fall_asleep_and_set_anchored_wakes_a_block_it_moved() -> None:
     """Blocks at rest fall asleep (awake, SL columns placed 0.4 mm off walk about 0.5 mm a minute:
     mixed_field's col0_2 moved 1.1 mm over its build, see tamp.sim_scene.set_anchored); a sleeping
@@ -95,4 +94,5 @@ def test_blocks_fall_asleep_and_set_anchored_wakes_a_block_it_moved() -> None:
         assert p.getBasePositionAndOrientation(body, physicsClientId=c)[0][2] > pos[2] + 0.049  # asleep: it hangs
         set_anchored(c, body, True)
         backend.settle(1.0)
-        assert abs(p.getBasePositionAndOrientation(body, physicsClientId=c)[0][2] - pos[2]) < 0.001  # woken: it fell back
+        z = p.getBasePositionAndOrientation(body, physicsClientId=c)[0][2]
+        assert abs(z - pos[2]) < 0.001  # woken: it fell back
