@@ -22,6 +22,7 @@ from tamp.blocks import BUILTIN_TYPES
 from tamp.errors import PlanningError
 from tamp.geometry import Convex, face_contact, parts_overlap
 from tamp.order import construction_order
+from tamp.plan import batched, with_batch
 from tamp.spec import load_spec, parse_spec
 from tamp.world import HOME_Q, Attachment, BuildState, PlanningWorld
 
@@ -305,12 +306,20 @@ def test_bad_requests(stack):
 
 @pytest.mark.parametrize("name", SPECS)
 def test_every_block_of_every_shipped_spec_plans(name):
-    s = load_spec(spec_path(name))
-    order = [step.block_id for step in construction_order(s)]
+    # Picked in the build order, batch after batch (running_bond_long: 45 blocks in two batches that
+    # share the pockets), each batch planned in a world that shows it, as the build refills the table.
+    s0 = load_spec(spec_path(name))
+    order = [step.block_id for step in construction_order(s0)]
+    s = batched(s0, order)
     gs, ts = GraspSkill(seed=0), TransportSkill(seed=0)
-    with PlanningWorld(s) as w:
-        state = BuildState()
+    worlds: dict[int, PlanningWorld] = {}
+    state = BuildState()
+    try:
         for bid in order:
+            batch = s.scene.batch_of(bid)
+            if batch not in worlds:
+                worlds[batch] = PlanningWorld(with_batch(s, batch) if len(s.scene.batches()) > 1 else s)
+            w = worlds[batch]
             g = gs.plan(w, state, bid)
             assert g.success, f"{name}: grasp {bid}: {g.reason}"
             t = ts.plan(w, g.data["state_after"], bid, grasp=g)
@@ -324,6 +333,9 @@ def test_every_block_of_every_shipped_spec_plans(name):
             assert t.stats["transport"]["revalidation_failures"] == 0
             # Placed where planned; the next grasp starts at this pre-place configuration.
             state = BuildState(placed={**state.placed, bid: s.world_pose(bid)}, q=tuple(t.q_goal))
+    finally:
+        for w in worlds.values():
+            w.close()
     assert math.isfinite(t.duration)
 
 
