@@ -2,7 +2,10 @@
 
 Two motions (paper, section IV-B):
 
-1. *Lift*: straight up by ``lift`` (m) out of the pocket.  A pocketed block is
+1. *Lift*: straight up by ``lift`` (m) out of the pocket -- 3 or 6 cm more
+   where the lifted configuration would still be within the transport's
+   planning margin of something, such as a taller block in the next pocket
+   (:data:`LIFT_RAISE`).  A pocketed block is
    sunk into the pickup table, so it starts in contact with its fixture;
    the lift is therefore checked *without* the held block's checks against
    the fixture (the paper's trick: "there are no obstacles above the pickup
@@ -51,6 +54,12 @@ from skills.motion import (
 from skills.timing import make_recheck, time_path
 from tamp.backends.base import Backend
 from tamp.world import Attachment, BuildState, PlanningWorld
+
+LIFT_RAISE = 0.03
+"""How much higher (m) each further try lifts a block out of its pocket when the lifted configuration
+is still within the transport's planning margin of something (a taller block in the next pocket)."""
+LIFT_TRIES = 3
+"""Lift heights tried: ``lift``, then :data:`LIFT_RAISE` and twice that higher."""
 
 
 class TransportSkill(Skill):
@@ -117,6 +126,53 @@ class TransportSkill(Skill):
         T_block[:3, 3] += np.asarray(self.preplace_offset)
         return cast(np.ndarray, T_block @ grasp.T_block_tcp)
 
+    def _lift(
+        self,
+        world: PlanningWorld,
+        block_id: str,
+        q0: np.ndarray,
+        T_tcp: np.ndarray,
+        lift: float,
+        att: Attachment,
+        weights: Any,
+    ) -> tuple[np.ndarray, list[np.ndarray]] | SkillResult:
+        """The straight lift by ``lift`` (m): (lifted configuration, path), or the failed result."""
+        model = world.robot.robot
+        Tf = world.robot.gripper.T_flange_tcp
+        T_up = T_tcp.copy()
+        T_up[2, 3] += lift
+        ik_up = ik_tcp(T_up, Tf, model, seed=q0)
+        q_up = ik_up.nearest(q0)
+        if q_up is None or float(np.max(np.abs(q_up - q0))) > 0.5:
+            return SkillResult.fail(
+                self.name,
+                Failure.NO_IK,
+                f"no IK solution {lift * 1000:.0f} mm above the grasp of block {block_id!r}: "
+                f"{ik_up.reason or 'only on another arm branch'}",
+            )
+        lift_path = [q0, q_up]
+        if self.lift_segment is not None:
+            n = max(1, math.ceil(lift / self.lift_segment - 1e-9))
+            lift_path = [q0]
+            for k in range(1, n):
+                T_k = T_tcp.copy()
+                T_k[2, 3] += lift * k / n
+                q_k = ik_tcp(T_k, Tf, model, seed=lift_path[-1]).nearest(lift_path[-1])
+                if q_k is None or float(np.max(np.abs(q_k - lift_path[-1]))) > 0.5:
+                    return SkillResult.fail(self.name, Failure.NO_IK,
+                                            f"no IK solution on the straight lift of block {block_id!r}")  # fmt: skip
+                lift_path.append(q_k)
+            lift_path.append(q_up)
+        lift_cf = world.collision_fn(margin=self.d_min_lift, held=att, ignore_fixture=True)
+        bad = first_collision(lift_path, lift_cf, weights=weights, step=self.lift_step)
+        if bad is not None:
+            why = world.describe_collisions(bad[1], margin=self.d_min_lift, held=att, ignore_fixture=True)
+            failure = Failure.START_IN_COLLISION if np.allclose(bad[1], q0) else Failure.NO_PATH
+            return SkillResult.fail(
+                self.name, failure, f"the lift of block {block_id!r} out of its pocket is blocked: {why}"
+            )
+        return q_up, lift_path
+
     def plan(
         self,
         world: PlanningWorld,
@@ -169,45 +225,26 @@ class TransportSkill(Skill):
         q0 = np.asarray(state.q, dtype=float)
         Tf = robot.gripper.T_flange_tcp
 
-        # 1. Lift straight up, without the held block's checks against its fixture.
-        T_tcp = fk(q0, model) @ Tf
-        T_up = T_tcp.copy()
-        T_up[2, 3] += self.lift
-        ik_up = ik_tcp(T_up, Tf, model, seed=q0)
-        q_up = ik_up.nearest(q0)
-        if q_up is None or float(np.max(np.abs(q_up - q0))) > 0.5:
-            return SkillResult.fail(
-                self.name,
-                Failure.NO_IK,
-                f"no IK solution {self.lift * 1000:.0f} mm above the grasp of block {block_id!r}: "
-                f"{ik_up.reason or 'only on another arm branch'}",
-            )
-        lift_path = [q0, q_up]
-        if self.lift_segment is not None:
-            n = max(1, math.ceil(self.lift / self.lift_segment - 1e-9))
-            lift_path = [q0]
-            for k in range(1, n):
-                T_k = T_tcp.copy()
-                T_k[2, 3] += self.lift * k / n
-                q_k = ik_tcp(T_k, Tf, model, seed=lift_path[-1]).nearest(lift_path[-1])
-                if q_k is None or float(np.max(np.abs(q_k - lift_path[-1]))) > 0.5:
-                    return SkillResult.fail(self.name, Failure.NO_IK,
-                                            f"no IK solution on the straight lift of block {block_id!r}")  # fmt: skip
-                lift_path.append(q_k)
-            lift_path.append(q_up)
-        lift_cf = world.collision_fn(margin=self.d_min_lift, held=att, ignore_fixture=True)
-        bad = first_collision(lift_path, lift_cf, weights=weights, step=self.lift_step)
-        if bad is not None:
-            why = world.describe_collisions(bad[1], margin=self.d_min_lift, held=att, ignore_fixture=True)
-            failure = Failure.START_IN_COLLISION if np.allclose(bad[1], q0) else Failure.NO_PATH
-            return SkillResult.fail(
-                self.name, failure, f"the lift of block {block_id!r} out of its pocket is blocked: {why}"
-            )
-
-        # 2. Transport to pre-place with the attached block.
+        # 1. Lift straight up, without the held block's checks against its fixture.  Higher where the
+        # lifted configuration is still within the transport's planning margin of something (a tall
+        # block in the next pocket: 5 cm lift a brick's open fingers to an SL block's top edge).
         step = self.settings.step
         plan_margin = self.d_min + step / 2
         plan_cf = world.collision_fn(margin=plan_margin, held=att)
+        T_tcp = fk(q0, model) @ Tf
+        lifts = [self.lift + k * LIFT_RAISE for k in range(LIFT_TRIES)]
+        for n_lift, lift in enumerate(lifts):
+            lifted = self._lift(world, block_id, q0, T_tcp, lift, att, weights)
+            if isinstance(lifted, SkillResult):
+                if n_lift == 0:
+                    return lifted
+                break  # no higher lift; go on with the last one that was possible
+            q_up, lift_path = lifted
+            used_lift = lift
+            if not plan_cf(q_up):
+                break
+
+        # 2. Transport to pre-place with the attached block.
         check_cf = world.collision_fn(margin=self.d_min, held=att)
         T_pre = self.preplace_tcp(world, block_id, grasp, target)
         ik_pre = ik_tcp(T_pre, Tf, model, seed=q_up)
@@ -290,6 +327,7 @@ class TransportSkill(Skill):
                 except ValueError as exc:
                     return SkillResult.fail(self.name, Failure.TIMING, str(exc))
                 stats = {
+                    "lift_m": used_lift,
                     "lift_tcp_deviation_m": max(
                         tcp_line_deviation(world, a, b) for a, b in itertools.pairwise(lift_path)
                     ),

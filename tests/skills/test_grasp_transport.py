@@ -14,6 +14,7 @@ import pytest
 from robots.kinematics import fk, ik_tcp
 from robots.models import RH_P12_RN, UR10, data_path
 from skills import GraspSkill, SkillResult, TransportSkill
+from skills import transport as transport_module
 from skills.base import Failure
 from skills.grasp import FINGER_DEPTH, PALM_GAP, Grasp, fingertip_depth, grasp_candidates
 from skills.motion import first_collision
@@ -364,3 +365,33 @@ def test_descent_check_turns_down_an_arm_branch_that_meets_the_table_on_the_way_
         t = ts.plan(w, after, "c1", grasp=g, goal_check=check)
         assert t.success, t.reason
         assert check(t.trajectories[-1].q[-1]) == ""  # the pre-place configuration it chose
+
+
+def test_a_brick_beside_a_taller_block_is_lifted_higher_out_of_its_pocket(monkeypatch):
+    # A random structure (seed 37): a brick turned 162 deg, held across its length with the fingers
+    # open 10 cm, waits beside an SL block (60 mm tall, 10 mm higher than the brick) in the next
+    # pocket.  Lifted the usual 5 cm, a finger is still 9.5 mm from the SL block's top edge, inside
+    # the transport's planning margin: the transport could not start.
+    spec = {"name": "seed37", "blocks": [
+        {"id": "b0", "type": "rect", "position": [0.06015, -0.05924, 0.025], "rotation": [0, 0, 162.034]},
+        {"id": "b1", "type": "rect", "position": [0.04473, -0.1068, 0.025], "rotation": [0, 0, 162.034]},
+        {"id": "s2", "type": "sl", "position": [0.05707, -0.06875, 0.08], "rotation": [0, 0, 162.034]}]}  # fmt: skip
+    s = parse_spec(spec, source="<seed37>")
+    with PlanningWorld(s) as w:
+        ts = TransportSkill(seed=0)
+        g0 = GraspSkill(seed=0).plan(w, BuildState(), "b0")
+        t0 = ts.plan(w, g0.data["state_after"], "b0", grasp=g0)
+        assert t0.success, t0.reason
+        # b1's grasp planned among the placed blocks (b0 leaves room for the fingers only at b1's ends),
+        # from b0's pre-place configuration, as the build does
+        gs = GraspSkill(seed=0, among_placed=True)
+        g = gs.plan(w, BuildState(placed={"b0": s.world_pose("b0")}, q=tuple(t0.q_goal)), "b1")
+        assert g.success, g.reason
+        assert g.data["grasp"].width > 0.09  # across the brick's length
+        t = ts.plan(w, g.data["state_after"], "b1", grasp=g)
+        assert t.success, t.reason
+        assert t.stats["lift_m"] > ts.lift + 1e-9  # lifted higher than the usual 5 cm
+        _assert_traj_ok(t.trajectories[0])
+        monkeypatch.setattr(transport_module, "LIFT_TRIES", 1)  # the one 5 cm lift of before
+        t1 = ts.plan(w, g.data["state_after"], "b1", grasp=g)
+        assert not t1.success and t1.failure is Failure.START_IN_COLLISION, t1.reason
