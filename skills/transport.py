@@ -226,8 +226,8 @@ class TransportSkill(Skill):
         Tf = robot.gripper.T_flange_tcp
 
         # 1. Lift straight up, without the held block's checks against its fixture.  Higher where the
-        # lifted configuration is still within the transport's planning margin of something (a tall
-        # block in the next pocket: 5 cm lift a brick's open fingers to an SL block's top edge).
+        # lifted configuration is still within the transport's planning margin of something (a taller
+        # block in the next pocket: a 5 cm lift left a brick's open fingers at an SL block's top edge).
         step = self.settings.step
         plan_margin = self.d_min + step / 2
         plan_cf = world.collision_fn(margin=plan_margin, held=att)
