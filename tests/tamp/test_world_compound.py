@@ -43,24 +43,24 @@ def test_planning_world_sees_every_block_of_a_24_block_spec() -> None:
     24 (60 box shapes with the tables and floor) is a collision, and 30 mm above it none is."""
     s = load_spec(resolve_spec("mixed_field"))
     assert len(s.blocks) == 24
-    world = PlanningWorld(s)
-    world.sync(BuildState(q=world.state.q))
-    world.set_opening(0.0)
-    model, Tf = world.robot.robot, world.robot.gripper.T_flange_tcp
-    q_seed = np.asarray(world.state.q, dtype=float)
-    for b in s.blocks:
-        T_block = s.pocket_pose(b.id)
-        top = float(np.max((b.type.bbox_vertices() @ T_block[:3, :3].T)[:, 2])) + T_block[2, 3]
-        T = np.diag([1.0, -1.0, -1.0, 1.0])  # TCP pointing down, 30 mm above the block: free on some branch
-        T[:3, 3] = (T_block[0, 3], T_block[1, 3], top + 0.03)
-        free = [q for q in ik_tcp(T, Tf, model, seed=q_seed).solutions if not world.in_collision(q, margin=0.0)]
-        assert free, f"no free arm branch above {b.id!r}"
-        T[2, 3] = top - 0.015  # the same branch, the closed fingers 15 mm into the block
-        q_in = ik_tcp(T, Tf, model, seed=free[0]).nearest(free[0])
-        assert q_in is not None, b.id
-        assert world.in_collision(q_in, margin=0.0), f"the fingers inside {b.id!r} are not a collision"
-        hits = world.collisions(q_in, margin=0.0)
-        assert any(repr(b.id) in o for _, o, _ in hits), (b.id, hits)
+    with PlanningWorld(s) as world:
+        world.sync(BuildState(q=world.state.q))
+        world.set_opening(0.0)
+        model, Tf = world.robot.robot, world.robot.gripper.T_flange_tcp
+        q_seed = np.asarray(world.state.q, dtype=float)
+        for b in s.blocks:
+            T_block = s.pocket_pose(b.id)
+            top = float(np.max((b.type.bbox_vertices() @ T_block[:3, :3].T)[:, 2])) + T_block[2, 3]
+            T = np.diag([1.0, -1.0, -1.0, 1.0])  # TCP pointing down, 30 mm above the block: free on some branch
+            T[:3, 3] = (T_block[0, 3], T_block[1, 3], top + 0.03)
+            free = [q for q in ik_tcp(T, Tf, model, seed=q_seed).solutions if not world.in_collision(q, margin=0.0)]
+            assert free, f"no free arm branch above {b.id!r}"
+            T[2, 3] = top - 0.015  # the same branch, the closed fingers 15 mm into the block
+            q_in = ik_tcp(T, Tf, model, seed=free[0]).nearest(free[0])
+            assert q_in is not None, b.id
+            assert world.in_collision(q_in, margin=0.0), f"the fingers inside {b.id!r} are not a collision"
+            hits = world.collisions(q_in, margin=0.0)
+            assert any(repr(b.id) in o for _, o, _ in hits), (b.id, hits)
 
 
 def test_a_voxel_block_of_more_parts_than_pybullet_keeps_is_refused() -> None:
