@@ -78,6 +78,13 @@ class RawRTDE:
         p = self.recv_type("I")
         return p[0], p[1:].decode().split(",")
 
+    def start_timestamps(self) -> None:
+        """Negotiate v2, ask for the timestamp alone at 125 Hz and start the data stream."""
+        assert self.version()
+        self.setup_outputs(["timestamp"], 125)
+        self.send("S")
+        self.recv_type("S")
+
     def close(self) -> None:
         self.s.close()
 
@@ -186,10 +193,7 @@ def test_protocol_v1_and_text_message(emu):
 @at("127.0.0.64")
 def test_data_delay_and_suspension(emu):
     c = RawRTDE(emu.host)
-    assert c.version()
-    c.setup_outputs(["timestamp"], 125)
-    c.send("S")
-    c.recv_type("S")
+    c.start_timestamps()
 
     def read_for(seconds: float) -> list[tuple[float, float, float]]:
         """(arrival monotonic, emulator time at arrival, package timestamp) of each package."""
@@ -221,10 +225,7 @@ def test_data_delay_and_suspension(emu):
 @at("127.0.0.71")
 def test_go_silent_keeps_connections_open_and_answers_nothing(emu):
     c = RawRTDE(emu.host)
-    assert c.version()
-    c.setup_outputs(["timestamp"], 125)
-    c.send("S")
-    c.recv_type("S")
+    c.start_timestamps()
     c.recv_type("U")  # data flows
     dash = socket.create_connection((emu.host, 29999), timeout=2.0)
     assert dash.recv(64).startswith(b"Connected")
