@@ -44,6 +44,7 @@ import numpy as np
 import skills
 from skills.placing import MAX_STEPS
 from skills.placing.evaluate import Policy, evaluate
+from skills.placing.goal import GoalPlaceEnv, GoalPolicy
 from tamp.errors import TampError
 
 if TYPE_CHECKING:  # the training extra's packages, imported where they are used
@@ -76,6 +77,10 @@ class TrainConfig:
     release_noise: float | None = None  # noise std of the 7th (release) entry; None: action_noise
     anchor: float | None = None  # TD3+BC-style alpha: the actor is pulled toward "add nothing"; None: off
     n_envs: int = 1
+    gripper: str | None = None  # "latch" | "paper": train on skills.placing.goal.GoalPlaceEnv (dict observations)
+    her: bool = False  # hindsight relabelling (SB3's HerReplayBuffer; needs ``gripper``)
+    her_goals: int = 4  # relabelled goals per real one
+    her_strategy: str = "future"  # "future" | "final" | "episode"
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
     actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
@@ -94,6 +99,10 @@ class TrainConfig:
 
 
 PAPER_ENV = {"action_space": "joint", "residual": False}
+
+LATCH_NOISE = 0.3
+"""Exploration noise std of the latch's release entry (``--gripper latch``): below -0.5 it lets go, so
+an actor near 0 lets go at about 5 % of steps, at random times over the episode."""
 
 OVER_GUARDED_ENV = {
     "action_space": "cartesian",
@@ -166,8 +175,17 @@ def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
     lr = paper_lr_schedule(cfg.learning_rate) if cfg.lr_schedule == "paper" else cfg.learning_rate
     algo: Any = TD3 if cfg.anchor is None else anchored_td3()
     extra: dict[str, Any] = {} if cfg.anchor is None else {"anchor": cfg.anchor}
+    if cfg.her:
+        from stable_baselines3 import HerReplayBuffer
+
+        extra["replay_buffer_class"] = HerReplayBuffer
+        extra["replay_buffer_kwargs"] = {
+            "n_sampled_goal": cfg.her_goals,
+            "goal_selection_strategy": cfg.her_strategy,
+            "copy_info_dict": True,  # the relabelled reward needs the step's cost terms (GoalPlaceEnv.compute_reward)
+        }
     model = algo(
-        "MlpPolicy",
+        "MultiInputPolicy" if cfg.gripper else "MlpPolicy",
         env,
         learning_rate=lr,
         buffer_size=cfg.buffer_size,
@@ -328,8 +346,9 @@ def held_out_episodes(model: BaseAlgorithm, cfg: TrainConfig, episodes: int) -> 
     """Costs, final position errors (mm) and success rate on the first held-out seeds."""
     # evaluate() calls predict(obs, deterministic=True): SB3's signature has more
     # (optional) parameters than the Policy protocol spells out.
+    policy: Any = GoalPolicy(model, gripper=cfg.gripper) if cfg.gripper else model
     res = evaluate(
-        cast("Policy", model),
+        cast("Policy", policy),
         block=cfg.block,
         episodes=episodes,
         env_kwargs=cfg.env_kwargs,
@@ -388,6 +407,8 @@ def make_training_env(cfg: TrainConfig, rank: int, out: Path) -> gym.Env:
 
     torch.set_num_threads(1)  # one core per environment process
     env = gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs)
+    if cfg.gripper:
+        env = GoalPlaceEnv(env, gripper=cfg.gripper)
     if cfg.residual_penalty > 0 and cfg.env_kwargs.get("residual"):
         env = residual_penalty_wrapper(env, cfg.residual_penalty, release=bool(cfg.env_kwargs.get("residual_release")))
     return Monitor(env, str(out / (f"monitor_{rank}" if cfg.n_envs > 1 else "monitor")))
@@ -534,6 +555,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--reset-actor", action="store_true", help="on resume, zero the actor's last layer again")
     ap.add_argument("--n-envs", type=int, default=d.n_envs, help="environments stepped in parallel processes")
+    ap.add_argument(
+        "--gripper",
+        choices=["latch", "paper"],
+        help="with --paper: train goal-conditioned (skills.placing.goal); 'latch': the 7th entry lets go once"
+        " (default with --her), 'paper': the env's closure command",
+    )
+    ap.add_argument("--her", action="store_true", help="with --paper: hindsight relabelling of the final pose cost")
+    ap.add_argument("--her-goals", type=int, default=d.her_goals, help="relabelled goals per real one (default 4)")
+    ap.add_argument(
+        "--her-strategy", choices=["future", "final", "episode"], default=d.her_strategy, help="HER goal selection"
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -569,8 +601,12 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         eval_every=a.eval_every, eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every,
         env_kwargs=env_kwargs, actor_warmup=0 if a.paper else a.actor_warmup,
         residual_penalty=a.residual_penalty if residual else 0.0, n_envs=a.n_envs,
-        release_noise=a.release_noise if a.release_noise is not None else (0.15 if a.over == "guarded" else None),
+        release_noise=a.release_noise if a.release_noise is not None
+        else (0.15 if a.over == "guarded" else (LATCH_NOISE if (a.gripper or ("latch" if a.her else None)) == "latch"
+                                                else None)),
         anchor=(a.anchor or None) if a.anchor is not None else (1.0 if a.over == "guarded" else None),
+        gripper=a.gripper or ("latch" if a.her else None), her=a.her, her_goals=a.her_goals,
+        her_strategy=a.her_strategy,
     )  # fmt: skip
 
 
@@ -581,6 +617,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if a.n_envs < 1:
         print("error: --n-envs must be at least 1", file=sys.stderr)
+        return 2
+    if (a.her or a.gripper) and not a.paper:
+        print("error: --her and --gripper train the paper's formulation: add --paper", file=sys.stderr)
         return 2
     if a.paper and a.over != "scripted":
         print("error: --paper learns the action directly: it takes no --over", file=sys.stderr)

@@ -1,0 +1,141 @@
+"""The goal-conditioned placing env (skills.placing.goal) and HER training on it (issue 13, item 4)."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import skills
+from skills.placing.goal import GoalPlaceEnv, GoalPolicy, GripperLatch, split_observation
+from skills.placing.spaces import OBS_LAYOUT
+from skills.placing.train import TrainConfig, main, train
+
+
+def _env(**kw) -> GoalPlaceEnv:
+    return GoalPlaceEnv(gym.make(skills.PLACE_ENV_ID, block="rect", action_space="joint", residual=False), **kw)
+
+
+def test_the_reward_for_the_true_goal_is_the_envs_and_another_goal_costs_more():
+    env = _env()
+    rng = np.random.default_rng(3)
+    checked = terminal = 0
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        assert obs["observation"].shape == (75,) and obs["desired_goal"].shape == (9,)
+        done = False
+        while not done:
+            a = rng.uniform(-1, 1, 7).astype(np.float32)
+            a[6] = 0.0 if env.unwrapped._t < 20 else -1.0  # hold, then let go
+            obs, reward, term, trunc, info = env.step(a)
+            got = env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+            assert got == pytest.approx(reward, rel=1e-5, abs=1e-9)
+            checked += 1
+            done = term or trunc
+        terminal += 1
+        # the final step's cost depends on the goal: the block's own final pose costs least
+        ach = obs["achieved_goal"]
+        far = obs["desired_goal"].copy()
+        far[:3] += 0.05
+        batch = env.compute_reward(np.stack([ach, ach]), np.stack([ach, far]), [info, info])
+        assert batch.shape == (2,) and batch[0] > batch[1]
+        assert batch[0] >= reward - 1e-6
+        # before the end the reward is the same whatever the goal (only the last step is charged the pose)
+        mid = dict(info, terminal=False)
+        assert env.compute_reward(ach, far, mid) == pytest.approx(env.compute_reward(ach, ach, mid))
+    assert checked > 20 and terminal == 2
+
+
+def test_the_observation_drops_the_held_target_and_keeps_everything_else():
+    o = np.arange(OBS_LAYOUT.size, dtype=np.float32)
+    d = split_observation(o)
+    s = OBS_LAYOUT.slices
+    assert list(d["desired_goal"]) == list(o[s["held_target_pos"]]) + list(o[s["held_target_rot"]])
+    assert list(d["achieved_goal"]) == list(o[s["held_pos"]]) + list(o[s["held_rot"]])
+    kept = set(d["observation"].tolist())
+    assert not kept & set(d["desired_goal"].tolist())
+    assert kept | set(d["desired_goal"].tolist()) == set(o.tolist())
+
+
+def test_the_latch_holds_by_default_and_lets_go_once_for_good():
+    latch = GripperLatch()
+    a = np.zeros(7, dtype=np.float32)
+    assert latch(a)[6] == 1.0  # an actor at 0 holds the block (the env's own command would open to 0.5)
+    a[6] = -0.6
+    assert latch(a)[6] == 0.0
+    a[6] = 1.0
+    assert latch(a)[6] == 0.0  # let go stays let go
+    latch.reset()
+    assert latch(a)[6] == 1.0
+    # in the env: an untrained actor's 0 keeps the block in the fingers for the whole episode
+    env = _env()
+    env.reset(seed=4)
+    for _ in range(10):
+        *_, info = env.step(np.zeros(7, dtype=np.float32))
+    assert not info["released"]
+    plain = gym.make(skills.PLACE_ENV_ID, block="rect", action_space="joint", residual=False)
+    plain.reset(seed=4)
+    for _ in range(10):
+        _, _, term, _, info = plain.step(np.r_[np.zeros(6), 0.5].astype(np.float32))
+        if term:
+            break
+    assert info["released"] and info["step"] <= 3  # the paper's closure command at 0.5: dropped at once
+
+
+def test_goal_policy_acts_on_flat_observations_and_restarts_its_latch():
+    class Model:  # SB3-like: predict(dict) -> (action, state)
+        def __init__(self):
+            self.seen = []
+
+        def predict(self, obs, deterministic=True):
+            self.seen.append(obs)
+            return np.r_[np.full(6, 0.25), -1.0].astype(np.float32), None
+
+    m = Model()
+    pol = GoalPolicy(m)
+    env = gym.make(skills.PLACE_ENV_ID, block="rect", action_space="joint", residual=False)
+    obs, _ = env.reset(seed=0)
+    a, _ = pol.predict(obs)
+    assert set(m.seen[0]) == {"observation", "achieved_goal", "desired_goal"}
+    assert np.allclose(a[:6], 0.25) and a[6] == 0.0  # below the latch: let go
+    m.predict = lambda o, deterministic=True: (np.r_[np.zeros(6), 1.0].astype(np.float32), None)
+    later = obs.copy()
+    later[OBS_LAYOUT["time"]] = 0.5
+    assert pol.predict(later)[0][6] == 0.0  # still let go
+    assert pol.predict(obs)[0][6] == 1.0  # time 0: a new episode, the latch restarted
+
+
+def test_her_training_runs_relabels_and_its_policy_evaluates_on_the_plain_env(tmp_path):
+    cfg = TrainConfig(
+        block="rect", steps=300, learning_starts=120, batch_size=32, net_arch=(32, 32), eval_every=300,
+        eval_episodes=2, checkpoint_every=300, buffer_size=5_000, actor_warmup=0, residual_penalty=0.0,
+        action_noise=0.1, release_noise=0.3, gripper="latch", her=True,
+        env_kwargs={"action_space": "joint", "residual": False},
+    )  # fmt: skip
+    final = train(cfg, tmp_path, progress=False)
+    from stable_baselines3 import TD3
+
+    rows = (tmp_path / "eval.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 2  # header, 0 and 300 steps: the model ran on the plain env through GoalPolicy
+    meta = json.loads((tmp_path / "place_rect.train.json").read_text())
+    assert meta["config"]["her"] is True and meta["config"]["gripper"] == "latch"
+    # the replay buffer relabels: most sampled goals are poses the block reached, not its targets
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    model = TD3.load(final, env=DummyVecEnv([_env]), device="cpu")  # a HER model loads with its env
+    model.load_replay_buffer(tmp_path / "replay_buffer.pkl")
+    buf = model.replay_buffer
+    assert type(buf).__name__ == "HerReplayBuffer"
+    targets = {tuple(np.round(g, 5)) for g in buf.observations["desired_goal"][: buf.pos, 0]}
+    batch = buf.sample(200)
+    goals = batch.observations["desired_goal"].numpy()
+    relabelled = sum(tuple(np.round(g, 5)) not in targets for g in goals)
+    assert 0.6 * 200 < relabelled < 200  # 4 relabelled per real one: 80 %
+    assert all(i["cost_intermediate"] > 0 for i in buf.infos[: buf.pos, 0])  # what compute_reward needs
+
+
+def test_cli_her_needs_the_paper_formulation(tmp_path, capsys):
+    assert main(["--her", "--steps", "10", "--out", str(tmp_path)]) == 2
+    assert "--paper" in capsys.readouterr().err
