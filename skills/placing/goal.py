@@ -87,6 +87,14 @@ def split_observation(obs: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def join_observation(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """The flat observation (84,) of one goal-conditioned dict: :func:`split_observation` undone."""
+    o = np.empty(OBS_LAYOUT.size, dtype=np.float32)
+    o[_KEEP] = obs["observation"]
+    o[_TARGET] = obs["desired_goal"]
+    return o
+
+
 def _rotations(g: np.ndarray) -> np.ndarray:
     """Rotation matrices (N, 3, 3) from goals (N, 9): Gram-Schmidt on the two stored columns."""
     a, b = g[:, 3:6], g[:, 6:9]

@@ -44,7 +44,8 @@ import numpy as np
 import skills
 from skills.placing import MAX_STEPS
 from skills.placing.evaluate import Policy, evaluate
-from skills.placing.goal import GoalPlaceEnv, GoalPolicy
+from skills.placing.goal import GoalPlaceEnv, GoalPolicy, join_observation
+from skills.placing.scripted import ScriptedPlacer
 from tamp.errors import TampError
 
 if TYPE_CHECKING:  # the training extra's packages, imported where they are used
@@ -81,6 +82,8 @@ class TrainConfig:
     her: bool = False  # hindsight relabelling (SB3's HerReplayBuffer; needs ``gripper``)
     her_goals: int = 4  # relabelled goals per real one
     her_strategy: str = "future"  # "future" | "final" | "episode"
+    demos: int = 0  # scripted episodes put in the replay buffer before learning (needs ``gripper``)
+    bc_steps: int = 0  # gradient steps of behaviour cloning of the actor on those episodes, first
     net_arch: tuple[int, ...] = (128, 128)
     zero_init_actor: bool = True  # residual mode: start exactly at the scripted controller
     actor_warmup: int = 20_000  # steps during which only the critics learn (actor frozen)
@@ -245,6 +248,73 @@ def residual_penalty_wrapper(env: gym.Env, weight: float, *, release: bool = Fal
             return obs, cast(float, reward) - weight * float(np.mean(a * a)) / MAX_STEPS, terminated, truncated, info
 
     return ResidualPenalty(env)
+
+
+def add_demonstrations(model: TD3, cfg: TrainConfig) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Put ``cfg.demos`` episodes of the scripted controller (training seeds 0, 1, ...) in the replay buffer.
+
+    The paper's formulation on :class:`skills.placing.goal.GoalPlaceEnv`: the
+    controller's joint velocities as they are, its gripper command as the
+    latch's (-1 once it lets go, +1 before).  Returns their observations
+    (dict of arrays) and actions, one row per environment step (those steps
+    are counted apart from the training steps).
+    """
+    import gymnasium as gym
+
+    env = GoalPlaceEnv(gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs), gripper=cfg.gripper or "latch")
+    script = ScriptedPlacer.for_env(env)
+    buf = model.replay_buffer
+    assert buf is not None  # made with the model
+    seen: dict[str, list[np.ndarray]] = {}
+    actions: list[np.ndarray] = []
+    for seed in range(cfg.demos):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            a = script(join_observation(obs))
+            act = np.r_[a[:6], 1.0 if a[6] >= 1.0 else -1.0].astype(np.float32)
+            nxt, reward, terminated, truncated, info = env.step(act)
+            done = terminated or truncated
+            buf.add(
+                {k: v[None] for k, v in obs.items()},  # type: ignore[arg-type]  # a DictReplayBuffer's
+                {k: v[None] for k, v in nxt.items()},  # type: ignore[arg-type]
+                act[None],
+                np.array([reward], dtype=np.float32),
+                np.array([terminated]),
+                [info],
+            )
+            for k, v in obs.items():
+                seen.setdefault(k, []).append(v)
+            actions.append(act)
+            obs = nxt
+    env.close()
+    return {k: np.stack(v) for k, v in seen.items()}, np.stack(actions)
+
+
+def clone_behaviour(
+    model: TD3, obs: dict[str, np.ndarray], actions: np.ndarray, steps: int, batch_size: int, *, seed: int = 0
+) -> float:
+    """Fit the actor (and its target) to ``actions`` at ``obs`` by least squares; the last batch's loss.
+
+    Behaviour cloning of the demonstrations, on their own goals (not the
+    replay buffer's relabelled ones), before TD3 takes over; the critics then
+    learn the clone's value while ``actor_warmup`` keeps the actor frozen.
+    """
+    import torch
+
+    rng = np.random.default_rng(seed)
+    opt = torch.optim.Adam(model.actor.parameters(), lr=1e-3)
+    target = torch.as_tensor(actions)
+    obs_t = {k: torch.as_tensor(v) for k, v in obs.items()}
+    loss = torch.zeros(())
+    for _ in range(steps):
+        idx = torch.as_tensor(rng.integers(len(actions), size=batch_size))
+        loss = torch.nn.functional.mse_loss(model.actor({k: v[idx] for k, v in obs_t.items()}), target[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.actor_target.load_state_dict(model.actor.state_dict())
+    return float(loss)
 
 
 def _write_env_json(path: Path, cfg: TrainConfig) -> None:
@@ -463,6 +533,12 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
             print("actor reset to 'add nothing'", file=sys.stderr)
     else:
         model = _make_model(cfg, env)
+        if cfg.demos:
+            demo_obs, demo_actions = add_demonstrations(model, cfg)
+            (out / "demos.json").write_text(json.dumps({"episodes": cfg.demos, "steps": len(demo_actions)}))
+            if cfg.bc_steps:
+                loss = clone_behaviour(model, demo_obs, demo_actions, cfg.bc_steps, cfg.batch_size, seed=cfg.seed)
+                print(f"behaviour cloning: {cfg.bc_steps} steps, final loss {loss:.5f}", file=sys.stderr)
     model.tensorboard_log = tensorboard_dir(out)
     remaining = max(0, cfg.steps - int(model.num_timesteps))
     t0 = time.time()
@@ -473,7 +549,9 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
     final = out / f"place_{cfg.block}.zip"
     model.save(final)
     _write_env_json(out / f"place_{cfg.block}.env.json", cfg)
+    demos = json.loads((out / "demos.json").read_text()) if (out / "demos.json").exists() else None
     meta = {
+        "demonstrations": demos,  # env steps of the scripted demonstrations, on top of "steps"
         "command": " ".join(["python -m skills.train_place", *sys.argv[1:]]),
         "block": cfg.block,
         "seed": cfg.seed,
@@ -561,6 +639,10 @@ def _parser() -> argparse.ArgumentParser:
         help="with --paper: train goal-conditioned (skills.placing.goal); 'latch': the 7th entry lets go once"
         " (default with --her), 'paper': the env's closure command",
     )
+    ap.add_argument(
+        "--demos", type=int, default=0, help="with --gripper/--her: scripted episodes in the replay buffer first"
+    )
+    ap.add_argument("--bc-steps", type=int, default=0, help="behaviour-cloning steps of the actor on the demos")
     ap.add_argument("--her", action="store_true", help="with --paper: hindsight relabelling of the final pose cost")
     ap.add_argument("--her-goals", type=int, default=d.her_goals, help="relabelled goals per real one (default 4)")
     ap.add_argument(
@@ -599,14 +681,14 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
         gradient_steps=a.gradient_steps, action_noise=noise, policy_delay=a.policy_delay, net_arch=net,
         eval_every=a.eval_every, eval_episodes=a.eval_episodes, checkpoint_every=a.checkpoint_every,
-        env_kwargs=env_kwargs, actor_warmup=0 if a.paper else a.actor_warmup,
+        env_kwargs=env_kwargs, actor_warmup=0 if a.paper and not a.demos else a.actor_warmup,
         residual_penalty=a.residual_penalty if residual else 0.0, n_envs=a.n_envs,
         release_noise=a.release_noise if a.release_noise is not None
         else (0.15 if a.over == "guarded" else (LATCH_NOISE if (a.gripper or ("latch" if a.her else None)) == "latch"
                                                 else None)),
         anchor=(a.anchor or None) if a.anchor is not None else (1.0 if a.over == "guarded" else None),
         gripper=a.gripper or ("latch" if a.her else None), her=a.her, her_goals=a.her_goals,
-        her_strategy=a.her_strategy,
+        her_strategy=a.her_strategy, demos=a.demos, bc_steps=a.bc_steps,
     )  # fmt: skip
 
 
@@ -617,6 +699,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if a.n_envs < 1:
         print("error: --n-envs must be at least 1", file=sys.stderr)
+        return 2
+    if a.demos and not (a.her or a.gripper):
+        print("error: --demos go with the goal-conditioned paper formulation: add --paper --her", file=sys.stderr)
         return 2
     if (a.her or a.gripper) and not a.paper:
         print("error: --her and --gripper train the paper's formulation: add --paper", file=sys.stderr)

@@ -139,3 +139,32 @@ def test_her_training_runs_relabels_and_its_policy_evaluates_on_the_plain_env(tm
 def test_cli_her_needs_the_paper_formulation(tmp_path, capsys):
     assert main(["--her", "--steps", "10", "--out", str(tmp_path)]) == 2
     assert "--paper" in capsys.readouterr().err
+
+
+def test_scripted_demonstrations_fill_the_buffer_and_behaviour_cloning_fits_them():
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from skills.placing.train import _make_model, add_demonstrations, clone_behaviour
+
+    cfg = TrainConfig(
+        block="rect", steps=10, batch_size=64, net_arch=(64, 64), buffer_size=5_000, gripper="latch", her=True,
+        demos=3, env_kwargs={"action_space": "joint", "residual": False},
+    )  # fmt: skip
+    model = _make_model(cfg, DummyVecEnv([_env]))
+    obs, actions = add_demonstrations(model, cfg)
+    n = len(actions)
+    assert 3 * 10 < n < 3 * 60 and model.replay_buffer.pos == n  # every demonstration step is in the buffer
+    assert set(obs) == {"observation", "achieved_goal", "desired_goal"} and obs["observation"].shape == (n, 75)
+    assert actions[0, 6] == 1.0 and (actions[:, 6] == -1.0).sum() >= 3  # held, then let go in each episode
+
+    def mse() -> float:
+        with torch.no_grad():
+            pred = model.actor({k: torch.as_tensor(v) for k, v in obs.items()})
+        return float(((pred - torch.as_tensor(actions)) ** 2).mean())
+
+    before = mse()
+    clone_behaviour(model, obs, actions, 300, 64)
+    assert mse() < 0.5 * before
+    for p, q in zip(model.actor.parameters(), model.actor_target.parameters(), strict=True):
+        assert torch.equal(p, q)  # the target starts at the clone
