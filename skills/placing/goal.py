@@ -38,6 +38,7 @@ Frames: world = robot base frame; metres, radians.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, cast
 
 import gymnasium
@@ -214,15 +215,20 @@ class GoalPlaceEnv(gymnasium.Wrapper):
 class GoalPolicy:
     """A model trained on :class:`GoalPlaceEnv`, acting on the plain env's flat observations.
 
-    ``model``: anything with SB3's ``predict(obs_dict, deterministic=...)``.
+    ``model``: anything with SB3's ``predict(obs_dict, deterministic=...)``;
+    ``normalize``: what the observation dict goes through first (a run with
+    ``normalize_obs``: its ``VecNormalize.normalize_obs``).
     The latch state restarts whenever an observation's time is 0 (an
     episode's first), so :func:`skills.placing.evaluate.evaluate` and
     :class:`skills.place.PlaceSkill` can run it like any policy.
     """
 
-    def __init__(self, model: Any, *, gripper: str = "latch") -> None:
+    def __init__(
+        self, model: Any, *, gripper: str = "latch", normalize: Callable[[dict[str, np.ndarray]], Any] | None = None
+    ) -> None:
         self.model = model
         self.gripper = gripper
+        self.normalize = normalize
         self.latch = GripperLatch()
 
     def predict(
@@ -231,7 +237,8 @@ class GoalPolicy:
         o = np.asarray(observation, dtype=np.float32)
         if float(o[OBS_LAYOUT["time"]][0]) == 0.0:
             self.latch.reset()
-        a, _ = self.model.predict(split_observation(o), deterministic=deterministic)
+        d = split_observation(o)
+        a, _ = self.model.predict(self.normalize(d) if self.normalize else d, deterministic=deterministic)
         a = np.asarray(a, dtype=np.float32).ravel()
         if self.gripper == "latch":
             return self.latch(a), None

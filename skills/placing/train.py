@@ -82,6 +82,7 @@ class TrainConfig:
     her: bool = False  # hindsight relabelling (SB3's HerReplayBuffer; needs ``gripper``)
     her_goals: int = 4  # relabelled goals per real one
     her_strategy: str = "future"  # "future" | "final" | "episode"
+    normalize_obs: bool = False  # SB3's VecNormalize on the observations (running mean and std; not the reward)
     demos: int = 0  # scripted episodes put in the replay buffer before learning (needs ``gripper``)
     bc_steps: int = 0  # gradient steps of behaviour cloning of the actor on those episodes, first
     net_arch: tuple[int, ...] = (128, 128)
@@ -250,8 +251,15 @@ def residual_penalty_wrapper(env: gym.Env, weight: float, *, release: bool = Fal
     return ResidualPenalty(env)
 
 
+DEMO_OPTIONS: dict[str, Any] = {"approach_height": 0.0}
+"""The scripted controller's options for demonstrations: no hover above the target until aligned (its one
+discontinuity; measured on 20 training episodes it still places at 0.31 mm, 100 %, against 0.19 mm with it),
+so that what the actor is fitted to is one smooth feedback law and a release decision."""
+
+
 def add_demonstrations(model: TD3, cfg: TrainConfig) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """Put ``cfg.demos`` episodes of the scripted controller (training seeds 0, 1, ...) in the replay buffer.
+    """Put ``cfg.demos`` episodes of the scripted controller (:data:`DEMO_OPTIONS`; training seeds 0, 1, ...)
+    in the replay buffer.
 
     The paper's formulation on :class:`skills.placing.goal.GoalPlaceEnv`: the
     controller's joint velocities as they are, its gripper command as the
@@ -262,7 +270,7 @@ def add_demonstrations(model: TD3, cfg: TrainConfig) -> tuple[dict[str, np.ndarr
     import gymnasium as gym
 
     env = GoalPlaceEnv(gym.make(skills.PLACE_ENV_ID, block=cfg.block, **cfg.env_kwargs), gripper=cfg.gripper or "latch")
-    script = ScriptedPlacer.for_env(env)
+    script = ScriptedPlacer.for_env(env, **DEMO_OPTIONS)
     buf = model.replay_buffer
     assert buf is not None  # made with the model
     seen: dict[str, list[np.ndarray]] = {}
@@ -321,8 +329,14 @@ def _write_env_json(path: Path, cfg: TrainConfig) -> None:
     path.write_text(json.dumps({"block": cfg.block, **cfg.env_kwargs}, indent=2))
 
 
-def plot_curve(csv_path: Path, png_path: Path, *, title: str = "") -> None:
-    """Paper figure 5 style: cost and final position error vs. steps (mean, 5-95 %)."""
+PAPER_ERROR_MM = 8.0
+"""The paper's final position error (mm) after 4-12 M steps: drawn in the curves of its formulation."""
+
+
+def plot_curve(csv_path: Path, png_path: Path, *, title: str = "", reference_mm: float | None = None) -> None:
+    """Paper figure 5 style: cost and final position error vs. steps (mean, 5-95 %).
+
+    ``reference_mm``: a dashed line at that error (the paper's 8 mm for runs of its formulation)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -343,6 +357,9 @@ def plot_curve(csv_path: Path, png_path: Path, *, title: str = "") -> None:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[1].set_yscale("log")
+    if reference_mm is not None:
+        axes[1].axhline(reference_mm, color="C3", linestyle="--", label=f"paper: {reference_mm:g} mm")
+        axes[1].legend(loc="upper right")
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -416,7 +433,9 @@ def held_out_episodes(model: BaseAlgorithm, cfg: TrainConfig, episodes: int) -> 
     """Costs, final position errors (mm) and success rate on the first held-out seeds."""
     # evaluate() calls predict(obs, deterministic=True): SB3's signature has more
     # (optional) parameters than the Policy protocol spells out.
-    policy: Any = GoalPolicy(model, gripper=cfg.gripper) if cfg.gripper else model
+    norm = model.get_vec_normalize_env()
+    normalize = norm.normalize_obs if norm is not None else None
+    policy: Any = GoalPolicy(model, gripper=cfg.gripper, normalize=normalize) if cfg.gripper else model
     res = evaluate(
         cast("Policy", policy),
         block=cfg.block,
@@ -453,7 +472,10 @@ def evaluate_into_csv(model: BaseAlgorithm, cfg: TrainConfig, out: Path, steps: 
         if new:
             w.writeheader()
         w.writerow(row)
-    plot_curve(path, out / "curve.png", title=f"TD3 placing, {cfg.block}")
+    paper = cfg.env_kwargs.get("action_space") == "joint" and not cfg.env_kwargs.get("residual")
+    plot_curve(
+        path, out / "curve.png", title=f"TD3 placing, {cfg.block}", reference_mm=PAPER_ERROR_MM if paper else None
+    )
     print(
         f"[eval] steps={steps} pos_err={row['pos_err_mm_mean']:.2f} mm success={row['success_rate']:.2f}",
         file=sys.stderr,
@@ -461,11 +483,18 @@ def evaluate_into_csv(model: BaseAlgorithm, cfg: TrainConfig, out: Path, steps: 
     return row
 
 
+NORMALIZE_FILE = "vecnormalize.pkl"
+"""The observation statistics of a run with ``normalize_obs`` (SB3's VecNormalize), next to its checkpoint."""
+
+
 def save_checkpoint(model: TD3, out: Path, wall_s: float) -> None:
     tmp = out / "checkpoint.tmp.zip"
     model.save(tmp)
     tmp.replace(out / "checkpoint.zip")
     model.save_replay_buffer(out / "replay_buffer.pkl")
+    norm = model.get_vec_normalize_env()
+    if norm is not None:
+        norm.save(str(out / NORMALIZE_FILE))
     (out / "checkpoint.json").write_text(json.dumps({"steps": int(model.num_timesteps), "wall_s": wall_s}))
 
 
@@ -491,8 +520,16 @@ def _training_envs(cfg: TrainConfig, out: Path) -> Any:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     fns: list[Callable[[], gym.Env]] = [functools.partial(make_training_env, cfg, k, out) for k in range(cfg.n_envs)]
-    venv = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
+    venv: Any = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
     venv.seed(cfg.seed)
+    if cfg.normalize_obs:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        stats = out / NORMALIZE_FILE
+        if stats.exists():  # a resumed run goes on with its statistics
+            venv = VecNormalize.load(str(stats), venv)
+        else:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=cfg.gamma)
     return venv
 
 
@@ -548,6 +585,8 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
     wall = wall_before + time.time() - t0
     final = out / f"place_{cfg.block}.zip"
     model.save(final)
+    if model.get_vec_normalize_env() is not None:
+        model.get_vec_normalize_env().save(str(out / f"place_{cfg.block}.{NORMALIZE_FILE}"))  # type: ignore[union-attr]
     _write_env_json(out / f"place_{cfg.block}.env.json", cfg)
     demos = json.loads((out / "demos.json").read_text()) if (out / "demos.json").exists() else None
     meta = {
@@ -643,6 +682,9 @@ def _parser() -> argparse.ArgumentParser:
         "--demos", type=int, default=0, help="with --gripper/--her: scripted episodes in the replay buffer first"
     )
     ap.add_argument("--bc-steps", type=int, default=0, help="behaviour-cloning steps of the actor on the demos")
+    ap.add_argument(
+        "--normalize-obs", action="store_true", help="normalise observations by running mean and std (VecNormalize)"
+    )
     ap.add_argument("--her", action="store_true", help="with --paper: hindsight relabelling of the final pose cost")
     ap.add_argument("--her-goals", type=int, default=d.her_goals, help="relabelled goals per real one (default 4)")
     ap.add_argument(
@@ -688,7 +730,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
                                                 else None)),
         anchor=(a.anchor or None) if a.anchor is not None else (1.0 if a.over == "guarded" else None),
         gripper=a.gripper or ("latch" if a.her else None), her=a.her, her_goals=a.her_goals,
-        her_strategy=a.her_strategy, demos=a.demos, bc_steps=a.bc_steps,
+        her_strategy=a.her_strategy, demos=a.demos, bc_steps=a.bc_steps, normalize_obs=a.normalize_obs,
     )  # fmt: skip
 
 

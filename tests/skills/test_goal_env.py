@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 
 import gymnasium as gym
 import numpy as np
@@ -168,3 +169,37 @@ def test_scripted_demonstrations_fill_the_buffer_and_behaviour_cloning_fits_them
     assert mse() < 0.5 * before
     for p, q in zip(model.actor.parameters(), model.actor_target.parameters(), strict=True):
         assert torch.equal(p, q)  # the target starts at the clone
+
+
+def test_normalised_observations_are_kept_with_the_run_and_used_by_its_policy(tmp_path):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from skills.placing.train import NORMALIZE_FILE
+
+    cfg = TrainConfig(
+        block="rect", steps=200, learning_starts=100, batch_size=32, net_arch=(32, 32), eval_every=10_000,
+        eval_episodes=1, checkpoint_every=10_000, buffer_size=5_000, actor_warmup=0, residual_penalty=0.0,
+        gripper="latch", her=True, normalize_obs=True, env_kwargs={"action_space": "joint", "residual": False},
+    )  # fmt: skip
+    train(cfg, tmp_path, progress=False)
+    with (tmp_path / NORMALIZE_FILE).open("rb") as f:
+        stats = pickle.load(f)  # what VecNormalize.save wrote (the statistics, without the envs)
+    assert isinstance(stats, VecNormalize)
+    assert (tmp_path / f"place_rect.{NORMALIZE_FILE}").is_file()
+    assert stats.obs_rms["observation"].count > 200  # updated on every training step
+    assert stats.obs_rms["desired_goal"].var.max() > 0  # the targets vary between episodes
+    # the policy sees what the network was trained on: the observation normalised
+    seen = []
+
+    class Model:
+        def predict(self, obs, deterministic=True):
+            seen.append(obs)
+            return np.zeros(7, dtype=np.float32), None
+
+    pol = GoalPolicy(Model(), normalize=stats.normalize_obs)
+    env = gym.make(skills.PLACE_ENV_ID, block="rect", action_space="joint", residual=False)
+    obs, _ = env.reset(seed=1_000_000)
+    pol.predict(obs)
+    raw = split_observation(obs)
+    assert not np.allclose(seen[0]["desired_goal"], raw["desired_goal"])
+    assert np.allclose(seen[0]["desired_goal"], stats.normalize_obs(raw)["desired_goal"])
