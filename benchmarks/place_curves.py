@@ -32,6 +32,8 @@ def main() -> None:
             "pos_err_mm_p95": [round(float(r["pos_err_mm_p95"]), 3) for r in rows],
             "cost_mean": [round(float(r["cost_mean"]), 6) for r in rows],
             "residual_penalty": cfg.get("residual_penalty", 0.0),
+            # the goal-conditioned paper formulation (issue 13 item 4); absent in older runs
+            **{k: cfg[k] for k in ("gripper", "her", "her_strategy", "demos", "bc_steps", "normalize_obs") if k in cfg},
             "success_rate": [float(r["success_rate"]) for r in rows],
             "wall_s": [float(r["wall_s"]) for r in rows],
         }
