@@ -141,6 +141,15 @@ class GripperLatch:
         return out
 
 
+def to_env_action(action: np.ndarray, gripper: str, latch: GripperLatch) -> np.ndarray:
+    """The placing env's action for a goal-conditioned one in [-1, 1]^7 (``gripper`` "latch" or "paper")."""
+    if gripper == "latch":
+        return latch(action)
+    a: np.ndarray = np.clip(np.asarray(action, dtype=np.float32).ravel(), -1.0, 1.0)
+    a[6] = 0.5 * (a[6] + 1.0)  # the env's closure command, 0 open .. 1 closed
+    return a
+
+
 class GoalPlaceEnv(gymnasium.Wrapper):
     """The placing env in goal-conditioned form (see the module docstring).
 
@@ -177,11 +186,7 @@ class GoalPlaceEnv(gymnasium.Wrapper):
 
     def env_action(self, action: np.ndarray) -> np.ndarray:
         """The wrapped env's action for one of this wrapper's."""
-        if self.gripper == "latch":
-            return self.latch(action)
-        a = np.clip(np.asarray(action, dtype=np.float32).ravel(), -1.0, 1.0)
-        a[6] = 0.5 * (a[6] + 1.0)
-        return a
+        return to_env_action(action, self.gripper, self.latch)
 
     def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         self.latch.reset()
@@ -239,9 +244,4 @@ class GoalPolicy:
             self.latch.reset()
         d = split_observation(o)
         a, _ = self.model.predict(self.normalize(d) if self.normalize else d, deterministic=deterministic)
-        a = np.asarray(a, dtype=np.float32).ravel()
-        if self.gripper == "latch":
-            return self.latch(a), None
-        a = np.clip(a, -1.0, 1.0)
-        a[6] = 0.5 * (a[6] + 1.0)
-        return a, None
+        return to_env_action(a, self.gripper, self.latch), None
