@@ -585,8 +585,9 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
     wall = wall_before + time.time() - t0
     final = out / f"place_{cfg.block}.zip"
     model.save(final)
-    if model.get_vec_normalize_env() is not None:
-        model.get_vec_normalize_env().save(str(out / f"place_{cfg.block}.{NORMALIZE_FILE}"))  # type: ignore[union-attr]
+    norm = model.get_vec_normalize_env()
+    if norm is not None:  # the statistics the policy's observations must go through, next to it
+        norm.save(str(out / f"place_{cfg.block}.{NORMALIZE_FILE}"))
     _write_env_json(out / f"place_{cfg.block}.env.json", cfg)
     demos = json.loads((out / "demos.json").read_text()) if (out / "demos.json").exists() else None
     meta = {
@@ -718,6 +719,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         net = tuple(a.net_arch)
     noise = a.action_noise if a.action_noise is not None else (0.1 if a.paper else TrainConfig().action_noise)
     residual = bool(env_kwargs.get("residual"))
+    gripper = a.gripper or ("latch" if a.her else None)  # HER trains on the goal-conditioned env
     return TrainConfig(
         block=a.block, steps=a.steps, seed=a.seed, learning_rate=a.learning_rate, lr_schedule=a.lr_schedule,
         batch_size=a.batch_size, learning_starts=a.learning_starts, gamma=a.gamma, train_freq=a.train_freq,
@@ -726,10 +728,9 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs=env_kwargs, actor_warmup=0 if a.paper and not a.demos else a.actor_warmup,
         residual_penalty=a.residual_penalty if residual else 0.0, n_envs=a.n_envs,
         release_noise=a.release_noise if a.release_noise is not None
-        else (0.15 if a.over == "guarded" else (LATCH_NOISE if (a.gripper or ("latch" if a.her else None)) == "latch"
-                                                else None)),
+        else (0.15 if a.over == "guarded" else (LATCH_NOISE if gripper == "latch" else None)),
         anchor=(a.anchor or None) if a.anchor is not None else (1.0 if a.over == "guarded" else None),
-        gripper=a.gripper or ("latch" if a.her else None), her=a.her, her_goals=a.her_goals,
+        gripper=gripper, her=a.her, her_goals=a.her_goals,
         her_strategy=a.her_strategy, demos=a.demos, bc_steps=a.bc_steps, normalize_obs=a.normalize_obs,
     )  # fmt: skip
 
