@@ -77,6 +77,7 @@ class TrainConfig:
     action_noise: float = 0.5  # wide exploration: the critics see what large residuals cost
     release_noise: float | None = None  # noise std of the 7th (release) entry; None: action_noise
     anchor: float | None = None  # TD3+BC-style alpha: the actor is pulled toward "add nothing"; None: off
+    anchor_to: str = "zero"  # what the anchor pulls toward: "zero" (add nothing) or "clone" (the behaviour clone)
     n_envs: int = 1
     gripper: str | None = None  # "latch" | "paper": train on skills.placing.goal.GoalPlaceEnv (dict observations)
     her: bool = False  # hindsight relabelling (SB3's HerReplayBuffer; needs ``gripper``)
@@ -140,6 +141,10 @@ def anchored_td3() -> type[TD3]:
     ``anchor`` alpha small the policy leaves "add nothing" only where the critic sees a clear gain.
     Everything else is stable-baselines3's TD3 as it is; only the critic's ``q1_forward``, which
     TD3 uses for the actor loss alone, gets the penalty added.
+
+    With ``reference`` set (a frozen actor: the behaviour clone of ``--anchor-to clone``) the pull
+    is toward that actor's action at the same observation instead of toward 0, as TD3+BC pulls
+    toward the dataset's action, so that the clone survives the first actor updates.
     """
     import torch
     from stable_baselines3 import TD3
@@ -147,7 +152,11 @@ def anchored_td3() -> type[TD3]:
     class AnchoredTD3(TD3):
         def __init__(self, *args: Any, anchor: float = 1.0, **kwargs: Any) -> None:
             self.anchor = float(anchor)
+            self.reference: torch.nn.Module | None = None  # frozen actor to pull toward; None: toward 0
             super().__init__(*args, **kwargs)
+
+        def _excluded_save_params(self) -> list[str]:
+            return [*super()._excluded_save_params(), "reference"]  # saved apart: ANCHOR_FILE
 
         def _setup_model(self) -> None:
             super()._setup_model()
@@ -157,6 +166,11 @@ def anchored_td3() -> type[TD3]:
             def q1_anchored(obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
                 q: torch.Tensor = q1(obs, actions)
                 pull = q.abs().mean().detach() / self.anchor  # read at each call: set after a load
+                ref = getattr(self, "reference", None)  # load() builds the model without __init__
+                if ref is not None:
+                    with torch.no_grad():
+                        target = ref(obs)
+                    actions = actions - target  # the actor's gradient flows; the reference's does not
                 return q - pull * (actions**2).mean(dim=1, keepdim=True)
 
             # An instance attribute, not saved (SB3 saves the networks' weights): load() calls
@@ -164,6 +178,22 @@ def anchored_td3() -> type[TD3]:
             critic.q1_forward = q1_anchored  # type: ignore[method-assign]
 
     return AnchoredTD3
+
+
+ANCHOR_FILE = "anchor_actor.pt"
+"""``--anchor-to clone``: the frozen behaviour clone's weights, in the run folder (a resume loads them)."""
+
+
+def set_reference(model: TD3, state: dict[str, Any] | None = None) -> None:
+    """Freeze a copy of the model's actor (or of ``state``, its saved weights) as the anchor's reference."""
+    import copy
+
+    ref = copy.deepcopy(model.actor)
+    if state is not None:
+        ref.load_state_dict(state)
+    ref.requires_grad_(False)
+    ref.eval()
+    model.reference = ref  # type: ignore[attr-defined]  # an AnchoredTD3
 
 
 def _make_model(cfg: TrainConfig, env: gym.Env) -> TD3:
@@ -322,7 +352,7 @@ def clone_behaviour(
         loss.backward()
         opt.step()
     model.actor_target.load_state_dict(model.actor.state_dict())
-    return float(loss)
+    return float(loss.detach())
 
 
 def _write_env_json(path: Path, cfg: TrainConfig) -> None:
@@ -558,6 +588,10 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
         model = algo.load(ckpt, env=env, device="cpu")
         if cfg.anchor is not None:
             model.anchor = cfg.anchor  # type: ignore[attr-defined]  # an AnchoredTD3
+            if cfg.anchor_to == "clone":
+                import torch
+
+                set_reference(model, torch.load(out / ANCHOR_FILE, weights_only=True))
         if cfg.lr_schedule == "paper":
             model.learning_rate = paper_lr_schedule(cfg.learning_rate)
             model._setup_lr_schedule()
@@ -576,6 +610,11 @@ def train(cfg: TrainConfig, out: Path, *, progress: bool = True, reset_actor: bo
             if cfg.bc_steps:
                 loss = clone_behaviour(model, demo_obs, demo_actions, cfg.bc_steps, cfg.batch_size, seed=cfg.seed)
                 print(f"behaviour cloning: {cfg.bc_steps} steps, final loss {loss:.5f}", file=sys.stderr)
+                if cfg.anchor is not None and cfg.anchor_to == "clone":
+                    import torch
+
+                    set_reference(model)
+                    torch.save(model.reference.state_dict(), out / ANCHOR_FILE)  # type: ignore[attr-defined]
     model.tensorboard_log = tensorboard_dir(out)
     remaining = max(0, cfg.steps - int(model.num_timesteps))
     t0 = time.time()
@@ -671,6 +710,12 @@ def _parser() -> argparse.ArgumentParser:
         help="TD3+BC-style alpha pulling the actor toward 'add nothing' (default 1.0 with --over guarded; off"
         " otherwise; 0 turns it off)",
     )
+    ap.add_argument(
+        "--anchor-to",
+        choices=["zero", "clone"],
+        default=d.anchor_to,
+        help="what --anchor pulls toward: 'zero' (add nothing) or 'clone' (the --bc-steps behaviour clone)",
+    )
     ap.add_argument("--reset-actor", action="store_true", help="on resume, zero the actor's last layer again")
     ap.add_argument("--n-envs", type=int, default=d.n_envs, help="environments stepped in parallel processes")
     ap.add_argument(
@@ -732,6 +777,7 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         anchor=(a.anchor or None) if a.anchor is not None else (1.0 if a.over == "guarded" else None),
         gripper=gripper, her=a.her, her_goals=a.her_goals,
         her_strategy=a.her_strategy, demos=a.demos, bc_steps=a.bc_steps, normalize_obs=a.normalize_obs,
+        anchor_to=a.anchor_to,
     )  # fmt: skip
 
 
@@ -745,6 +791,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if a.demos and not (a.her or a.gripper):
         print("error: --demos go with the goal-conditioned paper formulation: add --paper --her", file=sys.stderr)
+        return 2
+    if a.bc_steps and not a.demos:
+        print("error: --bc-steps clones the scripted demonstrations: add --demos N", file=sys.stderr)
+        return 2
+    if a.anchor_to == "clone" and not (a.anchor and a.bc_steps):
+        print("error: --anchor-to clone pulls toward the behaviour clone: add --anchor ALPHA --demos N --bc-steps K",
+              file=sys.stderr)
         return 2
     if (a.her or a.gripper) and not a.paper:
         print("error: --her and --gripper train the paper's formulation: add --paper", file=sys.stderr)

@@ -203,3 +203,49 @@ def test_normalised_observations_are_kept_with_the_run_and_used_by_its_policy(tm
     raw = split_observation(obs)
     assert not np.allclose(seen[0]["desired_goal"], raw["desired_goal"])
     assert np.allclose(seen[0]["desired_goal"], stats.normalize_obs(raw)["desired_goal"])
+
+
+def test_the_clone_anchor_pulls_toward_the_frozen_clone_and_comes_back_on_resume(tmp_path):
+    """``--anchor-to clone``: the actor loss's pull is toward the behaviour clone's action, not toward 0."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from skills.placing import train as tp
+
+    cfg = TrainConfig(
+        block="rect", steps=200, learning_starts=100, batch_size=32, net_arch=(32, 32), eval_every=200,
+        eval_episodes=1, checkpoint_every=200, buffer_size=5_000, actor_warmup=100, residual_penalty=0.0,
+        action_noise=0.1, release_noise=0.3, gripper="latch", her=True, demos=2, bc_steps=50, anchor=0.5,
+        anchor_to="clone", env_kwargs={"action_space": "joint", "residual": False},
+    )  # fmt: skip
+    train(cfg, tmp_path, progress=False)
+    saved = torch.load(tmp_path / tp.ANCHOR_FILE, weights_only=True)
+    model = tp.anchored_td3().load(tmp_path / "checkpoint.zip", env=DummyVecEnv([_env]), device="cpu")
+    assert model.reference is None  # not in the zip: the run folder's ANCHOR_FILE brings it back
+    tp.set_reference(model, saved)
+    env = _env()
+    first = [env.reset(seed=k)[0] for k in range(4)]
+    obs = {key: torch.as_tensor(np.stack([o[key] for o in first])) for key in first[0]}
+    with torch.no_grad():
+        ref = model.reference(obs)
+    assert not torch.equal(ref, torch.zeros_like(ref))  # the clone acts
+    plain = type(model.critic).q1_forward
+    with torch.no_grad():
+        q_ref = plain(model.critic, obs, ref)
+        torch.testing.assert_close(model.critic.q1_forward(obs, ref), q_ref)  # no pull at the clone's action
+        zero = torch.zeros_like(ref)
+        q0 = plain(model.critic, obs, zero)
+        expected = q0 - q0.abs().mean() / 0.5 * (ref**2).mean(dim=1, keepdim=True)
+        torch.testing.assert_close(model.critic.q1_forward(obs, zero), expected)  # pulled: 0 is off the clone
+    # the actor's gradient flows through the pull; the frozen clone gets none
+    loss = -model.critic.q1_forward(obs, model.actor(obs)).mean()
+    loss.backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.actor.parameters())
+    assert all(p.grad is None for p in model.reference.parameters())
+
+
+def test_cli_clone_anchor_and_cloning_need_their_demonstrations(tmp_path, capsys):
+    assert main(["--paper", "--her", "--bc-steps", "10", "--out", str(tmp_path)]) == 2
+    assert "--demos" in capsys.readouterr().err
+    assert main(["--paper", "--her", "--demos", "2", "--anchor-to", "clone", "--out", str(tmp_path)]) == 2
+    assert "--bc-steps" in capsys.readouterr().err
