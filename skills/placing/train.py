@@ -796,8 +796,10 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --bc-steps clones the scripted demonstrations: add --demos N", file=sys.stderr)
         return 2
     if a.anchor_to == "clone" and not (a.anchor and a.bc_steps):
-        print("error: --anchor-to clone pulls toward the behaviour clone: add --anchor ALPHA --demos N --bc-steps K",
-              file=sys.stderr)
+        print(
+            "error: --anchor-to clone pulls toward the behaviour clone: add --anchor ALPHA --demos N --bc-steps K",
+            file=sys.stderr,
+        )
         return 2
     if (a.her or a.gripper) and not a.paper:
         print("error: --her and --gripper train the paper's formulation: add --paper", file=sys.stderr)
