@@ -50,6 +50,12 @@ FLUSH_OFFSET = 0.001
 """How far (m) the held block stays off the side faces it must end up flush against until it is
 almost down (see :class:`skills.placing.scripted.ScriptedPlacer`'s ``offset``)."""
 
+LEAN_RELEASE_TOL = 0.00015
+"""Release tolerance (m) of a block that leans on the side faces it closes in to (:func:`leans_on_side_faces`)."""
+
+SUPPORT_MARGIN = 0.002
+"""A centre of mass closer than this (m) to the edge of what a block rests on counts as outside it."""
+
 SCRIPTED_EPISODES = 3
 """Most placing-environment episodes (3 s each) the scripted controller may take for one block."""
 
@@ -127,6 +133,81 @@ def residual_gate_for(trained: tuple[float, float], options: dict[str, Any]) -> 
     return inner + shift, outer + shift
 
 
+def flush_offset(normals: list[np.ndarray], clearance: float = FLUSH_OFFSET) -> np.ndarray | None:
+    """The shortest horizontal offset (m, world) that stands ``clearance`` off every face with these normals.
+
+    ``normals``: outward normals (from the held block to the placed block) of
+    the side faces the block must end up flush against.  Against one face, or
+    parallel ones, that is ``clearance`` straight away from them; in a corner
+    (an SL block going down into the L of the one below, a brick between two
+    neighbours at right angles) it is ``clearance`` off *each* face, not only
+    off their area-weighted mean: a mean that leaves 0.3 mm to the smaller face
+    lets a block aligned to within 0.5 mm catch that face's top edge on the way
+    down.  ``None`` when the faces face each other (no way out within 3 x
+    ``clearance``, e.g. a block going in between two neighbours).
+    """
+    ns = [np.array([n[0], n[1]], dtype=float) for n in normals]
+    ns = [n / float(np.linalg.norm(n)) for n in ns if float(np.linalg.norm(n)) > 1e-9]
+    unique: list[np.ndarray] = []
+    for n in ns:
+        if all(float(n @ u) < 1.0 - 1e-6 for u in unique):
+            unique.append(n)
+    candidates = [-clearance * n for n in unique]
+    for i, n1 in enumerate(unique):
+        for n2 in unique[i + 1 :]:
+            A = np.vstack([n1, n2])
+            if abs(float(np.linalg.det(A))) > 1e-6:
+                candidates.append(np.linalg.solve(A, [-clearance, -clearance]))
+    ok = [o for o in candidates if all(float(-(n @ o)) >= clearance * (1.0 - 1e-6) for n in unique)]
+    if not ok:
+        return None
+    best = min(ok, key=lambda o: float(np.linalg.norm(o)))
+    if float(np.linalg.norm(best)) > 3.0 * clearance:
+        return None
+    return np.array([best[0], best[1], 0.0])
+
+
+def leans_on_side_faces(structure: Structure, block_id: str, placed: dict[str, np.ndarray]) -> bool:
+    """Whether ``block_id``, at its target, stands only by leaning on the side of a placed block.
+
+    True when its centre of mass does not lie :data:`SUPPORT_MARGIN` inside
+    the convex hull of what it rests on (the patches where its parts sit on
+    placed parts, and its parts' bottoms on the place table).  An SL block
+    seated on another in an SL tower is one: it rests on the 30 mm cube of the
+    one below, its centre of mass 3.75 mm beyond that cube's edge, and its
+    lower layer leans on the lower block's upper layer.  Such a block tips
+    about the edge by as much as the gap it is let go at allows (0.4 mm over
+    its 30 mm lower layer: 0.8 deg), so it must be let go flush.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    bt = structure.block(block_id).type
+    T_t = np.asarray(structure.world_pose(block_id), dtype=float)
+    held = [part.transformed(T_t) for part in bt.parts]
+    table_z = float(np.asarray(structure.scene.T_world_place, dtype=float)[2, 3])
+    pts: list[np.ndarray] = []
+    for h in held:
+        v = h.vertices
+        bottom = v[np.abs(v[:, 2] - v[:, 2].min()) < 1e-6]
+        if abs(float(v[:, 2].min()) - table_z) < 1e-3:
+            pts.extend(bottom[:, :2])
+    for bid, part in placed_parts(structure, placed):
+        if bid == block_id:
+            continue
+        for h in held:
+            c = face_contact(h, part, tol=0.001)
+            if c is not None and c.normal[2] < -0.9:
+                pts.extend(np.asarray(c.points, dtype=float)[:, :2])
+    com = (T_t[:3, :3] @ np.asarray(bt.com, dtype=float) + T_t[:3, 3])[:2]
+    if len(pts) < 3:
+        return True
+    try:
+        hull = ConvexHull(np.asarray(pts))
+    except QhullError:  # the support is a line or a point
+        return True
+    return bool(np.any(hull.equations[:, :2] @ com + hull.equations[:, 2] > -SUPPORT_MARGIN))
+
+
 def placing_options(
     structure: Structure, block_id: str, placed: dict[str, np.ndarray], grasp: Any = None, gripper: Any = None
 ) -> dict[str, Any]:
@@ -138,9 +219,9 @@ def placing_options(
     target (within :data:`NEIGHBOUR_GAP` of its footprint, rising above its
     bottom), the block is aligned tightly (0.5 mm, turned 0.2 deg, tilted 0.6 deg) :data:`HOVER_MARGIN`
     above the tallest of them and moves in at most :data:`NEAR_SPEED`; where it
-    must end up flush against side faces of placed blocks (all on one side),
-    it comes down :data:`FLUSH_OFFSET` away from them, closes in to
-    :data:`FLUSH_GAP` over the last 3 mm and is let go only within 0.5 mm of
+    must end up flush against side faces of placed blocks (that do not face
+    each other), it comes down :data:`FLUSH_OFFSET` off each of them
+    (:func:`flush_offset`), closes in to :data:`FLUSH_GAP` over the last 3 mm and is let go only within 0.5 mm of
     its target.
     """
     opts: dict[str, Any] = {}
@@ -156,7 +237,7 @@ def placing_options(
         opts["retreat_clear"] = float(hi[2] - T_t[2, 3]) + fingertip_depth() + RETREAT_CLEARANCE
     held = [part.transformed(T_t) for part in bt.parts]
     top = -np.inf
-    flush: list[tuple[np.ndarray, float]] = []
+    flush: list[np.ndarray] = []
     for bid, part in placed_parts(structure, placed):
         if bid == block_id:
             continue
@@ -167,7 +248,7 @@ def placing_options(
             for h in held:
                 c = face_contact(h, part, tol=0.001)
                 if c is not None and abs(c.normal[2]) < 0.1:
-                    flush.append((np.asarray(c.normal, dtype=float), float(c.area)))
+                    flush.append(np.asarray(c.normal, dtype=float))
     if a[2] > -0.999:
         opts["approach"] = tuple(float(x) for x in a)
         opts["approach_height"] = LATERAL_APPROACH
@@ -177,12 +258,14 @@ def placing_options(
         if "approach" not in opts:
             opts["approach_height"] = max(0.02, top - lo[2] + HOVER_MARGIN)
         opts["near_height"] = opts["approach_height"]
-    if flush:
-        away = -cast(np.ndarray, sum(n * area for n, area in flush))  # flush is not empty: an array
-        away[2] = 0.0
-        norm = float(np.linalg.norm(away))
-        if norm > 1e-9 and all(float(away @ n) / norm < -0.2 for n, _ in flush):
-            opts["offset"] = tuple(float(x) for x in away / norm * FLUSH_OFFSET)
-            opts["offset_kept"] = FLUSH_GAP
-            opts["release_tol"] = 0.0005
+    offset = flush_offset(flush) if flush else None
+    if offset is not None:
+        opts["offset"] = tuple(float(x) for x in offset)
+        # What is kept at the end scales with it: FLUSH_GAP off the nearest faces.
+        opts["offset_kept"] = FLUSH_GAP * float(np.linalg.norm(offset)) / FLUSH_OFFSET
+        opts["release_tol"] = 0.0005
+        if leans_on_side_faces(structure, block_id, placed):
+            # It stands by leaning on those faces: let go against them, not off them.
+            opts["offset_kept"] = 0.0
+            opts["release_tol"] = LEAN_RELEASE_TOL
     return opts
