@@ -221,8 +221,10 @@ def placing_options(
     above the tallest of them and moves in at most :data:`NEAR_SPEED`; where it
     must end up flush against side faces of placed blocks (that do not face
     each other), it comes down :data:`FLUSH_OFFSET` off each of them
-    (:func:`flush_offset`), closes in to :data:`FLUSH_GAP` over the last 3 mm and is let go only within 0.5 mm of
-    its target.
+    (:func:`flush_offset`), closes in to :data:`FLUSH_GAP` over the last 3 mm
+    and is let go only within 0.5 mm of its target; a block that stands by
+    leaning on those faces (:func:`leans_on_side_faces`) closes in all the way
+    and is let go within :data:`LEAN_RELEASE_TOL`.
     """
     opts: dict[str, Any] = {}
     a = approach_direction(structure, block_id)
