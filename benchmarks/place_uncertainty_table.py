@@ -18,6 +18,7 @@ error.  Missing files are skipped.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import json
 import sys
@@ -29,7 +30,9 @@ CONTROLLERS = ("td3", "scripted", "guarded")
 """Rows, in this order: the shipped TD3 policy, then the two hand-written controllers."""
 
 
+@functools.cache
 def _compare() -> Any:
+    """``benchmarks/place_compare.py``'s ``compare`` (a script beside this one, not a package), loaded once."""
     spec = importlib.util.spec_from_file_location("place_compare", Path(__file__).resolve().parent / "place_compare.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)

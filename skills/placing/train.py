@@ -166,10 +166,9 @@ def anchored_td3() -> type[TD3]:
             def q1_anchored(obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
                 q: torch.Tensor = q1(obs, actions)
                 pull = q.abs().mean().detach() / self.anchor  # read at each call: set after a load
-                ref = getattr(self, "reference", None)  # load() builds the model without __init__
-                if ref is not None:
+                if self.reference is not None:  # set in __init__ (load() calls it too), then by set_reference
                     with torch.no_grad():
-                        target = ref(obs)
+                        target = self.reference(obs)
                     actions = actions - target  # the actor's gradient flows; the reference's does not
                 return q - pull * (actions**2).mean(dim=1, keepdim=True)
 
