@@ -56,7 +56,7 @@ from skills.placing import (
     load_env_kwargs,
 )
 from skills.placing.guarded import GuardedPlacer
-from skills.placing.policies import POLICY_DIR, load_learned, shipped_files, shipped_policy
+from skills.placing.policies import POLICY_DIR, SHIPPED, load_learned, shipped_files, shipped_policy
 from skills.placing.policy_file import SUMS_NAME, verify_sha256sums
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.uncertainty import PRESETS, Uncertainty
@@ -261,13 +261,14 @@ class _UsageError(TampError):
 
 
 def _policy_file(choice: str, block: str) -> Path:
-    if choice == "td3":
-        path = shipped_policy(block, POLICY_DIR)
+    if choice in SHIPPED:
+        path = shipped_policy(block, POLICY_DIR, choice)
         if not path.is_file():
             raise _UsageError(
-                f"no shipped policy {path} yet; train one (python -m skills.train_place) or pass --policy PATH.zip"
+                f"no shipped {choice} policy {path} for {block} blocks; train one (python -m skills.train_place) "
+                "or pass --policy PATH.zip"
             )
-        verify_sha256sums(POLICY_DIR, shipped_files(block), SUMS_NAME)
+        verify_sha256sums(POLICY_DIR, shipped_files(block, choice), SUMS_NAME)
         return path
     path = Path(choice)
     if not path.is_file():
@@ -312,7 +313,10 @@ def _preset(name: str) -> str:
 def _build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m skills.evaluate_place", description=__doc__.split("\n\n")[0])
     ap.add_argument(
-        "--policy", default="scripted", help="scripted, guarded, td3 (the shipped policy) or the path of an SB3 zip"
+        "--policy",
+        default="scripted",
+        help="scripted, guarded, td3 (the shipped policy), paper (the shipped paper-formulation policy, rect) or "
+        "the path of an SB3 zip",
     )
     ap.add_argument(
         "--block", choices=("rect", "sl"), default=None, help="block type (default: the policy's, else rect)"
@@ -413,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             kw = _env_kwargs(args, saved, f"{zip_path.stem}.env.json")
             if args.no_residual_gate:
                 kw.pop("residual_gate", None)
-            if args.block is None and args.policy == "td3":
+            if args.block is None and args.policy in SHIPPED:
                 kw["block"] = block_hint
             # read without unpickling; checked against the env's observation and action sizes
             policy = load_learned(zip_path, PlaceEnvConfig.from_dict(kw), trust=args.trust_policy)

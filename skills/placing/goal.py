@@ -38,7 +38,7 @@ Frames: world = robot base frame; metres, radians.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, cast
 
 import gymnasium
@@ -245,3 +245,99 @@ class GoalPolicy:
         d = split_observation(o)
         a, _ = self.model.predict(self.normalize(d) if self.normalize else d, deterministic=deterministic)
         return to_env_action(a, self.gripper, self.latch), None
+
+
+GOAL_KEY_INDEX = {"achieved_goal": _HELD, "desired_goal": _TARGET, "observation": _KEEP}
+"""Where each entry of the goal-conditioned dict sits in the plain env's flat observation."""
+
+
+def flat_input_index(dict_spaces: Sequence[Sequence[Any]]) -> tuple[int, ...]:
+    """The flat-observation entries a goal-conditioned actor reads, for its Dict's (key, size) in actor order.
+
+    SB3's ``MultiInputPolicy`` concatenates the Dict's entries in the space's
+    (sorted) key order; each is a selection of the flat observation, so the
+    actor is a plain MLP on ``obs[index]``.  ValueError for a Dict this
+    wrapper does not make.
+    """
+    index: list[int] = []
+    for key, size in dict_spaces:
+        if key not in GOAL_KEY_INDEX or len(GOAL_KEY_INDEX[key]) != int(size):
+            raise ValueError(f"not a GoalPlaceEnv observation: entry {key!r} of size {size}")
+        index.extend(int(i) for i in GOAL_KEY_INDEX[key])
+    if sorted(k for k, _ in dict_spaces) != sorted(GOAL_KEY_INDEX):
+        raise ValueError(f"not a GoalPlaceEnv observation: keys {[k for k, _ in dict_spaces]}")
+    return tuple(index)
+
+
+class LatchedPolicy:
+    """A flat-observation predictor whose 7th action entry is the latch's (in [-1, 1]), run on the plain env.
+
+    What a goal-conditioned actor shipped in the safe format
+    (:mod:`skills.placing.policy_file`, ``"gripper": "latch"``) becomes: the
+    entries 1-6 go to the env as they are, the 7th through a
+    :class:`GripperLatch`, restarted whenever an observation's time is 0.
+    One observation at a time (it keeps the latch's state).
+    """
+
+    def __init__(self, predictor: Any) -> None:
+        self.predictor = predictor
+        self.latch = GripperLatch()
+
+    @property
+    def observation_space(self) -> Any:
+        return self.predictor.observation_space
+
+    @property
+    def action_space(self) -> spaces.Box:
+        """The plain env's action box (the 7th entry a closure, 0 open .. 1 closed)."""
+        from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
+
+        return spaces.Box(np.asarray(ACTION_LOW, np.float32), np.asarray(ACTION_HIGH, np.float32), dtype=np.float32)
+
+    def reset(self) -> None:
+        self.latch.reset()
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        o = np.asarray(observation, dtype=np.float32)
+        if o.ndim != 1:
+            raise ValueError("LatchedPolicy keeps the latch's state: give one observation at a time")
+        if float(o[OBS_LAYOUT["time"]][0]) == 0.0:
+            self.latch.reset()
+        a, _ = self.predictor.predict(o, deterministic=True)
+        return to_env_action(a, "latch", self.latch), None
+
+
+def convert_goal_zip(src: str | Any, stem: str | Any) -> tuple[Any, Any]:
+    """Write a goal-conditioned TD3 zip (trained on :class:`GoalPlaceEnv`, latch gripper) in the safe format.
+
+    The actor becomes a plain MLP on the flat observation's entries
+    (:func:`flat_input_index`) with ``"gripper": "latch"``; nothing is
+    unpickled.  Returns the (weights, config) paths.
+    """
+    from pathlib import Path
+
+    from skills.placing.policy_file import ActorSpec, PolicyFileError, read_sb3_zip, save_policy, sha256_file
+
+    src = Path(src)
+    actor = read_sb3_zip(src, dict_obs=True)
+    dict_spaces = actor.info.get("dict_spaces")
+    if dict_spaces is None:
+        raise PolicyFileError(f"{src}: not a goal-conditioned policy (its observations are not a Dict)")
+    try:
+        index = flat_input_index(dict_spaces)
+    except ValueError as exc:
+        raise PolicyFileError(f"{src}: {exc}") from None
+    spec = ActorSpec(
+        obs_dim=actor.obs_dim,
+        hidden=actor.hidden,
+        action_dim=actor.action_dim,
+        action_low=(-1.0,) * actor.action_dim,
+        action_high=(1.0,) * actor.action_dim,
+        input_index=index,
+        input_dim=OBS_LAYOUT.size,
+        gripper="latch",
+    )
+    source = {"sb3_zip": src.name, "sb3_zip_sha256": sha256_file(src), **actor.info}
+    return save_policy(stem, spec, actor.state_dict, source=source)

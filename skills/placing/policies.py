@@ -5,7 +5,9 @@
 loads the shipped ``skills/policies/place_<block>.pt`` (+ ``.policy.json``, see
 :mod:`skills.placing.policy_file`), after checking its files against
 ``skills/policies/SHA256SUMS``, with the environment options it was trained
-with (the ``.env.json`` next to it); any other string is a path: a safe-format
+with (the ``.env.json`` next to it); ``"paper"`` the shipped paper-formulation policy
+(``place_<block>_paper.pt``: joint velocities, no script, a goal-conditioned actor with a
+one-time release, :class:`skills.placing.goal.LatchedPolicy`); any other string is a path: a safe-format
 policy (``.pt`` or ``.policy.json``) or a stable-baselines3 TD3 zip, read
 without unpickling (:func:`skills.placing.policy_file.read_sb3_zip`).  A zip
 that only unpickling could load is refused (:class:`PolicyUnsafe`) unless
@@ -46,22 +48,47 @@ class PolicyMissing(TampError):
     """A named placing policy file does not exist."""
 
 
-def shipped_policy(block: str, policy_dir: Path | None = None) -> Path:
-    """Path of the shipped policy's weights (``place_<block>.pt``) for a block type."""
-    return (policy_dir or POLICY_DIR) / f"place_{block}{WEIGHTS_SUFFIX}"
+SHIPPED = {"td3": "place_{block}", "paper": "place_{block}_paper"}
+"""The shipped learned policies by name, as file stems in ``skills/policies``: ``td3`` the residual
+policies :class:`skills.place.PlaceSkill` uses, ``paper`` the paper's formulation (joint velocities, no
+script; goal-conditioned, trained with hindsight relabelling; rect only so far)."""
 
 
-def shipped_files(block: str) -> tuple[str, ...]:
+def shipped_stem(block: str, name: str = "td3") -> str:
+    """The file stem of shipped policy ``name`` for a block type (``place_rect``, ``place_rect_paper``)."""
+    if name not in SHIPPED:
+        raise ValueError(f"no shipped policy named {name!r}; known: {', '.join(SHIPPED)}")
+    return SHIPPED[name].format(block=block)
+
+
+def shipped_policy(block: str, policy_dir: Path | None = None, name: str = "td3") -> Path:
+    """Path of a shipped policy's weights (``place_<block>.pt`` for ``td3``) for a block type."""
+    return (policy_dir or POLICY_DIR) / f"{shipped_stem(block, name)}{WEIGHTS_SUFFIX}"
+
+
+def shipped_files(block: str, name: str = "td3") -> tuple[str, ...]:
     """The names of a shipped policy's files that loading reads, each checked against ``SHA256SUMS``."""
-    stem = f"place_{block}"
+    stem = shipped_stem(block, name)
     return stem + WEIGHTS_SUFFIX, stem + CONFIG_SUFFIX, stem + ".env.json"
 
 
-def load_shipped(block: str, policy_dir: Path | None = None) -> ActorPredictor:
-    """The shipped policy for ``block``, its files checked against ``SHA256SUMS`` (PolicyTampered if not)."""
+def load_shipped(block: str, policy_dir: Path | None = None, name: str = "td3") -> Any:
+    """A shipped policy for ``block``, its files checked against ``SHA256SUMS`` (PolicyTampered if not)."""
     d = policy_dir or POLICY_DIR
-    verify_sha256sums(d, shipped_files(block), SUMS_NAME)
-    return _load_safe(str(shipped_policy(block, d)), sha256_file(shipped_policy(block, d)))
+    verify_sha256sums(d, shipped_files(block, name), SUMS_NAME)
+    path = shipped_policy(block, d, name)
+    return _ready(_load_safe(str(path), sha256_file(path)))
+
+
+def _ready(predictor: Any) -> Any:
+    """What runs on the env: a safe-format actor as is, or behind the latch its spec names (a fresh one
+    per load: the latch keeps an episode's state, the cached actor does not)."""
+    spec = getattr(predictor, "spec", None)
+    if spec is not None and getattr(spec, "gripper", None) == "latch":
+        from skills.placing.goal import LatchedPolicy
+
+        return LatchedPolicy(predictor)
+    return predictor
 
 
 @lru_cache(maxsize=8)
@@ -97,7 +124,7 @@ def load_learned(path: Path, cfg: PlaceEnvConfig, *, trust: bool = False) -> Any
         weights, _ = policy_paths(path)
         if not weights.is_file():
             raise PolicyMissing(f"placing policy weights {weights} not found (next to {path.name})")
-        predictor: Any = _load_safe(str(weights), sha256_file(weights))
+        predictor: Any = _ready(_load_safe(str(weights), sha256_file(weights)))
     else:
         try:
             actor = _read_zip(str(path), path.stat().st_mtime_ns, path.stat().st_size)
@@ -150,16 +177,22 @@ def load_policy(
     if policy == "guarded":  # it feels for contact: its env reports the wrist wrench in the observation
         kw = {"block": block, "wrench_obs": True}
         return GuardedPlacer.for_config(PlaceEnvConfig(**kw)), kw, "guarded"
-    path = shipped_policy(block) if policy == "td3" else Path(policy)
+    shipped = policy in SHIPPED
+    path = shipped_policy(block, name=policy) if shipped else Path(policy)
     if not path.is_file():
         if fallback == "scripted":
             return load_policy("scripted", block)
+        if policy == "paper":
+            raise PolicyMissing(
+                f"no paper-formulation policy ships for {block} blocks ({path.name}); use --policy td3 or train one "
+                f"with `python -m skills.train_place --block {block} --paper --her --out DIR`"
+            )
         raise PolicyMissing(
             f"placing policy {path} not found; train one with `python -m skills.train_place --block {block} "
             f"--out DIR` or use --place-policy scripted"
         )
-    if policy == "td3":
-        verify_sha256sums(path.parent, shipped_files(block), SUMS_NAME)  # before reading the env options
+    if shipped:
+        verify_sha256sums(path.parent, shipped_files(block, policy), SUMS_NAME)  # before reading the env options
     try:
         kw = dict(load_env_kwargs(path) or {})
     except (OSError, ValueError) as exc:
@@ -169,8 +202,8 @@ def load_policy(
         cfg = PlaceEnvConfig.from_dict(kw)
     except (ValueError, KeyError) as exc:
         raise PolicyFileError(f"{env_kwargs_path(path)}: {exc}") from None
-    if policy == "td3":
-        predictor: Any = _load_safe(str(path), sha256_file(path))  # its files checked above
+    if shipped:
+        predictor: Any = _ready(_load_safe(str(path), sha256_file(path)))  # its files checked above
         _check_fits(predictor, cfg, path)
     else:
         predictor = load_learned(path, cfg, trust=trust)
@@ -179,6 +212,7 @@ def load_policy(
 
 __all__ = [
     "POLICY_DIR",
+    "SHIPPED",
     "PolicyFileError",
     "PolicyMissing",
     "PolicyTampered",
@@ -188,4 +222,5 @@ __all__ = [
     "load_shipped",
     "shipped_files",
     "shipped_policy",
+    "shipped_stem",
 ]

@@ -58,6 +58,10 @@ MAX_JSON_BYTES = 4 * 2**20
 ACTIVATIONS = ("relu", "tanh")
 """Hidden-layer activations the safe format knows (SB3's TD3 default is ReLU)."""
 
+GRIPPER_OUTPUTS = (None, "latch")
+"""What the last action entry is: the env's closure command as is (None), or a one-time release
+(``"latch"``, :class:`skills.placing.goal.GripperLatch`: the goal-conditioned paper formulation)."""
+
 SB3_POLICY_MODULES = ("stable_baselines3.td3.policies",)
 """The ``policy_class.__module__`` of the SB3 zips read safely (TD3 and DDPG use it)."""
 _SB3_PLAIN_POLICY_KWARGS = {"net_arch", "n_critics", "share_features_extractor", "normalize_images"}
@@ -93,10 +97,22 @@ class ActorSpec:
     action_low: tuple[float, ...]
     action_high: tuple[float, ...]
     activation: str = "relu"
+    input_index: tuple[int, ...] | None = None
+    input_dim: int | None = None
+    gripper: str | None = None
 
     def __post_init__(self) -> None:
         if self.activation not in ACTIVATIONS:
             raise PolicyFileError(f"unknown activation {self.activation!r}; known: {', '.join(ACTIVATIONS)}")
+        if (self.input_index is None) != (self.input_dim is None):
+            raise PolicyFileError("input_index and input_dim go together")
+        if self.input_index is not None and self.input_dim is not None:
+            if len(self.input_index) != self.obs_dim:
+                raise PolicyFileError(f"input_index has {len(self.input_index)} entries, the actor takes {self.obs_dim}")
+            if self.input_dim < 1 or any(not 0 <= i < self.input_dim for i in self.input_index):
+                raise PolicyFileError(f"input_index entries must lie in [0, {self.input_dim})")
+        if self.gripper not in GRIPPER_OUTPUTS:
+            raise PolicyFileError(f"unknown gripper output {self.gripper!r}; known: latch (or none)")
         if self.obs_dim < 1 or self.action_dim < 1 or any(h < 1 for h in self.hidden):
             raise PolicyFileError(f"layer sizes must be positive: {self.obs_dim}, {self.hidden}, {self.action_dim}")
         if len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim:
@@ -114,9 +130,14 @@ class ActorSpec:
             out[f"mu.{2 * k}.bias"] = (sizes[k + 1],)
         return out
 
+    @property
+    def env_obs_dim(self) -> int:
+        """The size of the observation the policy is given (``input_dim`` if it picks entries, else ``obs_dim``)."""
+        return self.obs_dim if self.input_dim is None else self.input_dim
+
     def to_json(self) -> dict[str, Any]:
         """The spec's fields for a ``.policy.json``."""
-        return {
+        out: dict[str, Any] = {
             "obs_dim": self.obs_dim,
             "hidden": list(self.hidden),
             "action_dim": self.action_dim,
@@ -125,6 +146,12 @@ class ActorSpec:
             "action_low": [float(x) for x in self.action_low],
             "action_high": [float(x) for x in self.action_high],
         }
+        if self.input_index is not None:
+            out["input_dim"] = self.input_dim
+            out["input_index"] = [int(i) for i in self.input_index]
+        if self.gripper is not None:
+            out["gripper"] = self.gripper
+        return out
 
     @staticmethod
     def from_json(d: Mapping[str, Any]) -> ActorSpec:
@@ -139,6 +166,9 @@ class ActorSpec:
                 action_low=tuple(float(x) for x in d["action_low"]),
                 action_high=tuple(float(x) for x in d["action_high"]),
                 activation=str(d.get("activation", "relu")),
+                input_index=None if d.get("input_index") is None else tuple(_int(i) for i in d["input_index"]),
+                input_dim=None if d.get("input_dim") is None else _int(d["input_dim"]),
+                gripper=None if d.get("gripper") is None else str(d["gripper"]),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise PolicyFileError(f"bad actor spec: {type(exc).__name__} {exc}") from None
@@ -178,13 +208,14 @@ class ActorPredictor:
         self._mu = mu
         self._low = np.asarray(spec.action_low, dtype=np.float32)
         self._high = np.asarray(spec.action_high, dtype=np.float32)
+        self._index = None if spec.input_index is None else np.asarray(spec.input_index, dtype=np.intp)
 
     @property
     def observation_space(self) -> Any:
         """The observations it takes: an unbounded float32 box of ``obs_dim``."""
         from gymnasium import spaces  # gymnasium is light, but only callers comparing spaces need it
 
-        return spaces.Box(-np.inf, np.inf, shape=(self.spec.obs_dim,), dtype=np.float32)
+        return spaces.Box(-np.inf, np.inf, shape=(self.spec.env_obs_dim,), dtype=np.float32)
 
     @property
     def action_space(self) -> Any:
@@ -199,11 +230,13 @@ class ActorPredictor:
 
         obs = np.array(observation)
         vectorized = obs.ndim == 2
-        if obs.shape[-1:] != (self.spec.obs_dim,) or obs.ndim not in (1, 2):
-            raise ValueError(
-                f"observation of shape {obs.shape}; the policy takes ({self.spec.obs_dim},) or (n, {self.spec.obs_dim})"
-            )
-        x = torch.as_tensor(obs.reshape(-1, self.spec.obs_dim)).float()
+        n = self.spec.env_obs_dim
+        if obs.shape[-1:] != (n,) or obs.ndim not in (1, 2):
+            raise ValueError(f"observation of shape {obs.shape}; the policy takes ({n},) or (n, {n})")
+        obs = obs.reshape(-1, n)
+        if self.spec.input_index is not None:  # the entries the actor reads, in its order
+            obs = obs[:, self._index]
+        x = torch.as_tensor(obs).float()
         with torch.no_grad():
             a = self._mu(x).cpu().numpy().reshape(-1, self.spec.action_dim)
         a = self._low + (0.5 * (a + 1.0) * (self._high - self._low))  # SB3's unscale_action
@@ -410,8 +443,13 @@ class Sb3Actor:
         return ActorSpec(self.obs_dim, self.hidden, self.action_dim, tuple(action_low), tuple(action_high))
 
 
-def read_sb3_zip(path: str | Path) -> Sb3Actor:
+def read_sb3_zip(path: str | Path, *, dict_obs: bool = False) -> Sb3Actor:
     """Read a stable-baselines3 TD3 zip without unpickling anything.
+
+    ``dict_obs``: also read a ``MultiInputPolicy`` on a Dict of Box
+    observations (a goal-conditioned run); ``info["dict_spaces"]`` then lists
+    its (key, size) in the order the actor concatenates them (gymnasium's
+    sorted keys), read from the space's plain-text repr.
 
     ``policy.pth`` is loaded with ``torch.load(weights_only=True)``; the
     ``data`` entry is parsed as JSON and only its plain fields are read
@@ -463,10 +501,16 @@ def read_sb3_zip(path: str | Path) -> Sb3Actor:
     if any(len(s) != 2 for s in shapes) or any(shapes[k + 1][1] != shapes[k][0] for k in range(len(shapes) - 1)):
         raise PolicyFileError(f"{p}: the actor's layer shapes {shapes} do not chain")
     obs_dim, action_dim, hidden = shapes[0][1], shapes[-1][0], tuple(s[0] for s in shapes[:-1])
+    dict_spaces: list[tuple[str, int]] | None = None
     for key in ("observation_space", "action_space"):
         space = data.get(key)
         want = [obs_dim] if key == "observation_space" else [action_dim]
         if isinstance(space, dict):
+            if dict_obs and key == "observation_space" and "spaces.dict.Dict" in str(space.get(":type:", "")):
+                dict_spaces = _dict_space_sizes(p, space.get("spaces"))
+                if sum(n for _, n in dict_spaces) != obs_dim:
+                    raise PolicyFileError(f"{p}: its observation Dict {dict_spaces} does not add up to {obs_dim}")
+                continue
             if "Box" not in str(space.get(":type:", "")):
                 raise PolicyUnsafe(f"{p}: its {key} is not a Box")
             if "_shape" in space and space["_shape"] != want:
@@ -476,11 +520,26 @@ def read_sb3_zip(path: str | Path) -> Sb3Actor:
         arch = arch.get("pi")
     if arch is not None and list(arch) != list(hidden):
         raise PolicyFileError(f"{p}: policy_kwargs say net_arch {arch}, the actor's weights {list(hidden)}")
-    info = {
+    info: dict[str, Any] = {
         "sb3_version": version,
         "num_timesteps": data.get("num_timesteps") if isinstance(data.get("num_timesteps"), int) else None,
     }
+    if dict_spaces is not None:
+        info["dict_spaces"] = [list(x) for x in dict_spaces]
     return Sb3Actor(obs_dim, hidden, action_dim, dict(mu), info)
+
+
+_DICT_ENTRY = re.compile(r"'(\w+)': Box\([^()]*\((\d+),\),\s*float32\)")
+
+
+def _dict_space_sizes(p: Path, text: Any) -> list[tuple[str, int]]:
+    """(key, size) of a Dict of 1-D float32 Boxes from SB3's plain repr of its ``spaces``, in that order."""
+    if not isinstance(text, str):
+        raise PolicyUnsafe(f"{p}: its observation Dict has no plain description")
+    found = _DICT_ENTRY.findall(text)
+    if not found or text.count("Box(") != len(found):
+        raise PolicyUnsafe(f"{p}: its observation Dict is not of 1-D float32 boxes")
+    return [(k, int(n)) for k, n in found]
 
 
 def _check_sb3_data(p: Path, data: Mapping[str, Any]) -> None:

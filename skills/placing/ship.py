@@ -27,7 +27,7 @@ from pathlib import Path
 
 from skills.placing import PlaceBlockEnv, held_out_seeds
 from skills.placing.evaluate import Policy, evaluate
-from skills.placing.policies import POLICY_DIR, load_policy, shipped_files
+from skills.placing.policies import POLICY_DIR, SHIPPED, load_policy, shipped_files, shipped_stem
 from skills.placing.policy_file import PolicyFileError, convert_sb3_zip, write_sha256sums
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
 
@@ -73,27 +73,52 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m skills.ship_policy", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="training output folder")
     ap.add_argument("--which", choices=["best", "final"], default="best", help="best held-out checkpoint or final")
+    ap.add_argument(
+        "--checkpoint", type=Path, default=None, help="ship this zip of the run instead (e.g. a kept checkpoint)"
+    )
+    ap.add_argument(
+        "--name",
+        choices=sorted(SHIPPED),
+        default=None,
+        help="which shipped policy it becomes (default: paper for a goal-conditioned run, else td3)",
+    )
     ap.add_argument("--episodes", type=int, default=1000, help="held-out episodes for the record")
     a = ap.parse_args(argv)
-    cfg = json.loads((a.run / "config.json").read_text())
+    try:
+        cfg = json.loads((a.run / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        print(f"error: {a.run / 'config.json'}: {exc}", file=sys.stderr)
+        return 2
     block = cfg["block"]
-    src = a.run / ("best.zip" if a.which == "best" else f"place_{block}.zip")
+    goal = bool(cfg.get("her") or cfg.get("gripper"))
+    name = a.name or ("paper" if goal else "td3")
+    if goal != (name == "paper"):
+        print(f"error: a {'goal-conditioned' if goal else 'flat'} run cannot ship as {name!r}", file=sys.stderr)
+        return 2
+    src = a.checkpoint or a.run / ("best.zip" if a.which == "best" else f"place_{block}.zip")
     if not src.is_file():
         print(f"error: {src} not found", file=sys.stderr)
         return 2
     ckpt = json.loads((a.run / "checkpoint.json").read_text())
-    best = json.loads((a.run / "best.json").read_text()) if a.which == "best" else None
+    best = json.loads((a.run / "best.json").read_text()) if a.which == "best" and a.checkpoint is None else None
     POLICY_DIR.mkdir(exist_ok=True)
+    stem = POLICY_DIR / shipped_stem(block, name)
     try:
-        convert_sb3_zip(src, POLICY_DIR / f"place_{block}", ACTION_LOW, ACTION_HIGH)
+        if goal:
+            from skills.placing.goal import convert_goal_zip
+
+            _, config = convert_goal_zip(src, stem)
+        else:
+            _, config = convert_sb3_zip(src, stem, ACTION_LOW, ACTION_HIGH)
     except PolicyFileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    steps = json.loads(config.read_text())["source"].get("num_timesteps")
     env_kwargs = {"block": block, **cfg["env_kwargs"]}
-    (POLICY_DIR / f"place_{block}.env.json").write_text(json.dumps(env_kwargs, indent=2))
-    write_sha256sums(POLICY_DIR, shipped_files(block))
-    predictor, kw, _ = load_policy("td3", block)
-    res = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw, policy_name="td3")
+    stem.with_name(stem.name + ".env.json").write_text(json.dumps(env_kwargs, indent=2))
+    write_sha256sums(POLICY_DIR, shipped_files(block, name))
+    predictor, kw, _ = load_policy(name, block)
+    res = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw, policy_name=name)
     train_meta = {}
     meta_path = a.run / f"place_{block}.train.json"
     if meta_path.exists():
@@ -102,17 +127,21 @@ def main(argv: list[str] | None = None) -> int:
         "command": train_meta.get("command", f"python -m skills.train_place --block {block} --out {a.run}"),
         "block": block,
         "seed": cfg["seed"],
-        "steps": best["steps"] if best else ckpt["steps"],
+        "steps": best["steps"] if best else (steps if a.checkpoint is not None and steps else ckpt["steps"]),
         "steps_trained": ckpt["steps"],
         "wall_s": ckpt["wall_s"],
-        "which": a.which,
+        "which": str(a.checkpoint.name) if a.checkpoint is not None else a.which,
+        "uncertainty": env_kwargs.get("uncertainty", "none"),
         "machine": "2 CPU cores, no GPU (development machine)",
         "config": cfg,
         "eval": {k: res[k] for k in ("episodes", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
                                      "mean_rot_err_deg", "mean_base_disp_mm", "success_rate", "mean_return")},
     }  # fmt: skip
+    record["eval"]["seeds"] = res["seeds"]
+    record["eval"]["uncertainty"] = res["uncertainty"]
+    record["demonstrations"] = train_meta.get("demonstrations")
     record["reference_observations"], record["reference_actions"] = reference_pairs(predictor, kw)
-    (POLICY_DIR / f"place_{block}.train.json").write_text(json.dumps(record, indent=2))
+    stem.with_name(stem.name + ".train.json").write_text(json.dumps(record, indent=2))
     print(json.dumps(record["eval"], indent=2))
     return 0
 

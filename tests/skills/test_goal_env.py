@@ -249,3 +249,82 @@ def test_cli_clone_anchor_and_cloning_need_their_demonstrations(tmp_path, capsys
     assert "--demos" in capsys.readouterr().err
     assert main(["--paper", "--her", "--demos", "2", "--anchor-to", "clone", "--out", str(tmp_path)]) == 2
     assert "--bc-steps" in capsys.readouterr().err
+
+
+def test_a_goal_conditioned_zip_converts_to_the_safe_format_and_acts_the_same(tmp_path):
+    # A MultiInputPolicy reads the Dict's entries in sorted-key order; each is a selection of the flat
+    # observation, so the converted actor is a plain MLP on obs[input_index], behind the same latch.
+    import torch
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from skills.placing import PlaceBlockEnv, held_out_seeds
+    from skills.placing.goal import LatchedPolicy, convert_goal_zip
+    from skills.placing.policies import load_learned
+    from skills.placing.config import PlaceEnvConfig
+    from skills.placing.policy_file import PolicyUnsafe, read_sb3_zip
+
+    model = TD3("MultiInputPolicy", DummyVecEnv([_env]), policy_kwargs={"net_arch": [16, 16]}, seed=3, device="cpu")
+    with torch.no_grad():  # an actor far from its initialisation, that holds the block (the latch's entry high)
+        for p in model.actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+        model.actor.mu[-2].bias[6] = 3.0
+    model.save(tmp_path / "goal.zip")
+    with pytest.raises(PolicyUnsafe, match="not a Box"):  # a plain read refuses the Dict
+        read_sb3_zip(tmp_path / "goal.zip")
+    weights, config = convert_goal_zip(tmp_path / "goal.zip", tmp_path / "goal_policy")
+    doc = json.loads(config.read_text())
+    assert doc["actor"]["gripper"] == "latch" and doc["actor"]["input_dim"] == OBS_LAYOUT.size
+    assert len(doc["actor"]["input_index"]) == doc["actor"]["obs_dim"] == 2 * 9 + OBS_LAYOUT.size - 9
+    policy = load_learned(weights, PlaceEnvConfig(action_space="joint", residual=False))
+    assert isinstance(policy, LatchedPolicy)
+    reference = GoalPolicy(model)
+    env = PlaceBlockEnv(block="rect", action_space="joint", residual=False, exact_reset=True)
+    compared = 0
+    try:
+        for seed in held_out_seeds(2):
+            obs, _ = env.reset(seed=seed)
+            for _ in range(25):
+                a, _ = policy.predict(obs)
+                b, _ = reference.predict(obs)
+                raw, _ = model.predict(split_observation(obs), deterministic=True)
+                assert np.allclose(policy.predictor.predict(obs)[0], raw, atol=1e-6)
+                assert np.allclose(a, b, atol=1e-6)  # the same latch too
+                compared += 1
+                obs, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    break
+    finally:
+        env.close()
+    assert compared >= 40
+
+
+def test_ship_makes_a_goal_conditioned_run_the_paper_policy(tmp_path, monkeypatch):
+    from skills.placing import policies, ship
+    from skills.placing.goal import LatchedPolicy
+
+    cfg = TrainConfig(
+        block="rect", steps=200, learning_starts=100, batch_size=32, net_arch=(16, 16), eval_every=200,
+        eval_episodes=1, checkpoint_every=200, buffer_size=2_000, actor_warmup=0, residual_penalty=0.0,
+        action_noise=0.1, release_noise=0.3, gripper="latch", her=True,
+        env_kwargs={"action_space": "joint", "residual": False},
+    )  # fmt: skip
+    run = tmp_path / "run"
+    train(cfg, run, progress=False)
+    shipped = tmp_path / "policies"
+    shipped.mkdir()
+    monkeypatch.setattr(policies, "POLICY_DIR", shipped)
+    monkeypatch.setattr(ship, "POLICY_DIR", shipped)
+    assert ship.main([str(run), "--which", "final", "--episodes", "2", "--name", "td3"]) == 2  # not a flat run
+    assert ship.main([str(run), "--which", "final", "--episodes", "2"]) == 0
+    names = sorted(p.name for p in shipped.iterdir())
+    stem = "place_rect_paper"
+    assert names == sorted(["SHA256SUMS", *(stem + s for s in (".pt", ".policy.json", ".env.json", ".train.json"))])
+    predictor, env_kwargs, name = policies.load_policy("paper", "rect")
+    assert isinstance(predictor, LatchedPolicy) and name == stem + ".pt"
+    assert env_kwargs["action_space"] == "joint" and not env_kwargs["residual"]
+    record = json.loads((shipped / f"{stem}.train.json").read_text())
+    assert record["eval"]["episodes"] == 2 and record["uncertainty"] == "none"
+    assert np.allclose(ship.actions_on(predictor, record["reference_observations"]), record["reference_actions"])
+    with pytest.raises(policies.PolicyMissing, match="no paper-formulation policy ships for sl"):
+        policies.load_policy("paper", "sl")
