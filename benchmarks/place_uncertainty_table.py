@@ -26,8 +26,10 @@ from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).resolve().parent / "results"
-CONTROLLERS = ("td3", "scripted", "guarded")
-"""Rows, in this order: the shipped TD3 policy, then the two hand-written controllers."""
+CONTROLLERS = ("td3", "td3_over_scripted", "scripted", "guarded")
+"""Rows, in this order: the shipped TD3 policy (the residual over ``guarded``, trained under ``cell``),
+the one shipped before it (the residual over ``scripted``, gated, trained under ``none``; its files
+``place_td3_over_scripted_*``, kept from 2026-12-24), then the two hand-written controllers."""
 
 
 @functools.cache

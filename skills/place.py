@@ -37,8 +37,10 @@ the virtual block has no body and cannot be disturbed.
 Policies: ``"td3"`` loads the shipped ``skills/policies/place_<block>.pt`` (weights only, checked
 against ``skills/policies/SHA256SUMS``)
 (with the environment options it was trained with, from the ``.env.json``
-next to it); ``"scripted"`` uses :class:`skills.placing.scripted.ScriptedPlacer`;
-any other string is a path to an SB3 zip.  With ``fallback="scripted"`` a
+next to it: a residual over :class:`skills.placing.guarded.GuardedPlacer`, trained under the
+``cell`` model); ``"scripted"`` uses :class:`skills.placing.scripted.ScriptedPlacer`, ``"guarded"``
+:class:`skills.placing.guarded.GuardedPlacer`; ``"paper"`` the shipped paper-formulation policy
+(rect only; it acts alone, one episode); any other string is a path to an SB3 zip.  With ``fallback="scripted"`` a
 missing policy falls back to the scripted controller; by default it is an
 error, so nobody mistakes the script for the learned policy.
 

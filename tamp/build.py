@@ -100,7 +100,8 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="POLICY",
         help="placing controller: 'scripted' (the structure-aware scripted controller, the default), 'guarded' "
         "(the same, force-guarded: it descends until the wrist feels contact, for an uncertain cell), 'td3' (the "
-        "shipped residual TD3 policy on top of the scripted controller), or a path to an SB3 zip",
+        "shipped TD3 policy: a small learned residual on top of the guarded controller, trained under the 'cell' "
+        "model), or a path to an SB3 zip",
     )
     parser.add_argument(
         "--uncertainty",

@@ -265,7 +265,7 @@ def _policy_file(choice: str, block: str) -> Path:
         path = shipped_policy(block, POLICY_DIR, choice)
         if not path.is_file():
             raise _UsageError(
-                f"no shipped {choice} policy {path} for {block} blocks; train one (python -m skills.train_place) "
+                f"no shipped policy {path} ({choice}) for {block} blocks; train one (python -m skills.train_place) "
                 "or pass --policy PATH.zip"
             )
         verify_sha256sums(POLICY_DIR, shipped_files(block, choice), SUMS_NAME)

@@ -69,6 +69,13 @@ def actions_on(predictor: Policy, observations: list[list[float]]) -> list[list[
     return out
 
 
+def _first_20(predictor: Policy, block: str, kw: dict, cell: str) -> dict:
+    """The first 20 held-out episodes (what the tests re-run), under the cell it was trained in."""
+    kw_cell = {**kw, "uncertainty": cell} if cell != "none" else kw
+    r = evaluate(predictor, block=block, episodes=20, env_kwargs=kw_cell, progress=False)
+    return {k: r[k] for k in ("episodes", "uncertainty", "mean_pos_err_mm", "success_rate")}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m skills.ship_policy", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="training output folder")
@@ -115,10 +122,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     steps = json.loads(config.read_text())["source"].get("num_timesteps")
     env_kwargs = {"block": block, **cfg["env_kwargs"]}
+    # The cell it was trained in is the record's, not the policy's options: where it places, the
+    # backend's cell decides (an env option would add that cell's errors to an exact simulation).
+    trained_in = env_kwargs.pop("uncertainty", None) or "none"
     stem.with_name(stem.name + ".env.json").write_text(json.dumps(env_kwargs, indent=2))
     write_sha256sums(POLICY_DIR, shipped_files(block, name))
     predictor, kw, _ = load_policy(name, block)
-    res = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw, policy_name=name)
+    evals = {}
+    for cell in dict.fromkeys([trained_in, "none"]):
+        kw_cell = {**kw, "uncertainty": cell} if cell != "none" else kw
+        evals[cell] = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw_cell, policy_name=name)
+    res = evals[trained_in]
     train_meta = {}
     meta_path = a.run / f"place_{block}.train.json"
     if meta_path.exists():
@@ -131,14 +145,17 @@ def main(argv: list[str] | None = None) -> int:
         "steps_trained": ckpt["steps"],
         "wall_s": ckpt["wall_s"],
         "which": str(a.checkpoint.name) if a.checkpoint is not None else a.which,
-        "uncertainty": env_kwargs.get("uncertainty", "none"),
+        "uncertainty": trained_in,
         "machine": "2 CPU cores, no GPU (development machine)",
         "config": cfg,
         "eval": {k: res[k] for k in ("episodes", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
                                      "mean_rot_err_deg", "mean_base_disp_mm", "success_rate", "mean_return")},
     }  # fmt: skip
-    record["eval"]["seeds"] = res["seeds"]
-    record["eval"]["uncertainty"] = res["uncertainty"]
+    keys = ("episodes", "seeds", "uncertainty", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
+            "mean_rot_err_deg", "mean_base_disp_mm", "peak_force_n_p95", "success_rate", "mean_return")  # fmt: skip
+    record["eval"] = {k: res[k] for k in keys}
+    record["eval_by_uncertainty"] = {cell: {k: r[k] for k in keys} for cell, r in evals.items()}
+    record["eval_first_20"] = _first_20(predictor, block, kw, trained_in)
     record["demonstrations"] = train_meta.get("demonstrations")
     record["reference_observations"], record["reference_actions"] = reference_pairs(predictor, kw)
     stem.with_name(stem.name + ".train.json").write_text(json.dumps(record, indent=2))

@@ -1,7 +1,7 @@
-"""The shipped placing policies load, give the actions recorded when they were
-shipped, and on 20 held-out episodes reach the accuracy recorded next to them
-(the figures of docs/results.md, from 1,000 episodes) within a tolerance that a policy
-without the residual gate, or a missing one, cannot meet."""
+"""The shipped placing policies (``td3``: residuals over the guarded controller, trained under the
+``cell`` model) load, give the actions recorded when they were shipped, and on the first 20 held-out
+episodes under ``cell`` reach the accuracy recorded next to them within a tolerance that a missing
+policy, or one that steers the arm off (a wrong or rescaled residual), cannot meet."""
 
 from __future__ import annotations
 
@@ -24,9 +24,12 @@ def test_shipped_policy_is_there_with_its_record(block):
     env = json.loads(zip_path.with_name(f"place_{block}.env.json").read_text())
     assert env["block"] == block
     meta = json.loads(zip_path.with_name(f"place_{block}.train.json").read_text())
-    for key in ("command", "seed", "steps", "steps_trained", "wall_s", "eval"):
+    for key in ("command", "seed", "steps", "steps_trained", "wall_s", "eval", "eval_by_uncertainty"):
         assert key in meta
     assert meta["steps_trained"] > 0 and meta["wall_s"] > 0 and meta["eval"]["episodes"] >= 1000
+    assert meta["uncertainty"] == "cell" and set(meta["eval_by_uncertainty"]) == {"cell", "none"}
+    assert "uncertainty" not in env  # the backend's cell decides where it places, not the policy file
+    assert env["residual_base"] == "guarded" and env["wrench_obs"] and env["prev_action_obs"]
 
 
 @pytest.mark.parametrize("block", BLOCKS)
@@ -34,15 +37,17 @@ def test_shipped_policy_reaches_its_recorded_accuracy(block):
     predictor, env_kwargs, name = load_policy("td3", block)
     assert name == f"place_{block}.pt"
     meta = json.loads(shipped_policy(block).with_name(f"place_{block}.train.json").read_text())
-    stated = meta["eval"]
-    res = evaluate(predictor, block=block, episodes=20, env_kwargs=env_kwargs, progress=False)
-    assert res["mean_pos_err_mm"] <= max(2.0 * stated["mean_pos_err_mm"], stated["mean_pos_err_mm"] + 1.0)
-    assert res["success_rate"] >= stated["success_rate"] - 0.15
+    stated = meta["eval_first_20"]
+    assert stated["uncertainty"] == "cell" and stated["episodes"] == 20
+    res = evaluate(predictor, block=block, episodes=20, env_kwargs={**env_kwargs, "uncertainty": "cell"},
+                   progress=False)  # fmt: skip
+    assert res["mean_pos_err_mm"] <= max(1.5 * stated["mean_pos_err_mm"], stated["mean_pos_err_mm"] + 0.5)
+    assert res["success_rate"] >= stated["success_rate"] - 0.1
 
 
 @pytest.mark.parametrize("block", BLOCKS)
 def test_shipped_policy_gives_its_recorded_actions(block):
-    # With the residual gate even a wrong policy places at the script's accuracy, so
+    # The residual is small (0.005 of the TCP speed limits) on top of the guarded controller, so
     # the accuracy check alone cannot tell the shipped weights from others: the
     # actions recorded when it was shipped can.  On the recorded observations the
     # weights must give the recorded actions on any machine; from the env's own

@@ -215,11 +215,14 @@ def test_a_modified_shipped_file_fails_its_sha256(tmp_path, which):
     raw = bytearray(target.read_bytes())
     if which == ".pt":
         raw[len(raw) // 2] ^= 0x01  # one bit in the weights
-    else:  # a wider action bound, a bigger residual
-        old, new = {".policy.json": ('"action_high": [\n      1.0', '"action_high": [\n      2.0'),
-                    ".env.json": ('"residual_scale": 0.1', '"residual_scale": 0.5')}[which]  # fmt: skip
+    elif which == ".policy.json":  # a wider action bound
+        old, new = '"action_high": [\n      1.0', '"action_high": [\n      2.0'
         assert old in raw.decode()
         raw = bytearray(raw.decode().replace(old, new, 1).encode())
+    else:  # a bigger residual
+        env = json.loads(raw.decode())
+        env["residual_scale"] *= 5
+        raw = bytearray(json.dumps(env, indent=2).encode())
     target.write_bytes(bytes(raw))
     with pytest.raises(PolicyTampered) as exc:
         load_shipped("rect", tmp_path)
