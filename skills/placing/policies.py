@@ -128,7 +128,10 @@ def load_learned(path: Path, cfg: PlaceEnvConfig, *, trust: bool = False) -> Any
     else:
         try:
             actor = _read_zip(str(path), path.stat().st_mtime_ns, path.stat().st_size)
-            predictor = ActorPredictor(actor.spec(ACTION_LOW, ACTION_HIGH), actor.state_dict, name=name)
+            if "dict_spaces" in actor.info:  # a goal-conditioned run (--paper --her): the latch's actor
+                predictor = _ready(ActorPredictor(_goal_spec(actor, path), actor.state_dict, name=name))
+            else:
+                predictor = ActorPredictor(actor.spec(ACTION_LOW, ACTION_HIGH), actor.state_dict, name=name)
         except PolicyUnsafe as exc:
             if not trust:
                 raise PolicyUnsafe(
@@ -144,7 +147,22 @@ def _read_zip(path: str, mtime_ns: int, size: int) -> Any:
     import torch
 
     torch.set_num_threads(1)
-    return read_sb3_zip(path)
+    return read_sb3_zip(path, dict_obs=True)
+
+
+def _goal_spec(actor: Any, path: Path) -> Any:
+    """The safe spec of a goal-conditioned zip's actor (see :func:`skills.placing.goal.convert_goal_zip`)."""
+    from skills.placing.goal import flat_input_index
+    from skills.placing.policy_file import ActorSpec
+    from skills.placing.spaces import OBS_LAYOUT
+
+    try:
+        index = flat_input_index(actor.info["dict_spaces"])
+    except ValueError as exc:
+        raise PolicyUnsafe(f"{path}: {exc}; only unpickling could tell what it observes") from None
+    n = actor.action_dim
+    return ActorSpec(actor.obs_dim, actor.hidden, n, (-1.0,) * n, (1.0,) * n, input_index=index,
+                     input_dim=OBS_LAYOUT.size, gripper="latch")  # fmt: skip
 
 
 @lru_cache(maxsize=8)

@@ -278,6 +278,8 @@ def test_a_goal_conditioned_zip_converts_to_the_safe_format_and_acts_the_same(tm
     assert len(doc["actor"]["input_index"]) == doc["actor"]["obs_dim"] == 2 * 9 + OBS_LAYOUT.size - 9
     policy = load_learned(weights, PlaceEnvConfig(action_space="joint", residual=False))
     assert isinstance(policy, LatchedPolicy)
+    from_zip = load_learned(tmp_path / "goal.zip", PlaceEnvConfig(action_space="joint", residual=False))
+    assert isinstance(from_zip, LatchedPolicy)  # the zip itself loads the same way, nothing unpickled
     reference = GoalPolicy(model)
     env = PlaceBlockEnv(block="rect", action_space="joint", residual=False, exact_reset=True)
     compared = 0
@@ -290,6 +292,7 @@ def test_a_goal_conditioned_zip_converts_to_the_safe_format_and_acts_the_same(tm
                 raw, _ = model.predict(split_observation(obs), deterministic=True)
                 assert np.allclose(policy.predictor.predict(obs)[0], raw, atol=1e-6)
                 assert np.allclose(a, b, atol=1e-6)  # the same latch too
+                assert np.allclose(from_zip.predict(obs)[0], a, atol=1e-6)
                 compared += 1
                 obs, _, term, trunc, _ = env.step(a)
                 if term or trunc:
