@@ -92,7 +92,7 @@ from skills.grasp import Grasp
 from skills.motion import time_parameterize
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.env import PlaceBlockEnv
-from skills.placing.guarded import GuardedPlacer
+from skills.placing.guarded import GuardedPlacer, guarded_gains
 from skills.placing.policies import POLICY_DIR, PolicyFileError, PolicyMissing, load_policy, shipped_policy
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.structure import (
@@ -265,8 +265,10 @@ class PlaceSkill(Skill):
             # Each further episode doubles the alignment tolerances: a block that will not
             # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
             last = SCRIPTED_EPISODES - 1
+            # The guarded controller's gains follow this cell's latency (the env options name no cell).
+            gains = guarded_gains(self.uncertainty.latency_steps) if guarded else {}
             scripts = [
-                placer.for_config(cfg, release_at_time_limit=k == last, **relaxed(options, 2.0**k))
+                placer.for_config(cfg, release_at_time_limit=k == last, **gains, **relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)
             ]
             episodes = [

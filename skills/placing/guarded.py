@@ -20,7 +20,11 @@ It is :class:`skills.placing.scripted.ScriptedPlacer` with three changes
 - **gains for one step of latency**: with an action executed one control
   step late, a proportional gain ``k`` settles without ringing for
   ``k * DT <= 0.25``; the defaults are ``gain`` 4 /s and ``rot_gain`` 3 /s
-  (the script's 8 and 6 give ``k * DT`` 0.4 and 0.3).
+  (the script's 8 and 6 give ``k * DT`` 0.4 and 0.3).  In a cell without
+  latency (the exact simulation, ``none``) :meth:`GuardedPlacer.for_config`
+  and :class:`skills.place.PlaceSkill` use the script's 8 and 6
+  (:func:`guarded_gains`): at 4 /s an SL block closing in on the walls of the
+  SL block below, in ``sl_tower`` under ``none``, pushed that block 1.0-1.4 mm.
 
 It needs the wrench in its observation: build the env with
 ``wrench_obs=True`` (``python -m skills.evaluate_place --policy guarded``
@@ -41,6 +45,17 @@ from skills.placing.task import MAX_STEPS
 
 NO_SAY, RELEASE_NOW, VETO_RELEASE = 0, -1, 1
 """What a residual policy says on letting go (:meth:`GuardedPlacer.act`): nothing, now, not now."""
+
+
+LATENCY_GAINS = {"gain": 4.0, "rot_gain": 3.0}
+"""The guarded controller's gains (1/s) for a cell with actuation latency (``cell``: one control step)."""
+NO_LATENCY_GAINS = {"gain": 8.0, "rot_gain": 6.0}
+"""Its gains without latency: the scripted controller's."""
+
+
+def guarded_gains(latency_steps: int) -> dict[str, float]:
+    """The guarded controller's gains for a cell whose actions run ``latency_steps`` control steps late."""
+    return dict(LATENCY_GAINS if latency_steps > 0 else NO_LATENCY_GAINS)
 
 
 class GuardedPlacer(ScriptedPlacer):
@@ -98,9 +113,16 @@ class GuardedPlacer(ScriptedPlacer):
 
     @classmethod
     def for_config(cls, config: PlaceEnvConfig, **options: Any) -> GuardedPlacer:
-        """A placer matching an env's options; the env must have ``wrench_obs=True``."""
+        """A placer matching an env's options; the env must have ``wrench_obs=True``.
+
+        Its gains follow the latency of the env's ``uncertainty`` (:func:`guarded_gains`) unless
+        ``gain``/``rot_gain`` are given."""
         if not config.wrench_obs:
             raise ValueError("the guarded placer reads the wrist wrench: make the env with wrench_obs=True")
+        from skills.placing.uncertainty import Uncertainty
+
+        for key, value in guarded_gains(Uncertainty.parse(config.uncertainty).latency_steps).items():
+            options.setdefault(key, value)
         return super().for_config(config, **options)  # type: ignore[return-value]
 
     def reset(self) -> None:
