@@ -78,6 +78,28 @@ def test_shipped_td3_policy_builds_a_structure_unlike_its_training_task(tmp_path
         assert place["controller"] == "place_rect.pt", place  # the shipped policy file (safe format)
 
 
+def test_shipped_td3_over_guarded_seats_sl_on_sl_in_the_exact_cell(tmp_path: Path) -> None:
+    # Under none the guarded base runs at the script's gains (no latency to tune for): at the
+    # latency gains an SL block closing in on the L of the one below pushed it 1.0-1.4 mm here.
+    rep = _build(tmp_path, "sl_tower", policy="td3")
+    assert rep["success"], rep["message"]
+    assert rep["max_disturbance_mm"] is not None and rep["max_disturbance_mm"] <= 1.0
+    place = [s for s in rep["blocks"][-1]["skills"] if s["name"] == "place"][-1]
+    assert place["controller"] == "place_sl.pt", place
+
+
+def test_guarded_gains_follow_the_cells_latency() -> None:
+    from skills.placing.config import PlaceEnvConfig
+    from skills.placing.guarded import GuardedPlacer, guarded_gains
+
+    assert guarded_gains(0) == {"gain": 8.0, "rot_gain": 6.0} and guarded_gains(1) == {"gain": 4.0, "rot_gain": 3.0}
+    exact = GuardedPlacer.for_config(PlaceEnvConfig(block="sl", wrench_obs=True))
+    cell = GuardedPlacer.for_config(PlaceEnvConfig(block="sl", wrench_obs=True, uncertainty="cell"))
+    assert (exact.gain, exact.rot_gain) == (8.0, 6.0) and (cell.gain, cell.rot_gain) == (4.0, 3.0)
+    given = GuardedPlacer.for_config(PlaceEnvConfig(block="sl", wrench_obs=True), gain=5.0)
+    assert given.gain == 5.0
+
+
 def test_render_writes_step_pngs_and_gif(tmp_path: Path) -> None:
     from PIL import Image
 
