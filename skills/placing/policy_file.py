@@ -108,7 +108,8 @@ class ActorSpec:
             raise PolicyFileError("input_index and input_dim go together")
         if self.input_index is not None and self.input_dim is not None:
             if len(self.input_index) != self.obs_dim:
-                raise PolicyFileError(f"input_index has {len(self.input_index)} entries, the actor takes {self.obs_dim}")
+                n = len(self.input_index)
+                raise PolicyFileError(f"input_index has {n} entries, the actor takes {self.obs_dim}")
             if self.input_dim < 1 or any(not 0 <= i < self.input_dim for i in self.input_index):
                 raise PolicyFileError(f"input_index entries must lie in [0, {self.input_dim})")
         if self.gripper not in GRIPPER_OUTPUTS:

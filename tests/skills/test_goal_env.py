@@ -259,9 +259,9 @@ def test_a_goal_conditioned_zip_converts_to_the_safe_format_and_acts_the_same(tm
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from skills.placing import PlaceBlockEnv, held_out_seeds
+    from skills.placing.config import PlaceEnvConfig
     from skills.placing.goal import LatchedPolicy, convert_goal_zip
     from skills.placing.policies import load_learned
-    from skills.placing.config import PlaceEnvConfig
     from skills.placing.policy_file import PolicyUnsafe, read_sb3_zip
 
     model = TD3("MultiInputPolicy", DummyVecEnv([_env]), policy_kwargs={"net_arch": [16, 16]}, seed=3, device="cpu")
