@@ -39,6 +39,7 @@ Frames: world = robot base frame; metres, radians.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, cast
 
 import gymnasium
@@ -46,7 +47,8 @@ import numpy as np
 from gymnasium import spaces
 
 from skills.placing.cost import CostParams
-from skills.placing.spaces import OBS_LAYOUT
+from skills.placing.policy_file import ActorSpec, PolicyFileError, read_sb3_zip, save_policy, sha256_file
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT
 from skills.placing.targets import block_type
 from skills.placing.task import MAX_STEPS
 
@@ -290,8 +292,6 @@ class LatchedPolicy:
     @property
     def action_space(self) -> spaces.Box:
         """The plain env's action box (the 7th entry a closure, 0 open .. 1 closed)."""
-        from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
-
         return spaces.Box(np.asarray(ACTION_LOW, np.float32), np.asarray(ACTION_HIGH, np.float32), dtype=np.float32)
 
     def reset(self) -> None:
@@ -309,17 +309,13 @@ class LatchedPolicy:
         return to_env_action(a, "latch", self.latch), None
 
 
-def convert_goal_zip(src: str | Any, stem: str | Any) -> tuple[Any, Any]:
+def convert_goal_zip(src: str | Path, stem: str | Path) -> tuple[Path, Path]:
     """Write a goal-conditioned TD3 zip (trained on :class:`GoalPlaceEnv`, latch gripper) in the safe format.
 
     The actor becomes a plain MLP on the flat observation's entries
     (:func:`flat_input_index`) with ``"gripper": "latch"``; nothing is
     unpickled.  Returns the (weights, config) paths.
     """
-    from pathlib import Path
-
-    from skills.placing.policy_file import ActorSpec, PolicyFileError, read_sb3_zip, save_policy, sha256_file
-
     src = Path(src)
     actor = read_sb3_zip(src, dict_obs=True)
     dict_spaces = actor.info.get("dict_spaces")

@@ -42,6 +42,7 @@ from skills.placing.config import PlaceEnvConfig
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import PlaceObs, layout_for
 from skills.placing.task import MAX_STEPS
+from skills.placing.uncertainty import Uncertainty
 
 NO_SAY, RELEASE_NOW, VETO_RELEASE = 0, -1, 1
 """What a residual policy says on letting go (:meth:`GuardedPlacer.act`): nothing, now, not now."""
@@ -119,8 +120,6 @@ class GuardedPlacer(ScriptedPlacer):
         ``gain``/``rot_gain`` are given."""
         if not config.wrench_obs:
             raise ValueError("the guarded placer reads the wrist wrench: make the env with wrench_obs=True")
-        from skills.placing.uncertainty import Uncertainty
-
         for key, value in guarded_gains(Uncertainty.parse(config.uncertainty).latency_steps).items():
             options.setdefault(key, value)
         return super().for_config(config, **options)  # type: ignore[return-value]

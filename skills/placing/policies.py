@@ -21,12 +21,14 @@ from pathlib import Path
 from typing import Any
 
 from skills.placing.config import PlaceEnvConfig, env_kwargs_path, load_env_kwargs
+from skills.placing.goal import LatchedPolicy, flat_input_index
 from skills.placing.guarded import GuardedPlacer
 from skills.placing.policy_file import (
     CONFIG_SUFFIX,
     SUMS_NAME,
     WEIGHTS_SUFFIX,
     ActorPredictor,
+    ActorSpec,
     PolicyFileError,
     PolicyTampered,
     PolicyUnsafe,
@@ -37,7 +39,7 @@ from skills.placing.policy_file import (
     verify_sha256sums,
 )
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, layout_of
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, layout_of
 from tamp.errors import TampError
 
 POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
@@ -85,8 +87,6 @@ def _ready(predictor: Any) -> Any:
     per load: the latch keeps an episode's state, the cached actor does not)."""
     spec = getattr(predictor, "spec", None)
     if spec is not None and getattr(spec, "gripper", None) == "latch":
-        from skills.placing.goal import LatchedPolicy
-
         return LatchedPolicy(predictor)
     return predictor
 
@@ -152,10 +152,6 @@ def _read_zip(path: str, mtime_ns: int, size: int) -> Any:
 
 def _goal_spec(actor: Any, path: Path) -> Any:
     """The safe spec of a goal-conditioned zip's actor (see :func:`skills.placing.goal.convert_goal_zip`)."""
-    from skills.placing.goal import flat_input_index
-    from skills.placing.policy_file import ActorSpec
-    from skills.placing.spaces import OBS_LAYOUT
-
     try:
         index = flat_input_index(actor.info["dict_spaces"])
     except ValueError as exc:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from skills.placing import PlaceBlockEnv, held_out_seeds
 from skills.placing.evaluate import Policy, evaluate
+from skills.placing.goal import convert_goal_zip
 from skills.placing.policies import POLICY_DIR, SHIPPED, load_policy, shipped_files, shipped_stem
 from skills.placing.policy_file import PolicyFileError, convert_sb3_zip, write_sha256sums
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW
@@ -112,8 +113,6 @@ def main(argv: list[str] | None = None) -> int:
     stem = POLICY_DIR / shipped_stem(block, name)
     try:
         if goal:
-            from skills.placing.goal import convert_goal_zip
-
             _, config = convert_goal_zip(src, stem)
         else:
             _, config = convert_sb3_zip(src, stem, ACTION_LOW, ACTION_HIGH)
