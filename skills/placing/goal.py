@@ -47,7 +47,7 @@ import numpy as np
 from gymnasium import spaces
 
 from skills.placing.cost import CostParams
-from skills.placing.policy_file import ActorSpec, PolicyFileError, read_sb3_zip, save_policy, sha256_file
+from skills.placing.policy_file import ActorSpec, PolicyFileError, Sb3Actor, read_sb3_zip, save_policy, sha256_file
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT
 from skills.placing.targets import block_type
 from skills.placing.task import MAX_STEPS
@@ -309,6 +309,24 @@ class LatchedPolicy:
         return to_env_action(a, "latch", self.latch), None
 
 
+def goal_actor_spec(actor: Sb3Actor) -> ActorSpec:
+    """The safe-format spec of a goal-conditioned zip's actor (``read_sb3_zip(..., dict_obs=True)``): a plain
+    MLP on the flat observation's entries (:func:`flat_input_index`), its 7th output the latch's.
+    ValueError for a Dict this wrapper does not make."""
+    index = flat_input_index(actor.info.get("dict_spaces") or [])
+    n = actor.action_dim
+    return ActorSpec(
+        obs_dim=actor.obs_dim,
+        hidden=actor.hidden,
+        action_dim=n,
+        action_low=(-1.0,) * n,
+        action_high=(1.0,) * n,
+        input_index=index,
+        input_dim=OBS_LAYOUT.size,
+        gripper="latch",
+    )
+
+
 def convert_goal_zip(src: str | Path, stem: str | Path) -> tuple[Path, Path]:
     """Write a goal-conditioned TD3 zip (trained on :class:`GoalPlaceEnv`, latch gripper) in the safe format.
 
@@ -322,18 +340,8 @@ def convert_goal_zip(src: str | Path, stem: str | Path) -> tuple[Path, Path]:
     if dict_spaces is None:
         raise PolicyFileError(f"{src}: not a goal-conditioned policy (its observations are not a Dict)")
     try:
-        index = flat_input_index(dict_spaces)
+        spec = goal_actor_spec(actor)
     except ValueError as exc:
         raise PolicyFileError(f"{src}: {exc}") from None
-    spec = ActorSpec(
-        obs_dim=actor.obs_dim,
-        hidden=actor.hidden,
-        action_dim=actor.action_dim,
-        action_low=(-1.0,) * actor.action_dim,
-        action_high=(1.0,) * actor.action_dim,
-        input_index=index,
-        input_dim=OBS_LAYOUT.size,
-        gripper="latch",
-    )
     source = {"sb3_zip": src.name, "sb3_zip_sha256": sha256_file(src), **actor.info}
     return save_policy(stem, spec, actor.state_dict, source=source)

@@ -21,14 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from skills.placing.config import PlaceEnvConfig, env_kwargs_path, load_env_kwargs
-from skills.placing.goal import LatchedPolicy, flat_input_index
+from skills.placing.goal import LatchedPolicy, goal_actor_spec
 from skills.placing.guarded import GuardedPlacer
 from skills.placing.policy_file import (
     CONFIG_SUFFIX,
     SUMS_NAME,
     WEIGHTS_SUFFIX,
     ActorPredictor,
-    ActorSpec,
     PolicyFileError,
     PolicyTampered,
     PolicyUnsafe,
@@ -39,7 +38,7 @@ from skills.placing.policy_file import (
     verify_sha256sums,
 )
 from skills.placing.scripted import ScriptedPlacer
-from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, layout_of
+from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, layout_of
 from tamp.errors import TampError
 
 POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
@@ -129,7 +128,11 @@ def load_learned(path: Path, cfg: PlaceEnvConfig, *, trust: bool = False) -> Any
         try:
             actor = _read_zip(str(path), path.stat().st_mtime_ns, path.stat().st_size)
             if "dict_spaces" in actor.info:  # a goal-conditioned run (--paper --her): the latch's actor
-                predictor = _ready(ActorPredictor(_goal_spec(actor, path), actor.state_dict, name=name))
+                try:
+                    spec = goal_actor_spec(actor)
+                except ValueError as exc:
+                    raise PolicyUnsafe(f"{path}: {exc}; only unpickling could tell what it observes") from None
+                predictor = _ready(ActorPredictor(spec, actor.state_dict, name=name))
             else:
                 predictor = ActorPredictor(actor.spec(ACTION_LOW, ACTION_HIGH), actor.state_dict, name=name)
         except PolicyUnsafe as exc:
@@ -148,17 +151,6 @@ def _read_zip(path: str, mtime_ns: int, size: int) -> Any:
 
     torch.set_num_threads(1)
     return read_sb3_zip(path, dict_obs=True)
-
-
-def _goal_spec(actor: Any, path: Path) -> Any:
-    """The safe spec of a goal-conditioned zip's actor (see :func:`skills.placing.goal.convert_goal_zip`)."""
-    try:
-        index = flat_input_index(actor.info["dict_spaces"])
-    except ValueError as exc:
-        raise PolicyUnsafe(f"{path}: {exc}; only unpickling could tell what it observes") from None
-    n = actor.action_dim
-    return ActorSpec(actor.obs_dim, actor.hidden, n, (-1.0,) * n, (1.0,) * n, input_index=index,
-                     input_dim=OBS_LAYOUT.size, gripper="latch")  # fmt: skip
 
 
 @lru_cache(maxsize=8)

@@ -70,10 +70,19 @@ def actions_on(predictor: Policy, observations: list[list[float]]) -> list[list[
     return out
 
 
+RECORD_KEYS = ("episodes", "seeds", "uncertainty", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
+               "mean_rot_err_deg", "mean_base_disp_mm", "peak_force_n_p95", "success_rate", "mean_return")  # fmt: skip
+"""The entries of an evaluation summary a shipped record keeps."""
+
+
+def _in_cell(kw: dict, cell: str) -> dict:
+    """The env options ``kw`` placing in the cell ``cell`` (a preset name; ``none`` leaves them as they are)."""
+    return {**kw, "uncertainty": cell} if cell != "none" else kw
+
+
 def _first_20(predictor: Policy, block: str, kw: dict, cell: str) -> dict:
     """The first 20 held-out episodes (what the tests re-run), under the cell it was trained in."""
-    kw_cell = {**kw, "uncertainty": cell} if cell != "none" else kw
-    r = evaluate(predictor, block=block, episodes=20, env_kwargs=kw_cell, progress=False)
+    r = evaluate(predictor, block=block, episodes=20, env_kwargs=_in_cell(kw, cell), progress=False)
     return {k: r[k] for k in ("episodes", "uncertainty", "mean_pos_err_mm", "success_rate")}
 
 
@@ -129,8 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     predictor, kw, _ = load_policy(name, block)
     evals = {}
     for cell in dict.fromkeys([trained_in, "none"]):
-        kw_cell = {**kw, "uncertainty": cell} if cell != "none" else kw
-        evals[cell] = evaluate(predictor, block=block, episodes=a.episodes, env_kwargs=kw_cell, policy_name=name)
+        evals[cell] = evaluate(
+            predictor, block=block, episodes=a.episodes, env_kwargs=_in_cell(kw, cell), policy_name=name
+        )
     res = evals[trained_in]
     train_meta = {}
     meta_path = a.run / f"place_{block}.train.json"
@@ -147,13 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         "uncertainty": trained_in,
         "machine": "2 CPU cores, no GPU (development machine)",
         "config": cfg,
-        "eval": {k: res[k] for k in ("episodes", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
-                                     "mean_rot_err_deg", "mean_base_disp_mm", "success_rate", "mean_return")},
-    }  # fmt: skip
-    keys = ("episodes", "seeds", "uncertainty", "mean_pos_err_mm", "median_pos_err_mm", "p95_pos_err_mm",
-            "mean_rot_err_deg", "mean_base_disp_mm", "peak_force_n_p95", "success_rate", "mean_return")  # fmt: skip
-    record["eval"] = {k: res[k] for k in keys}
-    record["eval_by_uncertainty"] = {cell: {k: r[k] for k in keys} for cell, r in evals.items()}
+        "eval": {k: res[k] for k in RECORD_KEYS},
+    }
+    record["eval_by_uncertainty"] = {cell: {k: r[k] for k in RECORD_KEYS} for cell, r in evals.items()}
     record["eval_first_20"] = _first_20(predictor, block, kw, trained_in)
     record["demonstrations"] = train_meta.get("demonstrations")
     record["reference_observations"], record["reference_actions"] = reference_pairs(predictor, kw)

@@ -19,6 +19,16 @@ def _env(**kw) -> GoalPlaceEnv:
     return GoalPlaceEnv(gym.make(skills.PLACE_ENV_ID, block="rect", action_space="joint", residual=False), **kw)
 
 
+def _tiny_her_run() -> TrainConfig:
+    """300 steps of the paper formulation with HER and the latch: seconds, enough to write every file."""
+    return TrainConfig(
+        block="rect", steps=300, learning_starts=120, batch_size=32, net_arch=(32, 32), eval_every=300,
+        eval_episodes=2, checkpoint_every=300, buffer_size=5_000, actor_warmup=0, residual_penalty=0.0,
+        action_noise=0.1, release_noise=0.3, gripper="latch", her=True,
+        env_kwargs={"action_space": "joint", "residual": False},
+    )  # fmt: skip
+
+
 def test_the_reward_for_the_true_goal_is_the_envs_and_another_goal_costs_more():
     env = _env()
     rng = np.random.default_rng(3)
@@ -109,12 +119,7 @@ def test_goal_policy_acts_on_flat_observations_and_restarts_its_latch():
 
 
 def test_her_training_runs_relabels_and_its_policy_evaluates_on_the_plain_env(tmp_path):
-    cfg = TrainConfig(
-        block="rect", steps=300, learning_starts=120, batch_size=32, net_arch=(32, 32), eval_every=300,
-        eval_episodes=2, checkpoint_every=300, buffer_size=5_000, actor_warmup=0, residual_penalty=0.0,
-        action_noise=0.1, release_noise=0.3, gripper="latch", her=True,
-        env_kwargs={"action_space": "joint", "residual": False},
-    )  # fmt: skip
+    cfg = _tiny_her_run()
     final = train(cfg, tmp_path, progress=False)
     from stable_baselines3 import TD3
 
@@ -306,12 +311,7 @@ def test_ship_makes_a_goal_conditioned_run_the_paper_policy(tmp_path, monkeypatc
     from skills.placing import policies, ship
     from skills.placing.goal import LatchedPolicy
 
-    cfg = TrainConfig(
-        block="rect", steps=200, learning_starts=100, batch_size=32, net_arch=(16, 16), eval_every=200,
-        eval_episodes=1, checkpoint_every=200, buffer_size=2_000, actor_warmup=0, residual_penalty=0.0,
-        action_noise=0.1, release_noise=0.3, gripper="latch", her=True,
-        env_kwargs={"action_space": "joint", "residual": False},
-    )  # fmt: skip
+    cfg = _tiny_her_run()
     run = tmp_path / "run"
     train(cfg, run, progress=False)
     shipped = tmp_path / "policies"
