@@ -16,6 +16,8 @@ from skills.placing.uncertainty import Uncertainty
 from tamp.errors import did_you_mean
 
 ACTION_SPACES = ("joint", "cartesian")
+ESTIMATORS = ("none", "kalman")
+"""The env option ``estimator``: the raw readings, or :class:`skills.placing.estimate.PoseFilter`'s estimates."""
 RESIDUAL_BASES = ("scripted", "guarded")
 """What a residual action can be added to: the scripted controller or the force-guarded one."""
 
@@ -58,6 +60,7 @@ class PlaceEnvConfig:
     wrench_torque_noise: float = 0.05
     contact_stiffness: float | None = None
     max_peak_force: float = MAX_PEAK_FORCE
+    estimator: str = "none"
 
     def __post_init__(self) -> None:
         block_type(self.block)  # KeyError naming the known types
@@ -80,6 +83,11 @@ class PlaceEnvConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.obs_noise < 0:
             raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(
+                f"unknown estimator '{self.estimator}'{did_you_mean(self.estimator, ESTIMATORS)};"
+                f" known: {', '.join(ESTIMATORS)}"
+            )
         if self.residual_base not in RESIDUAL_BASES:
             raise ValueError(
                 f"unknown residual_base '{self.residual_base}'{did_you_mean(self.residual_base, RESIDUAL_BASES)};"

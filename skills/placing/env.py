@@ -74,6 +74,12 @@ Cost, ``pos_err`` and success always use the true poses.  With ``none``
 nothing is drawn and every rollout is bit for bit the env's before the
 option existed.
 
+State estimate: ``estimator="kalman"`` replaces the observed TCP, held and
+base positions by their estimates from :class:`skills.placing.estimate.PoseFilter`
+(the previous estimate moved by the observed velocity over the step, blended
+with the new noisy reading); every controller, a residual policy's base
+controller included, reads them.  The default ``"none"`` gives the readings.
+
 Wrist wrench: every step ``info["wrench"]`` holds the force (N) and torque
 (N m, about the flange origin) the tool's load puts on the flange, world
 axes, averaged over the control step's physics steps, the tool's own weight
@@ -140,6 +146,7 @@ from robots.kinematics import ik_tcp
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.control import tcp_jacobian, twist_to_joint_velocity
 from skills.placing.cost import CostParams, phi_acc, phi_pose, phi_vel
+from skills.placing.estimate import PoseFilter
 from skills.placing.guarded import NO_SAY, RELEASE_NOW, VETO_RELEASE, GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, ObsLayout, layout_of, rot6
@@ -264,6 +271,7 @@ class PlaceBlockEnv(gymnasium.Env):
         wrench_torque_noise: float = 0.05,
         contact_stiffness: float | None = None,
         max_peak_force: float = PlaceEnvConfig.max_peak_force,
+        estimator: str = "none",
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -297,11 +305,13 @@ class PlaceBlockEnv(gymnasium.Env):
             wrench_torque_noise=float(wrench_torque_noise),
             contact_stiffness=None if contact_stiffness is None else float(contact_stiffness),
             max_peak_force=float(max_peak_force),
+            estimator=str(estimator),
         )
         cfg = self.config
         self.uncertainty: Uncertainty = cfg.uncertainty_model
         self.obs_layout: ObsLayout = layout_of(wrench=cfg.wrench_obs, prev_action=cfg.prev_action_obs)
         self._noise_std = _noise_std(self.uncertainty)
+        self._estimator = PoseFilter(self.obs_layout) if cfg.estimator == "kalman" else None
         self._draw: UncertaintyDraw | None = None
         self.block_type = block_type(cfg.block)
         self.grasp_region = GRASPS[cfg.block]
@@ -627,6 +637,8 @@ class PlaceBlockEnv(gymnasium.Env):
     def _begin_sensing(self, seed: int, draw: UncertaintyDraw | None) -> None:
         """Start an episode's draw, latency queue, sensor noise streams and force peaks."""
         self._draw = draw
+        if self._estimator is not None:
+            self._estimator.reset()
         self._wrench_rng = np.random.default_rng([int(seed) & 0xFFFF_FFFF_FFFF_FFFF, _WRENCH_STREAM])
         self._noise_rng = np.random.default_rng(draw.noise_seed) if draw is not None else None
         lat = self.uncertainty.latency_steps if draw is None else draw.model.latency_steps
@@ -1030,6 +1042,9 @@ class PlaceBlockEnv(gymnasium.Env):
         if self.config.obs_noise > 0:
             # Sensed quantities only: the targets come from the plan, the time is exact.
             o[:n] += self.np_random.normal(0.0, self.config.obs_noise, size=n)
+        if self._estimator is not None:
+            # The sensing side's state estimate (skills.placing.estimate): what every controller reads.
+            o = self._estimator.update(o)
         obs = o.astype(np.float32)
         self._last_obs = obs
         return obs

@@ -285,6 +285,7 @@ def _env_kwargs(args: argparse.Namespace, saved: Mapping[str, Any] | None, sourc
         "uncertainty": args.uncertainty,
         "wrench_force_noise": args.wrench_force_noise,
         "contact_stiffness": args.contact_stiffness,
+        "estimator": args.estimator,
     }
     # Evaluation conditions a policy may be tested under whatever it was trained with.
     free = ("obs_noise", "uncertainty", "wrench_force_noise", "contact_stiffness")
@@ -339,6 +340,13 @@ def _build_parser() -> argparse.ArgumentParser:
         type=_preset,
         default=None,
         help=f"the cell's errors, a preset: {', '.join(PRESETS)} (default none)",
+    )
+    ap.add_argument(
+        "--estimator",
+        choices=["none", "kalman"],
+        default=None,
+        help="what the controller reads: the raw readings (default) or the filtered positions of"
+        " skills.placing.estimate; a learned policy gets the one it was trained with",
     )
     ap.add_argument(
         "--wrench-force-noise",

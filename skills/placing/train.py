@@ -702,6 +702,12 @@ def _parser() -> argparse.ArgumentParser:
         choices=["none", "cell", "cell_camera"],
         help="train in a cell with these errors, drawn per episode (default: none)",
     )
+    ap.add_argument(
+        "--estimator",
+        choices=["none", "kalman"],
+        help="what the policy and its base controller read: the raw readings (default) or the filtered"
+        " positions of skills.placing.estimate (env option estimator)",
+    )
     ap.add_argument("--release-noise", type=float, help="exploration noise std of the release entry")
     ap.add_argument(
         "--anchor",
@@ -748,6 +754,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs = dict(OVER_GUARDED_ENV)
     if a.uncertainty:
         env_kwargs["uncertainty"] = a.uncertainty
+    if a.estimator:
+        env_kwargs["estimator"] = a.estimator
     if a.action_space:
         env_kwargs["action_space"] = a.action_space
     if a.no_residual:
