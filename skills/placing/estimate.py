@@ -100,6 +100,6 @@ class PoseFilter:
             self._x = x + K * (z - x)
             self._P = (1.0 - K) * P
         self._v = v
-        out = o.copy()
+        out: np.ndarray = o.copy()
         out[self._pos] = self._x
         return out
