@@ -47,7 +47,13 @@ from tamp.sim_scene import build_sim_scene  # noqa: E402
 
 
 def build_spec(
-    name: str, *, place_policy: str, seed: int, max_attempts: int, uncertainty: str = "none"
+    name: str,
+    *,
+    place_policy: str,
+    seed: int,
+    max_attempts: int,
+    uncertainty: str = "none",
+    place_estimator: str | None = None,
 ) -> dict[str, Any]:
     """Plan and build one spec in simulation; its benchmark record."""
     t0 = time.perf_counter()
@@ -55,7 +61,7 @@ def build_spec(
     order_s = time.perf_counter() - t0
     structure = outcome.structure
     opts = BuildOptions(max_attempts=max_attempts, place_policy=place_policy, seed=seed, progress=False,
-                        uncertainty=uncertainty)  # fmt: skip
+                        uncertainty=uncertainty, place_estimator=place_estimator)  # fmt: skip
     with SimBackend(scene_builder=lambda client: build_sim_scene(client, structure)) as backend:
         report = build(structure, backend, order=outcome.order.order, options=opts)
     wall = time.perf_counter() - t0
@@ -110,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
                          " or a path to an SB3 zip")  # fmt: skip
     ap.add_argument("--uncertainty", default="none", choices=("none", "cell", "cell_camera"),
                     help="the simulated cell's errors (default: none)")  # fmt: skip
+    ap.add_argument("--place-estimator", default=None, choices=("none", "kalman"),
+                    help="what a scripted or guarded placer reads (skills.placing.estimate; default: raw)")  # fmt: skip
     ap.add_argument(
         "--seeds",
         type=int,
@@ -125,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         for seed in range(args.seed, args.seed + args.seeds):
             rows.append(build_spec(name, place_policy=args.place_policy, seed=seed, max_attempts=args.max_attempts,
-                                   uncertainty=args.uncertainty))  # fmt: skip
+                                   uncertainty=args.uncertainty, place_estimator=args.place_estimator))  # fmt: skip
             rows[-1]["seed"] = seed
             print(f"{rows[-1]['spec']} seed {seed}: {'ok' if rows[-1]['success'] else 'FAILED'} {rows[-1]['blocks']}",
                   flush=True)  # fmt: skip
@@ -133,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "build",
         "place_policy": args.place_policy,
         "uncertainty": args.uncertainty,
+        "place_estimator": args.place_estimator or "none",
         "seed": args.seed,
         "seeds": args.seeds,
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()},

@@ -90,7 +90,7 @@ from robots.models import GripperModel, RobotModel
 from skills.base import Failure, Skill, SkillResult
 from skills.grasp import Grasp
 from skills.motion import time_parameterize
-from skills.placing.config import PlaceEnvConfig
+from skills.placing.config import ESTIMATORS, PlaceEnvConfig
 from skills.placing.env import PlaceBlockEnv
 from skills.placing.guarded import GuardedPlacer, guarded_gains
 from skills.placing.policies import POLICY_DIR, PolicyFileError, PolicyMissing, load_policy, shipped_policy
@@ -107,7 +107,7 @@ from skills.placing.structure import (
 from skills.placing.task import CONTROL_HZ, SUBSTEPS
 from skills.placing.uncertainty import Uncertainty, UncertaintyDraw
 from tamp.backends.base import Backend, Contact, GuardedMotion, SensesWrench, SteppedPhysics
-from tamp.errors import NotSupported
+from tamp.errors import NotSupported, did_you_mean
 from tamp.world import Attachment, BuildState, PlanningWorld
 
 RETREAT = 0.08
@@ -206,6 +206,10 @@ class PlaceSkill(Skill):
     the table height and the friction are drawn once from ``seed`` (one cell),
     the in-hand error, the masses, the noise and the pose-estimate bias per
     block; the build scores against the true poses.
+    ``estimator`` (``"none"`` | ``"kalman"``; default None: the policy's own,
+    the raw readings for ``scripted`` and ``guarded``): what the hand-written
+    controller reads (:mod:`skills.placing.estimate`); a learned policy reads
+    what it was trained with, and asking it for another fails the placement.
     """
 
     name = "place"
@@ -219,7 +223,13 @@ class PlaceSkill(Skill):
         uncertainty: Uncertainty | str | None = None,
         seed: int = 0,
         trust_policy: bool = False,
+        estimator: str | None = None,
     ) -> None:
+        if estimator is not None and estimator not in ESTIMATORS:
+            raise ValueError(
+                f"unknown estimator '{estimator}'{did_you_mean(estimator, ESTIMATORS)}; known: {', '.join(ESTIMATORS)}"
+            )
+        self.estimator = estimator
         self.policy = policy
         self.fallback = fallback
         self.retreat = retreat
@@ -248,6 +258,14 @@ class PlaceSkill(Skill):
                                                       trust=self.trust_policy)  # fmt: skip
         except (PolicyMissing, PolicyFileError) as exc:  # missing, unsafe or tampered with: nothing runs
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc))
+        if self.estimator is not None:
+            trained = str(env_kwargs.get("estimator", "none"))
+            if name in ("scripted", "guarded"):
+                env_kwargs = {**env_kwargs, "estimator": self.estimator}
+            elif trained != self.estimator:
+                return SkillResult.fail(self.name, Failure.BAD_REQUEST,
+                                        f"placing policy {name} reads estimator '{trained}' (it was trained with it), "
+                                        f"not '{self.estimator}': drop the estimator option")  # fmt: skip
         placed = dict(state.placed)
         base_id, T_base = support_block(structure, block_id, placed)
         gripper = world.robot.gripper

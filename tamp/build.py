@@ -112,6 +112,14 @@ def make_parser() -> argparse.ArgumentParser:
         "(default: none, the exact simulated cell)",
     )
     parser.add_argument(
+        "--place-estimator",
+        default=None,
+        choices=("none", "kalman"),
+        help="what the scripted or guarded placer reads: the raw readings ('none', the default) or the positions "
+        "filtered with the observed velocities ('kalman', skills.placing.estimate; for a noisy cell such as "
+        "--uncertainty cell); a learned policy reads what it was trained with",
+    )
+    parser.add_argument(
         "--trust-policy",
         action="store_true",
         help="load a --place-policy SB3 zip even where only unpickling can read it (that runs code from the "
@@ -311,7 +319,7 @@ def build_structure(outcome: PlanOutcome, args: argparse.Namespace) -> int:
         raise SpecError("--timing toppra needs the toppra package: pip install 'tamp-assembly[timing]' (or toppra)")
     opts = BuildOptions(
         max_attempts=args.max_attempts, place_policy=args.place_policy, seed=args.seed, uncertainty=args.uncertainty,
-        trust_policy=args.trust_policy, planner=args.planner, timing=args.timing,
+        place_estimator=args.place_estimator, trust_policy=args.trust_policy, planner=args.planner, timing=args.timing,
         progress=not args.no_progress and not args.quiet, render_dir=args.render,
         observe_blocks=args.backend == "sim",
         on_refill=None if args.backend == "sim" else ask_refill,
@@ -365,7 +373,11 @@ def _check_policy(outcome: PlanOutcome, args: argparse.Namespace) -> None:
     unsafe or tampered-with policy is one line and exit 2, not a stop with a block in the gripper)."""
     kinds = {b.type.name if b.type.name in ("rect", "sl") else "rect" for b in outcome.structure.blocks}
     for kind in sorted(kinds):
-        load_policy(args.place_policy, kind, trust=args.trust_policy)
+        _, env_kwargs, name = load_policy(args.place_policy, kind, trust=args.trust_policy)
+        trained = str(env_kwargs.get("estimator", "none"))
+        if args.place_estimator is not None and name not in ("scripted", "guarded") and trained != args.place_estimator:
+            raise SpecError(f"--place-estimator {args.place_estimator}: the {kind} placing policy {name} reads "
+                            f"'{trained}' (it was trained with it); drop --place-estimator")  # fmt: skip
 
 
 def _write_report(report: BuildReport, path: Path | None) -> None:

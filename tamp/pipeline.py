@@ -95,6 +95,7 @@ class BuildOptions:
     on_event: Callable[[BuildEvent], None] | None = None  # plan, skill, trajectory, placed, done (BuildEvent)
     observe_blocks: bool | None = None  # None: where the backend can (tamp.backends.base.ObservesBlocks)
     uncertainty: str = "none"  # a preset of skills.placing.uncertainty: how far off the simulated cell is
+    place_estimator: str | None = None  # what a hand-written placer reads: "none" or "kalman" (None: the policy's)
     trust_policy: bool = False  # load a user's SB3 zip that can only be unpickled (it may run code)
     planner: str = "rrt_connect"  # the transport's search algorithm: a key of skills.motion.PLANNERS
     # (batch, [(block id, pocket number or None, (x, y) world)]) when the pickup table is refilled
@@ -143,9 +144,10 @@ def build(
     steps = order if order is not None else construction_order(structure)
     ids = [s.block_id for s in steps]
     report = BuildReport(spec=str(structure.source), backend=backend.name, order=ids, errors_measured=observe,
-                         place_policy=opt.place_policy, planner=opt.planner, uncertainty=opt.uncertainty)  # fmt: skip
+                         place_policy=opt.place_policy, planner=opt.planner, uncertainty=opt.uncertainty,
+                         place_estimator=opt.place_estimator or "none")  # fmt: skip
     place = PlaceSkill(policy=opt.place_policy, uncertainty=opt.uncertainty, seed=opt.seed,
-                       trust_policy=opt.trust_policy)  # fmt: skip
+                       trust_policy=opt.trust_policy, estimator=opt.place_estimator)  # fmt: skip
     batches = _Batches(structure, ids, opt)  # before anything moves: a misfit order is an error
     renderer = _Renderer(backend, opt) if opt.render_dir else None
     state = BuildState(q=tuple(backend.joint_positions()))

@@ -7,7 +7,9 @@ Top level
     ``report_version`` (int), ``spec``, ``backend``, ``place_policy`` (the
     placing controller asked for), ``planner`` (the transport's search
     algorithm, ``--planner``), ``uncertainty`` (the preset of the simulated
-    cell's errors, ``none`` for an exact cell), ``order`` (block ids),
+    cell's errors, ``none`` for an exact cell), ``place_estimator`` (what the
+    placing controller read, ``--place-estimator``: ``none``, the raw readings,
+    unless asked; a learned policy's own is not looked up), ``order`` (block ids),
     ``success`` (every block placed within tolerance and none disturbed by
     more than :data:`DISTURBED_MM` after its placement, the build not
     stopped), ``message`` (why it stopped, empty otherwise),
@@ -140,6 +142,7 @@ class BuildReport:
     place_policy: str = "scripted"
     planner: str = "rrt_connect"
     uncertainty: str = "none"
+    place_estimator: str = "none"
     stopped: dict[str, Any] | None = None
     """Where a build stopped early: ``block``, ``skill``, ``fault``, ``fault_type``, ``q`` (rad or null),
     ``exit_status``; None for a build that ran to its end."""

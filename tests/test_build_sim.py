@@ -152,3 +152,35 @@ def test_unknown_planner_is_an_argparse_error(capsys: pytest.CaptureFixture[str]
         main(["rect_stack_2", "--planner", "bit_star", "--plan-only"])
     assert exc.value.code == 2
     assert "invalid choice: 'bit_star'" in capsys.readouterr().err
+
+
+def test_place_estimator_reaches_the_placing_env_and_the_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import skills.place
+
+    seen: list[str] = []
+    real = skills.place.PlaceBlockEnv
+
+    def recording(**kw: object) -> object:
+        seen.append(str(kw.get("estimator", "none")))
+        return real(**kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(skills.place, "PlaceBlockEnv", recording)
+    rep = _build(tmp_path, "rect_stack_2", "--uncertainty", "cell", "--place-estimator", "kalman", policy="guarded")
+    assert rep["success"], rep["message"]
+    assert rep["place_estimator"] == "kalman" and rep["uncertainty"] == "cell"
+    assert seen and set(seen) == {"kalman"}
+
+
+def test_place_estimator_a_learned_policy_was_not_trained_with_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["rect_stack_2", "--backend", "sim", "--place-policy", "td3", "--place-estimator", "kalman",
+               "--no-progress", "-q"])  # fmt: skip
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--place-estimator kalman" in err and "drop --place-estimator" in err and "Traceback" not in err
+
+
+def test_place_skill_names_an_unknown_estimator() -> None:
+    from skills.place import PlaceSkill
+
+    with pytest.raises(ValueError, match="unknown estimator 'kalmn'.*did you mean 'kalman'"):
+        PlaceSkill(policy="guarded", estimator="kalmn")
