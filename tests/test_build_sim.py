@@ -154,7 +154,9 @@ def test_unknown_planner_is_an_argparse_error(capsys: pytest.CaptureFixture[str]
     assert "invalid choice: 'bit_star'" in capsys.readouterr().err
 
 
-def test_place_estimator_reaches_the_placing_env_and_the_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_place_estimator_reaches_the_placing_env_and_the_report(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import skills.place
 
     seen: list[str] = []
