@@ -3,6 +3,7 @@
     for each ctrl in td3 scripted guarded, preset in none cell cell_camera, block in rect sl:
         python -m skills.evaluate_place --policy CTRL --block BLOCK --uncertainty PRESET \\
             --episodes 1000 --seed 1000000 --json benchmarks/results/place_CTRL_PRESET_BLOCK.json
+    and the guarded_kalman rows: --policy guarded --estimator kalman (place_guarded_kalman_PRESET_BLOCK.json)
     python benchmarks/place_uncertainty_table.py          # prints the markdown table
 
 Columns: held-out episodes, success rate, the rate without the peak-force
@@ -26,10 +27,12 @@ from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).resolve().parent / "results"
-CONTROLLERS = ("td3", "td3_over_scripted", "scripted", "guarded")
+CONTROLLERS = ("td3", "td3_over_scripted", "scripted", "guarded", "guarded_kalman")
 """Rows, in this order: the shipped TD3 policy (the residual over ``guarded``, trained under ``cell``),
 the one shipped before it (the residual over ``scripted``, gated, trained under ``none``; its files
-``place_td3_over_scripted_*``, kept from 2026-12-24), then the two hand-written controllers."""
+``place_td3_over_scripted_*``, kept from 2026-12-24), then the two hand-written controllers, and
+``guarded`` reading the filtered positions (``--estimator kalman``, :mod:`skills.placing.estimate`;
+files ``place_guarded_kalman_*``)."""
 
 
 @functools.cache

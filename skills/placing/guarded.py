@@ -41,7 +41,7 @@ import numpy as np
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import PlaceObs, layout_for
-from skills.placing.task import MAX_STEPS
+from skills.placing.task import DT, MAX_STEPS
 from skills.placing.uncertainty import Uncertainty
 
 NO_SAY, RELEASE_NOW, VETO_RELEASE = 0, -1, 1
@@ -77,6 +77,11 @@ class GuardedPlacer(ScriptedPlacer):
     defaults to ``guard_height`` + 4 mm and ``near_speed`` to
     ``guard_speed``: the block brakes to the guarded speed before it can
     touch (the table may be 3 mm higher than believed).
+    ``release_lift`` (m; 0: off) and ``lift_speed`` (m/s): once the wrist has
+    felt contact, the block is first backed off along the approach (lifted,
+    going straight down) this far, still held, and only then let go (see
+    :meth:`_lift_steps`): pressed onto its seat, a block is shoved sideways by
+    the opening fingers; let go just clear of it, it drops and settles.
     """
 
     def __init__(
@@ -90,6 +95,8 @@ class GuardedPlacer(ScriptedPlacer):
         contact_force: float = 2.0,
         contact_steps: int = 1,
         baseline_rate: float = 0.3,
+        release_lift: float = 0.0,
+        lift_speed: float = 0.02,
         **options: Any,
     ) -> None:
         options.setdefault("near_height", guard_height + 0.004)
@@ -110,6 +117,10 @@ class GuardedPlacer(ScriptedPlacer):
         self.contact_force = contact_force
         self.contact_steps = int(contact_steps)
         self.baseline_rate = baseline_rate
+        if not (release_lift >= 0 and lift_speed > 0):
+            raise ValueError("release_lift must be >= 0 and lift_speed > 0")
+        self.release_lift = release_lift
+        self.lift_speed = lift_speed
         self.reset()
 
     @classmethod
@@ -130,6 +141,7 @@ class GuardedPlacer(ScriptedPlacer):
         self._baseline: float | None = None
         self._over = 0
         self._say = NO_SAY
+        self._lift_left = 0
 
     def act(self, obs: np.ndarray, *, release: int = NO_SAY) -> np.ndarray:
         """Like calling it, with a say on letting go (a residual policy's, :class:`PlaceBlockEnv`'s
@@ -183,14 +195,28 @@ class GuardedPlacer(ScriptedPlacer):
                 wants = False
             if wants or at_limit or (self._say == RELEASE_NOW and guarding):
                 self._latched = True
+                felt = self._over >= self.contact_steps and not at_limit
+                self._lift_left = self._lift_steps(o.time) if felt else 0
         if not self._latched:
             return super()._act(o)
+        if self._lift_left > 0:
+            # Felt contact: back off along the approach, still holding the block, then let go.
+            self._lift_left -= 1
+            return self._to_action(o, -self.lift_speed * self.approach, np.zeros(3), 1.0)
         # Released (latched): hold still while the fingers open, then leave straight up.
         v = np.zeros(3)
         if opening > self.width + self._released:
             slow = float(o.tcp_pos[2] - T_held[2, 3]) < self.retreat_clear
             v[2] = self.slow_retreat_speed if slow else self.retreat_speed
         return self._to_action(o, v, np.zeros(3), self._release_closure)
+
+    def _lift_steps(self, time: float) -> int:
+        """Control steps of the back-off before letting go: ``release_lift`` at ``lift_speed`` (at least one
+        step when on), none where fewer than 12 steps of the episode are left (the release and the retreat
+        need them)."""
+        if self.release_lift <= 0.0 or time >= 1.0 - 12.0 / MAX_STEPS:
+            return 0
+        return max(1, round(self.release_lift / (self.lift_speed * DT)))
 
     def _placed(self, e_p: np.ndarray, e_r: np.ndarray) -> bool:
         # The believed pose never lets go (the wrist or the depth limit does; see _act).

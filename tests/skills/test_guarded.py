@@ -180,3 +180,31 @@ def test_a_block_slid_in_sideways_is_let_go_at_its_believed_target() -> None:
     sideways._act(at_target)
     down._act(at_target)
     assert sideways._latched and not down._latched
+
+
+def test_release_lift_backs_off_holding_the_block_then_lets_go() -> None:
+    """With ``release_lift`` the first actions after the wrist felt contact move the TCP back up the
+    approach with the gripper closed; only then does the gripper open.  Off (the default), it opens at once."""
+    env = PlaceBlockEnv(block="rect", wrench_obs=True)
+    cfg = PlaceEnvConfig(block="rect", wrench_obs=True)
+    tcp_z = OBS_LAYOUT_WRENCH["tcp_pos"].start + 2
+    first_open = {}
+    for lift in (0.0, 0.002):
+        policy = GuardedPlacer.for_config(cfg, release_lift=lift, lift_speed=0.02)
+        obs, _ = env.reset(seed=1_000_004)
+        zs, closures, done, info = [float(obs[tcp_z])], [], False, {}
+        while not done:
+            a = policy(obs)
+            closures.append(float(a[6]))
+            obs, _, done, _, info = env.step(a)
+            zs.append(float(obs[tcp_z]))
+        k = next(i for i, c in enumerate(closures) if c < 0.99)
+        first_open[lift] = k
+        if lift:
+            assert policy._lift_steps(0.0) == 2
+            assert zs[k] - zs[k - 2] > 0.0015  # backed off about 2 mm, holding the block
+        assert info["pos_err"] < 0.005
+    assert first_open[0.002] == first_open[0.0] + 2
+    env.close()
+    with pytest.raises(ValueError, match="release_lift"):
+        GuardedPlacer(release_lift=-0.001)
