@@ -342,6 +342,14 @@ def _build_parser() -> argparse.ArgumentParser:
         help=f"the cell's errors, a preset: {', '.join(PRESETS)} (default none)",
     )
     ap.add_argument(
+        "--release-lift",
+        type=float,
+        default=None,
+        metavar="M",
+        help="--policy guarded: back the block off this far (m) after the wrist felt contact, then let go"
+        " (GuardedPlacer release_lift; default 0: let go at once)",
+    )
+    ap.add_argument(
         "--estimator",
         choices=["none", "kalman"],
         default=None,
@@ -402,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"warning: seed {args.seed} < {TEST_SEED_START}: these episodes may have been seen in training",
                 file=sys.stderr,
             )
+        if args.release_lift is not None and args.policy != "guarded":
+            raise _UsageError("--release-lift is an option of --policy guarded")
         if args.policy in ("scripted", "guarded"):
             if args.residual:
                 raise _UsageError(
@@ -410,7 +420,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             kw = _env_kwargs(args, None, "")
             if args.policy == "guarded":
                 kw["wrench_obs"] = True
-                policy: Any = GuardedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
+                lift = {} if args.release_lift is None else {"release_lift": args.release_lift}
+                policy: Any = GuardedPlacer.for_config(PlaceEnvConfig.from_dict(kw), **lift)
             else:
                 policy = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
         else:
@@ -447,6 +458,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"error: {msg}", file=sys.stderr)
         return 2
+    if args.release_lift is not None:
+        summary["release_lift_m"] = args.release_lift
     text = json.dumps(summary, indent=2)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

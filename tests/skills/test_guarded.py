@@ -208,3 +208,18 @@ def test_release_lift_backs_off_holding_the_block_then_lets_go() -> None:
     env.close()
     with pytest.raises(ValueError, match="release_lift"):
         GuardedPlacer(release_lift=-0.001)
+
+
+def test_cli_estimator_and_release_lift_reach_the_run(tmp_path, capsys):
+    out = tmp_path / "g.json"
+    rc = evaluate_place.main(["--policy", "guarded", "--block", "rect", "--uncertainty", "cell", "--estimator", "kalman",
+                              "--release-lift", "0.002", "--episodes", "1", "--seed", "1000000", "--json", str(out),
+                              "--no-progress"])  # fmt: skip
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert d["env_kwargs"]["estimator"] == "kalman" and d["release_lift_m"] == 0.002
+    capsys.readouterr()
+    assert evaluate_place.main(["--policy", "scripted", "--release-lift", "0.002", "--episodes", "1"]) == 2
+    assert "--release-lift is an option of --policy guarded" in capsys.readouterr().err
+    assert evaluate_place.main(["--policy", "guarded", "--release-lift", "-1", "--episodes", "1"]) == 2
+    assert "release_lift must be >= 0" in capsys.readouterr().err
