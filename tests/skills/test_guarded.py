@@ -212,9 +212,9 @@ def test_release_lift_backs_off_holding_the_block_then_lets_go() -> None:
 
 def test_cli_estimator_and_release_lift_reach_the_run(tmp_path, capsys):
     out = tmp_path / "g.json"
-    rc = evaluate_place.main(["--policy", "guarded", "--block", "rect", "--uncertainty", "cell", "--estimator", "kalman",
-                              "--release-lift", "0.002", "--episodes", "1", "--seed", "1000000", "--json", str(out),
-                              "--no-progress"])  # fmt: skip
+    rc = evaluate_place.main(["--policy", "guarded", "--block", "rect", "--uncertainty", "cell",
+                              "--estimator", "kalman", "--release-lift", "0.002", "--episodes", "1",
+                              "--seed", "1000000", "--json", str(out), "--no-progress"])  # fmt: skip
     assert rc == 0
     d = json.loads(out.read_text())
     assert d["env_kwargs"]["estimator"] == "kalman" and d["release_lift_m"] == 0.002
