@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from skills.placing.estimate import PoseFilter
 from tamp.build import main
 from tamp.report import REPORT_VERSION
 
@@ -160,17 +161,26 @@ def test_place_estimator_reaches_the_placing_env_and_the_report(
     import skills.place
 
     seen: list[str] = []
+    noise: list[float] = []
     real = skills.place.PlaceBlockEnv
+    set_noise = PoseFilter.set_noise
 
     def recording(**kw: object) -> object:
         seen.append(str(kw.get("estimator", "none")))
         return real(**kw)  # type: ignore[arg-type]
 
+    def noting(self: PoseFilter, position_std: float, velocity_std: float) -> None:
+        noise.append(position_std)
+        set_noise(self, position_std, velocity_std)
+
     monkeypatch.setattr(skills.place, "PlaceBlockEnv", recording)
+    monkeypatch.setattr(PoseFilter, "set_noise", noting)
     rep = _build(tmp_path, "rect_stack_2", "--uncertainty", "cell", "--place-estimator", "kalman", policy="guarded")
     assert rep["success"], rep["message"]
     assert rep["place_estimator"] == "kalman" and rep["uncertainty"] == "cell"
     assert seen and set(seen) == {"kalman"}
+    # the env's own options name no cell: attached, the filter takes the noise figures of the cell it works in
+    assert 0.001 in noise
 
 
 def test_place_estimator_a_learned_policy_was_not_trained_with_is_refused(capsys: pytest.CaptureFixture[str]) -> None:

@@ -638,6 +638,9 @@ class PlaceBlockEnv(gymnasium.Env):
         """Start an episode's draw, latency queue, sensor noise streams and force peaks."""
         self._draw = draw
         if self._estimator is not None:
+            # Tuned to the sensors' noise figures of this cell (the model's, not the draw's errors).
+            model = draw.model if draw is not None else self.uncertainty
+            self._estimator.set_noise(model.obs_pos_noise, model.obs_noise)
             self._estimator.reset()
         self._wrench_rng = np.random.default_rng([int(seed) & 0xFFFF_FFFF_FFFF_FFFF, _WRENCH_STREAM])
         self._noise_rng = np.random.default_rng(draw.noise_seed) if draw is not None else None

@@ -27,10 +27,13 @@ It is a sensing-side stage, not a controller: with ``estimator="kalman"`` the
 placing env (:class:`skills.placing.env.PlaceBlockEnv`) replaces the
 observed positions by their estimates, so every controller reads them and a
 residual policy's base controller reads what the policy reads.  Its
-parameters are the cell's sensor figures (``position_std`` 1 mm and
-``velocity_std`` 0.001 m/s, the ``cell`` model's), a calibration a real cell
-states, not a draw of the simulation.  Rotations, joint angles, the wrench
-and the targets pass through unchanged (the targets are not sensed).
+parameters are the sensors' noise figures, which a calibrated cell states:
+the env takes them from the cell's uncertainty model
+(:class:`skills.placing.uncertainty.Uncertainty`'s ``obs_pos_noise`` and
+``obs_noise``: 1 mm and 0.001 m/s under ``cell``), never from a draw.  With
+no position noise (``none``) the filter passes the readings through
+unchanged.  Rotations, joint angles, the wrench and the targets pass through
+unchanged (the targets are not sensed).
 
 Frames: world = robot base frame, metres, seconds.
 """
@@ -51,7 +54,8 @@ FILTERED = (("tcp_pos", "tcp_vel"), ("held_pos", "held_vel"), ("base_pos", "base
 class PoseFilter:
     """Per-axis Kalman filter of the observed positions, predicted with the observed velocities.
 
-    ``position_std`` (m) and ``velocity_std`` (m/s): the sensors' white noise.
+    ``position_std`` (m) and ``velocity_std`` (m/s): the sensors' white noise
+    (:meth:`set_noise`; 0 m: the readings pass through).
     Stateful: :meth:`reset` at an episode's start (the env does); the first
     reading after it is taken as it is.  See the module docstring.
     """
@@ -64,14 +68,18 @@ class PoseFilter:
         velocity_std: float = 0.001,
         entries: Sequence[tuple[str, str]] = FILTERED,
     ) -> None:
-        if not (position_std > 0 and velocity_std >= 0):
-            raise ValueError("position_std must be > 0 and velocity_std >= 0")
         self.layout = layout
-        self.position_std = float(position_std)
-        self.velocity_std = float(velocity_std)
+        self.set_noise(position_std, velocity_std)
         self._pos = np.concatenate([np.arange(layout.size)[layout[p]] for p, _ in entries])
         self._vel = np.concatenate([np.arange(layout.size)[layout[v]] for _, v in entries])
         self.reset()
+
+    def set_noise(self, position_std: float, velocity_std: float) -> None:
+        """The sensors' noise figures (m, m/s); ``position_std`` 0: readings pass through unchanged."""
+        if not (position_std >= 0 and velocity_std >= 0):
+            raise ValueError("position_std and velocity_std must be >= 0")
+        self.position_std = float(position_std)
+        self.velocity_std = float(velocity_std)
 
     def reset(self) -> None:
         """Forget the estimate: the next observation's readings are taken as they are."""
@@ -90,6 +98,8 @@ class PoseFilter:
         z = o[self._pos].astype(float)
         v = o[self._vel].astype(float)
         R = self.position_std**2
+        if R == 0.0:
+            return np.array(o, copy=True)  # exact readings: nothing to filter
         if self._x is None:
             self._x, self._P = z, np.full(len(z), R)
         else:

@@ -98,7 +98,7 @@ def test_reset_takes_the_next_reading_as_it_is() -> None:
 
 def test_bad_options_are_refused() -> None:
     with pytest.raises(ValueError, match="position_std"):
-        PoseFilter(L, position_std=0.0)
+        PoseFilter(L, position_std=-0.001)
     with pytest.raises(ValueError, match="unknown estimator 'kalmann'.*kalman"):
         PlaceEnvConfig(estimator="kalmann")
 
@@ -125,17 +125,23 @@ def test_in_the_env_under_cell_the_estimate_is_closer_to_the_true_block() -> Non
     assert kf < 0.6 * raw
 
 
-def test_without_noise_the_estimator_changes_little() -> None:
-    """Under ``none`` the readings are exact; the filter's prediction is within a fraction of a millimetre."""
+def test_without_noise_the_estimator_passes_the_readings_through() -> None:
+    """Under ``none`` the readings are exact: the env's filter, tuned to the cell's noise figures, changes nothing,
+    and under ``cell`` it takes the model's figures (1 mm, 0.001 m/s)."""
     env_raw = PlaceBlockEnv(block="rect")
     env_kf = PlaceBlockEnv(block="rect", estimator="kalman")
     o1, _ = env_raw.reset(seed=1_000_003)
     o2, _ = env_kf.reset(seed=1_000_003)
-    assert np.array_equal(o1, o2)  # the first reading is taken as it is
+    assert np.array_equal(o1, o2)
     hold = np.array([0.0] * 6 + [1.0], dtype=np.float32)
     for _ in range(5):
         o1, *_ = env_raw.step(hold)
         o2, *_ = env_kf.step(hold)
-        assert np.allclose(o1[HELD], o2[HELD], atol=2e-4)
+        assert np.array_equal(o1, o2)
     env_raw.close()
     env_kf.close()
+    env = PlaceBlockEnv(block="rect", estimator="kalman", uncertainty="cell")
+    env.reset(seed=1_000_003)
+    f = env._estimator
+    assert f is not None and (f.position_std, f.velocity_std) == (0.001, 0.001)
+    env.close()
