@@ -637,6 +637,9 @@ class PlaceBlockEnv(gymnasium.Env):
     def _begin_sensing(self, seed: int, draw: UncertaintyDraw | None) -> None:
         """Start an episode's draw, latency queue, sensor noise streams and force peaks."""
         self._draw = draw
+        # The sensing noise is the model's of this draw: attached in a build under a cell, the env's own
+        # options name no cell, but the draw does (before 2026-12-24 such builds had exact readings).
+        self._noise_std = _noise_std(draw.model) if draw is not None else _noise_std(self.uncertainty)
         if self._estimator is not None:
             # Tuned to the sensors' noise figures of this cell (the model's, not the draw's errors).
             model = draw.model if draw is not None else self.uncertainty

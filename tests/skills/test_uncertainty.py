@@ -275,6 +275,9 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         # The held block truly moved in the grip; what is observed is the planned grasp.
         o = OBS_LAYOUT.decode(obs)
         assert np.allclose(o.held_pos, ep.T_spawn[:3, 3], atol=3e-3)
+        # The cell's sensing noise applies though the env's own options name no cell (a build under `cell`).
+        off = float(np.linalg.norm(o.tcp_pos - env._tcp_p))
+        assert 1e-5 < off < 0.006, off
         obs, _, _, _, info = env.step(HOLD)
         assert "wrench" in info and info["peak_force_n"] >= 0.0
         env.detach()
@@ -283,6 +286,7 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
                    base_body=bodies[0])  # fmt: skip
         assert env._draw is None
+        assert np.array_equal(OBS_LAYOUT.decode(env._last_obs).tcp_pos, env._tcp_p.astype(np.float32))
         env.detach()
         env.close()
     finally:
