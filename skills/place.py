@@ -284,7 +284,9 @@ class PlaceSkill(Skill):
             # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
             last = SCRIPTED_EPISODES - 1
             # The guarded controller's gains follow this cell's latency (the env options name no cell).
-            gains = guarded_gains(self.uncertainty.latency_steps) if guarded else {}
+            gains: dict[str, float] = guarded_gains(self.uncertainty.latency_steps) if guarded else {}
+            if guarded and cfg.residual and cfg.residual_lift > 0:
+                gains["release_lift"] = cfg.residual_lift  # the policy's 7th entry decides per placement
             scripts = [
                 placer.for_config(cfg, release_at_time_limit=k == last, **gains, **relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)

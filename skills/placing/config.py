@@ -42,6 +42,7 @@ class PlaceEnvConfig:
     residual_gate: tuple[float, float] | None = None
     residual_base: str = "scripted"
     residual_release: bool = False
+    residual_lift: float = 0.0
     prev_action_obs: bool = False
     obs_noise: float = 0.0
     max_joint_velocity: float = 1.0
@@ -97,6 +98,10 @@ class PlaceEnvConfig:
             raise ValueError("residual_base 'guarded' reads the wrist wrench: set wrench_obs=True too")
         if self.residual_release and not (self.residual and self.residual_base == "guarded"):
             raise ValueError("residual_release needs residual=True and residual_base='guarded'")
+        if not self.residual_lift >= 0:
+            raise ValueError(f"residual_lift must be >= 0 (m), got {self.residual_lift}")
+        if self.residual_lift > 0 and not self.residual_release:
+            raise ValueError("residual_lift needs residual_release=True (the policy's 7th entry decides the lift)")
         if self.residual_gate is not None:
             g = tuple(self.residual_gate)
             if len(g) != 2 or not 0.0 <= g[0] < g[1]:

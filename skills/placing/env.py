@@ -47,6 +47,11 @@ the policy a say on letting go through its 7th entry: below
 descent, within ``guard_height`` of the believed target), above
 :data:`VETO_ABOVE` (0.9) it vetoes letting go this step (not at the time
 limit), between (0.5 is a zero-initialised actor's output) the base decides.
+``residual_lift`` (m; 0: off; needs ``residual_release``): the guarded base backs a
+block off this far before letting go on felt contact (its ``release_lift``)
+only where the policy's 7th entry is at least :data:`LIFT_FROM` (0.5) in that
+step, so the policy decides per placement whether the block is let go on
+its seat or just clear of it.
 ``prev_action_obs=True`` appends the policy's previous action to the
 observation (:data:`skills.placing.spaces.OBS_LAYOUT_RESIDUAL` with the
 wrench).  ``residual_gate=(inner, outer)``
@@ -253,6 +258,7 @@ class PlaceBlockEnv(gymnasium.Env):
         residual_gate: Sequence[float] | None = None,
         residual_base: str = "scripted",
         residual_release: bool = False,
+        residual_lift: float = 0.0,
         prev_action_obs: bool = False,
         obs_noise: float = 0.0,
         max_joint_velocity: float = 1.0,
@@ -287,6 +293,7 @@ class PlaceBlockEnv(gymnasium.Env):
             else cast("tuple[float, float]", tuple(float(x) for x in residual_gate)),
             residual_base=str(residual_base),
             residual_release=bool(residual_release),
+            residual_lift=float(residual_lift),
             prev_action_obs=bool(prev_action_obs),
             obs_noise=float(obs_noise),
             max_joint_velocity=float(max_joint_velocity),
@@ -331,7 +338,8 @@ class PlaceBlockEnv(gymnasium.Env):
         self._scripted: Any = None
         if cfg.residual:
             base = GuardedPlacer if cfg.residual_base == "guarded" else ScriptedPlacer
-            self._scripted = base.for_config(cfg)
+            lift = {"release_lift": cfg.residual_lift} if cfg.residual_lift > 0 else {}
+            self._scripted = base.for_config(cfg, **lift)
         self._prev_action = np.zeros(7)
         self._ep: _Episode | None = None
         self._attached: tuple[Any, ...] | None = None
@@ -772,7 +780,8 @@ class PlaceBlockEnv(gymnasium.Env):
                 say = RELEASE_NOW if u < RELEASE_BELOW else VETO_RELEASE if u > VETO_ABOVE else NO_SAY
                 if not isinstance(self._scripted, GuardedPlacer):
                     raise TypeError("residual_release needs a GuardedPlacer as the residual base")
-                base = np.asarray(self._scripted.act(self._last_obs, release=say), dtype=float).reshape(7)
+                lift = u >= LIFT_FROM if self.config.residual_lift > 0 else None
+                base = np.asarray(self._scripted.act(self._last_obs, release=say, lift=lift), dtype=float).reshape(7)
             else:
                 base = np.asarray(self._scripted(self._last_obs), dtype=float).reshape(7)
             # The residual steers the arm; when to let go stays the base controller's call
@@ -1312,6 +1321,8 @@ RELEASE_BELOW = 0.1
 """``residual_release``: a 7th action entry below this lets go now (during the guarded descent)."""
 VETO_ABOVE = 0.9
 """``residual_release``: a 7th action entry above this vetoes letting go this step."""
+LIFT_FROM = 0.5
+"""``residual_lift``: a 7th entry at least this, in the step the wrist feels contact, backs the block off first."""
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -141,21 +141,26 @@ class GuardedPlacer(ScriptedPlacer):
         self._baseline: float | None = None
         self._over = 0
         self._say = NO_SAY
+        self._lift_say: bool | None = None
         self._lift_left = 0
 
-    def act(self, obs: np.ndarray, *, release: int = NO_SAY) -> np.ndarray:
+    def act(self, obs: np.ndarray, *, release: int = NO_SAY, lift: bool | None = None) -> np.ndarray:
         """Like calling it, with a say on letting go (a residual policy's, :class:`PlaceBlockEnv`'s
         ``residual_release``): :data:`RELEASE_NOW` latches the release at once if the block is
         in its guarded descent (within ``guard_height`` of its believed target; ignored before),
         :data:`VETO_RELEASE` keeps the block this step whatever the wrist says (not at the time
-        limit of a last episode), :data:`NO_SAY` leaves it to the controller."""
+        limit of a last episode), :data:`NO_SAY` leaves it to the controller.  ``lift`` (with
+        ``release_lift`` > 0): whether a block let go on felt contact this step is first backed off
+        (None: it is, as without a say)."""
         if release not in (NO_SAY, RELEASE_NOW, VETO_RELEASE):
             raise ValueError(f"release must be NO_SAY, RELEASE_NOW or VETO_RELEASE, got {release!r}")
         self._say = release
+        self._lift_say = lift
         try:
             return self(obs)
         finally:
             self._say = NO_SAY
+            self._lift_say = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The action for one observation (90 entries: with the wrench); stateful, so no batches."""
@@ -195,7 +200,7 @@ class GuardedPlacer(ScriptedPlacer):
                 wants = False
             if wants or at_limit or (self._say == RELEASE_NOW and guarding):
                 self._latched = True
-                felt = self._over >= self.contact_steps and not at_limit
+                felt = self._over >= self.contact_steps and not at_limit and self._lift_say is not False
                 self._lift_left = self._lift_steps(o.time) if felt else 0
         if not self._latched:
             return super()._act(o)

@@ -703,6 +703,12 @@ def _parser() -> argparse.ArgumentParser:
         help="train in a cell with these errors, drawn per episode (default: none)",
     )
     ap.add_argument(
+        "--residual-lift",
+        type=float,
+        help="with --over guarded: the policy's 7th entry decides, at felt contact, whether the block is backed"
+        " off this far (m) before it is let go (env option residual_lift)",
+    )
+    ap.add_argument(
         "--estimator",
         choices=["none", "kalman"],
         help="what the policy and its base controller read: the raw readings (default) or the filtered"
@@ -756,6 +762,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs["uncertainty"] = a.uncertainty
     if a.estimator:
         env_kwargs["estimator"] = a.estimator
+    if a.residual_lift:
+        env_kwargs["residual_lift"] = a.residual_lift
     if a.action_space:
         env_kwargs["action_space"] = a.action_space
     if a.no_residual:

@@ -14,9 +14,10 @@ from skills.placing import OBS_LAYOUT, OBS_LAYOUT_WRENCH, GuardedPlacer, PlaceBl
 from skills.placing import evaluate as evaluate_place
 from skills.placing.config import PlaceEnvConfig
 from skills.placing.env import GRAVITY
-from skills.placing.spaces import layout_for
+from skills.placing.spaces import OBS_LAYOUT_RESIDUAL, layout_for
 
 HOLD = np.array([0.0] * 6 + [1.0], dtype=np.float32)
+OBS_LAYOUT_RESIDUAL_GRIPPER = OBS_LAYOUT_RESIDUAL["gripper"].start  # the gripper's closure (1: closed)
 TABLE = Uncertainty(table_height=0.003)
 # Training seeds whose table draw is near +3 mm (the table higher than believed) / -3 mm.
 TABLE_UP = [s for s in range(200) if TABLE.draw(s).table_dz > 0.0027][:3]
@@ -223,3 +224,29 @@ def test_cli_estimator_and_release_lift_reach_the_run(tmp_path, capsys):
     assert "--release-lift is an option of --policy guarded" in capsys.readouterr().err
     assert evaluate_place.main(["--policy", "guarded", "--release-lift", "-1", "--episodes", "1"]) == 2
     assert "release_lift must be >= 0" in capsys.readouterr().err
+
+
+def test_residual_lift_lets_the_policy_choose_the_back_off_at_contact() -> None:
+    """With ``residual_lift`` the 7th entry at felt contact decides: at least 0.5 backs the block off first,
+    below it lets go at once; the rollout with the back-off is the guarded placer's with ``release_lift``."""
+    kw = dict(block="rect", residual=True, residual_base="guarded", residual_release=True, residual_lift=0.002,
+              wrench_obs=True, prev_action_obs=True, action_space="cartesian")  # fmt: skip
+    env = PlaceBlockEnv(**kw)
+    grip = OBS_LAYOUT_RESIDUAL_GRIPPER
+    opened_at = {}
+    for u in (0.7, 0.3):
+        obs, _ = env.reset(seed=1_000_004)
+        a = np.array([0.0] * 6 + [u], dtype=np.float32)
+        closures, done, info = [float(obs[grip])], False, {}
+        while not done:
+            obs, _, done, _, info = env.step(a)
+            closures.append(float(obs[grip]))
+        opened_at[u] = next(i for i in range(1, len(closures)) if closures[i] < closures[i - 1] - 0.02)
+        assert info["pos_err"] < 0.005
+    assert opened_at[0.7] == opened_at[0.3] + 2
+    env.close()
+    with pytest.raises(ValueError, match="residual_lift needs residual_release"):
+        PlaceEnvConfig(residual_lift=0.002)
+    with pytest.raises(ValueError, match="residual_lift must be >= 0"):
+        PlaceEnvConfig(residual=True, residual_base="guarded", wrench_obs=True, residual_release=True,
+                       residual_lift=-1.0)  # fmt: skip
