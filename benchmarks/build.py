@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from skills.placing.config import ESTIMATORS  # noqa: E402
 from tamp.backends.sim import SimBackend  # noqa: E402
 from tamp.build import resolve_spec, shipped_specs  # noqa: E402
 from tamp.pipeline import BuildOptions, build  # noqa: E402
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
                          " or a path to an SB3 zip")  # fmt: skip
     ap.add_argument("--uncertainty", default="none", choices=("none", "cell", "cell_camera"),
                     help="the simulated cell's errors (default: none)")  # fmt: skip
-    ap.add_argument("--place-estimator", default=None, choices=("none", "kalman"),
+    ap.add_argument("--place-estimator", default=None, choices=ESTIMATORS,
                     help="what a scripted or guarded placer reads (skills.placing.estimate; default: raw)")  # fmt: skip
     ap.add_argument(
         "--seeds",

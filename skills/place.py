@@ -93,7 +93,14 @@ from skills.motion import time_parameterize
 from skills.placing.config import ESTIMATORS, PlaceEnvConfig
 from skills.placing.env import PlaceBlockEnv
 from skills.placing.guarded import GuardedPlacer, guarded_gains
-from skills.placing.policies import POLICY_DIR, PolicyFileError, PolicyMissing, load_policy, shipped_policy
+from skills.placing.policies import (
+    POLICY_DIR,
+    PolicyFileError,
+    PolicyMissing,
+    load_policy,
+    shipped_policy,
+    trained_estimator_conflict,
+)
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.structure import (
     PREPLACE_HEIGHT,
@@ -258,14 +265,13 @@ class PlaceSkill(Skill):
                                                       trust=self.trust_policy)  # fmt: skip
         except (PolicyMissing, PolicyFileError) as exc:  # missing, unsafe or tampered with: nothing runs
             return SkillResult.fail(self.name, Failure.BAD_REQUEST, str(exc))
-        if self.estimator is not None:
-            trained = str(env_kwargs.get("estimator", "none"))
-            if name in ("scripted", "guarded"):
-                env_kwargs = {**env_kwargs, "estimator": self.estimator}
-            elif trained != self.estimator:
-                return SkillResult.fail(self.name, Failure.BAD_REQUEST,
-                                        f"placing policy {name} reads estimator '{trained}' (it was trained with it), "
-                                        f"not '{self.estimator}': drop the estimator option")  # fmt: skip
+        trained = trained_estimator_conflict(name, env_kwargs, self.estimator)
+        if trained is not None:
+            return SkillResult.fail(self.name, Failure.BAD_REQUEST,
+                                    f"placing policy {name} reads estimator '{trained}' (it was trained with it), "
+                                    f"not '{self.estimator}': drop the estimator option")  # fmt: skip
+        if self.estimator is not None and name in ("scripted", "guarded"):
+            env_kwargs = {**env_kwargs, "estimator": self.estimator}
         placed = dict(state.placed)
         base_id, T_base = support_block(structure, block_id, placed)
         gripper = world.robot.gripper
@@ -284,9 +290,7 @@ class PlaceSkill(Skill):
             # line up as tightly as asked (it hangs a little turned in the fingers) still goes in.
             last = SCRIPTED_EPISODES - 1
             # The guarded controller's gains follow this cell's latency (the env options name no cell).
-            gains: dict[str, float] = guarded_gains(self.uncertainty.latency_steps) if guarded else {}
-            if guarded and cfg.residual and cfg.residual_lift > 0:
-                gains["release_lift"] = cfg.residual_lift  # the policy's 7th entry decides per placement
+            gains = guarded_gains(self.uncertainty.latency_steps) if guarded else {}
             scripts = [
                 placer.for_config(cfg, release_at_time_limit=k == last, **gains, **relaxed(options, 2.0**k))
                 for k in range(SCRIPTED_EPISODES)

@@ -25,7 +25,8 @@ from importlib import resources
 from pathlib import Path
 
 from skills.motion import PLANNERS
-from skills.placing.policies import load_policy
+from skills.placing.config import ESTIMATORS
+from skills.placing.policies import load_policy, trained_estimator_conflict
 from skills.placing.uncertainty import PRESETS
 from tamp.backends.registry import BACKENDS, open_backend
 from tamp.backends.ur10_config import add_ur10_arguments, planning_gripper
@@ -114,7 +115,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--place-estimator",
         default=None,
-        choices=("none", "kalman"),
+        choices=ESTIMATORS,
         help="what the scripted or guarded placer reads: the raw readings ('none', the default) or the positions "
         "filtered with the observed velocities ('kalman', skills.placing.estimate; for a noisy cell such as "
         "--uncertainty cell); a learned policy reads what it was trained with",
@@ -374,8 +375,8 @@ def _check_policy(outcome: PlanOutcome, args: argparse.Namespace) -> None:
     kinds = {b.type.name if b.type.name in ("rect", "sl") else "rect" for b in outcome.structure.blocks}
     for kind in sorted(kinds):
         _, env_kwargs, name = load_policy(args.place_policy, kind, trust=args.trust_policy)
-        trained = str(env_kwargs.get("estimator", "none"))
-        if args.place_estimator is not None and name not in ("scripted", "guarded") and trained != args.place_estimator:
+        trained = trained_estimator_conflict(name, env_kwargs, args.place_estimator)
+        if trained is not None:
             raise SpecError(f"--place-estimator {args.place_estimator}: the {kind} placing policy {name} reads "
                             f"'{trained}' (it was trained with it); drop --place-estimator")  # fmt: skip
 

@@ -317,7 +317,7 @@ class PlaceBlockEnv(gymnasium.Env):
         cfg = self.config
         self.uncertainty: Uncertainty = cfg.uncertainty_model
         self.obs_layout: ObsLayout = layout_of(wrench=cfg.wrench_obs, prev_action=cfg.prev_action_obs)
-        self._noise_std = _noise_std(self.uncertainty)
+        self._noise_std: np.ndarray | None = None  # the episode's (_begin_sensing)
         self._estimator = PoseFilter(self.obs_layout) if cfg.estimator == "kalman" else None
         self._draw: UncertaintyDraw | None = None
         self.block_type = block_type(cfg.block)
@@ -338,8 +338,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._scripted: Any = None
         if cfg.residual:
             base = GuardedPlacer if cfg.residual_base == "guarded" else ScriptedPlacer
-            lift = {"release_lift": cfg.residual_lift} if cfg.residual_lift > 0 else {}
-            self._scripted = base.for_config(cfg, **lift)
+            self._scripted = base.for_config(cfg)
         self._prev_action = np.zeros(7)
         self._ep: _Episode | None = None
         self._attached: tuple[Any, ...] | None = None
@@ -645,17 +644,17 @@ class PlaceBlockEnv(gymnasium.Env):
     def _begin_sensing(self, seed: int, draw: UncertaintyDraw | None) -> None:
         """Start an episode's draw, latency queue, sensor noise streams and force peaks."""
         self._draw = draw
-        # The sensing noise is the model's of this draw: attached in a build under a cell, the env's own
-        # options name no cell, but the draw does (before 2026-12-24 such builds had exact readings).
-        self._noise_std = _noise_std(draw.model) if draw is not None else _noise_std(self.uncertainty)
+        # This cell's model: attached in a build under a cell, the env's own options name no cell but the
+        # draw does (before 2026-12-24 such builds had the cell's errors without its sensing noise).
+        model = draw.model if draw is not None else self.uncertainty
+        self._noise_std = _noise_std(model)
         if self._estimator is not None:
             # Tuned to the sensors' noise figures of this cell (the model's, not the draw's errors).
-            model = draw.model if draw is not None else self.uncertainty
             self._estimator.set_noise(model.obs_pos_noise, model.obs_noise)
             self._estimator.reset()
         self._wrench_rng = np.random.default_rng([int(seed) & 0xFFFF_FFFF_FFFF_FFFF, _WRENCH_STREAM])
         self._noise_rng = np.random.default_rng(draw.noise_seed) if draw is not None else None
-        lat = self.uncertainty.latency_steps if draw is None else draw.model.latency_steps
+        lat = model.latency_steps
         hold = np.array([0.0] * 6 + [1.0])  # no motion, gripper closed
         self._pending: deque[np.ndarray] | None = (
             deque([hold.copy() for _ in range(lat)]) if draw is not None and lat > 0 else None

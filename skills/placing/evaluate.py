@@ -55,6 +55,7 @@ from skills.placing import (
     PlaceEnvConfig,
     load_env_kwargs,
 )
+from skills.placing.config import ESTIMATORS
 from skills.placing.guarded import GuardedPlacer
 from skills.placing.policies import POLICY_DIR, SHIPPED, load_learned, shipped_files, shipped_policy
 from skills.placing.policy_file import SUMS_NAME, verify_sha256sums
@@ -351,7 +352,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--estimator",
-        choices=["none", "kalman"],
+        choices=ESTIMATORS,
         default=None,
         help="what the controller reads: the raw readings (default) or the filtered positions of"
         " skills.placing.estimate; a learned policy gets the one it was trained with",

@@ -128,11 +128,14 @@ class GuardedPlacer(ScriptedPlacer):
         """A placer matching an env's options; the env must have ``wrench_obs=True``.
 
         Its gains follow the latency of the env's ``uncertainty`` (:func:`guarded_gains`) unless
-        ``gain``/``rot_gain`` are given."""
+        ``gain``/``rot_gain`` are given; its ``release_lift`` is the env's ``residual_lift`` where that is set
+        (the residual policy then decides per placement whether the block is backed off)."""
         if not config.wrench_obs:
             raise ValueError("the guarded placer reads the wrist wrench: make the env with wrench_obs=True")
         for key, value in guarded_gains(Uncertainty.parse(config.uncertainty).latency_steps).items():
             options.setdefault(key, value)
+        if config.residual_lift > 0:
+            options.setdefault("release_lift", config.residual_lift)
         return super().for_config(config, **options)  # type: ignore[return-value]
 
     def reset(self) -> None:

@@ -216,6 +216,16 @@ def load_policy(
     return predictor, kw, str(path.name)
 
 
+def trained_estimator_conflict(name: str, env_kwargs: dict[str, Any], estimator: str | None) -> str | None:
+    """The estimator a learned placing policy (``load_policy``'s ``name`` and env kwargs) was trained with,
+    where that is not ``estimator``; None where it can read ``estimator``: none asked for, the same, or a
+    hand-written controller (``scripted``, ``guarded``), which reads whatever it is given."""
+    if estimator is None or name in ("scripted", "guarded"):
+        return None
+    trained = str(env_kwargs.get("estimator", "none"))
+    return None if trained == estimator else trained
+
+
 __all__ = [
     "POLICY_DIR",
     "SHIPPED",
@@ -229,4 +239,5 @@ __all__ = [
     "shipped_files",
     "shipped_policy",
     "shipped_stem",
+    "trained_estimator_conflict",
 ]

@@ -43,6 +43,7 @@ import numpy as np
 
 import skills
 from skills.placing import MAX_STEPS
+from skills.placing.config import ESTIMATORS
 from skills.placing.evaluate import Policy, evaluate
 from skills.placing.goal import GoalPlaceEnv, GoalPolicy, join_observation
 from skills.placing.scripted import ScriptedPlacer
@@ -710,7 +711,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--estimator",
-        choices=["none", "kalman"],
+        choices=ESTIMATORS,
         help="what the policy and its base controller read: the raw readings (default) or the filtered"
         " positions of skills.placing.estimate (env option estimator)",
     )
