@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from robots.ursim.controller import Trigger
@@ -92,6 +93,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=29900,
         help="port of the JSON-lines control service (robots.ursim.remote); 0: off",
+    )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        default=None,
+        metavar="PID",
+        help="stop when process PID is gone (robots.ursim.remote.EmulatorProcess passes its own: an emulator "
+        "left by a crashed test would hold its address and ports)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log every event")
     f = p.add_argument_group("fault injection (times: seconds since start)")
@@ -172,9 +181,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda *_: done.set())
     end = None if args.duration is None else time.monotonic() + args.duration
+    parent_alive = None if args.parent_pid is None else _watcher(args.parent_pid)
     try:
         while not done.is_set() and not emu.shutdown_requested.is_set() and not emu.crashed:
             if end is not None and time.monotonic() >= end:
+                break
+            if parent_alive is not None and not parent_alive():
+                print(f"ursim: process {args.parent_pid} is gone; stopping", file=sys.stderr, flush=True)
                 break
             done.wait(0.05)
     finally:
@@ -186,6 +199,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 3
     print("ursim: stopped", flush=True)
     return 0
+
+
+def _watcher(pid: int) -> Callable[[], bool]:
+    """A check whether process ``pid`` still runs.  Where it is this process's parent, the check is
+    that it still is (a child whose parent died is handed to another process, and the dead parent's
+    pid may be reused); otherwise that a process ``pid`` exists."""
+    if os.getppid() == pid:
+        return lambda: os.getppid() == pid
+
+    def exists() -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # it runs, as another user
+            return True
+        return True
+
+    return exists
 
 
 def _suspend_trigger(emu: URControllerEmulator, at: float, duration: float | None) -> Trigger:

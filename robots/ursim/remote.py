@@ -28,6 +28,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -105,6 +106,17 @@ def _cli_args(kwargs: dict[str, Any]) -> list[str]:
     return out
 
 
+def _last_line(f: Any) -> str:
+    """The last non-empty line written to the open file ``f`` (the child's stderr), "" if none."""
+    try:
+        f.flush()
+        f.seek(0)
+        lines = [ln.strip() for ln in f.read()[-4000:].decode("utf-8", errors="replace").splitlines() if ln.strip()]
+    except (OSError, ValueError):
+        return ""
+    return lines[-1] if lines else ""
+
+
 class EmulatorProcess:
     """The emulator in a child process (``python -m robots.ursim``), with the
     same fault and query API as :class:`~robots.ursim.URControllerEmulator`.
@@ -159,6 +171,8 @@ class EmulatorProcess:
             self.host,
             "--control-port",
             str(self.control_port),
+            "--parent-pid",
+            str(os.getpid()),
             *self._cli,
         ]
         if self.verbose:
@@ -167,24 +181,41 @@ class EmulatorProcess:
         if self.log_path is not None:
             self._log_file = open(self.log_path, "wb")
             out = self._log_file
-        self.proc = subprocess.Popen(cmd, cwd=str(root), env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+        # Without a log the child's stderr still goes to a file, so a failed start can say why.
+        err: Any = out if self.log_path is not None else tempfile.TemporaryFile()
+        try:
+            self.proc = subprocess.Popen(cmd, cwd=str(root), env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
+            self._wait_serving(cmd, err)
+        finally:
+            if err is not out:
+                err.close()
+        return self
+
+    def _why(self, err: Any) -> str:
+        """What the child said before it exited: the log's path, or the last line of its stderr."""
+        if self.log_path is not None:
+            return f"see {self.log_path}"
+        return _last_line(err) or "it wrote nothing to stderr"
+
+    def _wait_serving(self, cmd: list[str], err: Any) -> None:
+        assert self.proc is not None
         end = time.monotonic() + self.startup_timeout
         last_err: Exception | None = None
         while time.monotonic() < end:
             if self.proc.poll() is not None:
                 raise RuntimeError(
                     f"emulator process exited with status {self.proc.returncode} "
-                    f"(see {self.log_path or 'log_path'}); command: {' '.join(cmd)}"
+                    f"({self._why(err)}); command: {' '.join(cmd)}"
                 )
             try:
                 ctl = ControlClient(self.host, self.control_port, timeout=5.0)
                 ctl.connect()
                 if ctl.call("pid") == self.proc.pid:
                     self._ctl = ctl
-                    return self
+                    return
                 # another emulator owns this address: ours cannot bind and will exit
                 ctl.close()
-            except OSError as e:
+            except (OSError, ValueError) as e:  # ValueError: something else answered, not in JSON
                 last_err = e
             time.sleep(0.02)
         self.stop()

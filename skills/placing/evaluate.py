@@ -351,6 +351,13 @@ def _build_parser() -> argparse.ArgumentParser:
         " (GuardedPlacer release_lift; default 0: let go at once)",
     )
     ap.add_argument(
+        "--lift-speed",
+        type=float,
+        default=None,
+        metavar="M/S",
+        help="--policy guarded with --release-lift: the speed of the back-off (m/s; default 0.02)",
+    )
+    ap.add_argument(
         "--estimator",
         choices=ESTIMATORS,
         default=None,
@@ -413,6 +420,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if args.release_lift is not None and args.policy != "guarded":
             raise _UsageError("--release-lift is an option of --policy guarded")
+        if args.lift_speed is not None and args.release_lift is None:
+            raise _UsageError("--lift-speed sets the speed of --release-lift: give --release-lift M too")
+        if args.lift_speed is not None and not args.lift_speed > 0:
+            raise _UsageError(f"--lift-speed must be positive (m/s), got {args.lift_speed:g}")
         if args.policy in ("scripted", "guarded"):
             if args.residual:
                 raise _UsageError(
@@ -422,6 +433,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.policy == "guarded":
                 kw["wrench_obs"] = True
                 lift = {} if args.release_lift is None else {"release_lift": args.release_lift}
+                if args.lift_speed is not None:
+                    lift["lift_speed"] = args.lift_speed
                 policy: Any = GuardedPlacer.for_config(PlaceEnvConfig.from_dict(kw), **lift)
             else:
                 policy = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
@@ -461,6 +474,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.release_lift is not None:
         summary["release_lift_m"] = args.release_lift
+        summary["lift_speed_m_s"] = policy.lift_speed
     text = json.dumps(summary, indent=2)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

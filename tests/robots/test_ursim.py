@@ -10,7 +10,9 @@ closes its clients and the emulator before it returns.
 from __future__ import annotations
 
 import math
+import os
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -55,6 +57,8 @@ HOSTS = {
     "test_custom_script_function": "127.0.0.39",
     "test_servo_and_setters": "127.0.0.40",
     "test_sockets_freed_after_stop": "127.0.0.41",
+    "test_a_failed_start_says_why": "127.0.0.42",
+    "test_the_emulator_stops_when_the_process_that_started_it_dies": "127.0.0.43",
 }
 assert len(set(HOSTS.values())) == len(HOSTS)
 
@@ -524,12 +528,12 @@ def test_servo_and_setters(emu, clients):
     c = clients.control()
     assert c.setTcp([0, 0, 0.16, 0, 0, 0])
     assert emu.call("state")["tcp_offset"] == pytest.approx([0, 0, 0.16, 0, 0, 0])
+    offset = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.16], [0, 0, 0, 1.0]])
+    expected = matrix_to_pose(fk(np.asarray(Q0)) @ offset)
+    # The receive interface holds the last data package: the new TCP shows in the next one (8 ms), which
+    # on a loaded machine may come after this line; it must come within a few packages.
+    assert wait_for(lambda: np.allclose(r.getActualTCPPose(), expected, atol=1e-6), 0.5), r.getActualTCPPose()
     pose = r.getActualTCPPose()
-    assert np.allclose(
-        pose,
-        matrix_to_pose(fk(np.asarray(Q0)) @ np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.16], [0, 0, 0, 1.0]])),
-        atol=1e-6,
-    )
     assert c.setPayload(1.5, [0, 0, 0.05])
     assert wait_for(lambda: r.getPayload() == pytest.approx(1.5), 1.0)
     assert c.getTCPOffset() == pytest.approx([0, 0, 0.16, 0, 0, 0])
@@ -556,3 +560,36 @@ def test_sockets_freed_after_stop(host, tmp_path):
         assert emu.proc is None
         with pytest.raises(OSError):
             socket.create_connection((host, 30004), timeout=0.5).close()
+
+
+def test_a_failed_start_says_why(host):
+    with EmulatorProcess(host):
+        # a second emulator on the same address cannot bind: the error carries the child's own words
+        why = r"exited with status 2 \(ursim: cannot start on .*Address already in use"
+        with pytest.raises(RuntimeError, match=why):
+            EmulatorProcess(host, control_port=29901).start()
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` has exited (a zombie waiting for a reaper counts as exited)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+    return state in ("Z", "X")
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads /proc")
+def test_the_emulator_stops_when_the_process_that_started_it_dies(host):
+    # A parent that dies without stopping its emulator (a crashed test worker) must not leave it
+    # holding the address and ports for the next run.
+    code = (
+        "import os, sys; from robots.ursim.remote import EmulatorProcess; "
+        f"e = EmulatorProcess({host!r}).start(); print(e.proc.pid, flush=True); os._exit(0)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+    child = int(out.stdout.split()[-1])
+    assert wait_for(lambda: _gone(child), 5.0), f"emulator {child} outlived the process that started it"
+    with EmulatorProcess(host) as emu:  # its address is free again
+        assert emu.proc is not None and emu.proc.poll() is None

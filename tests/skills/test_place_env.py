@@ -482,6 +482,20 @@ def test_cli_scripted_writes_json(tmp_path, capsys):
     assert res["policy"] == "scripted" and res["episodes"] == 2 and res["success_rate"] == 1.0
 
 
+def test_cli_release_lift_speed_is_recorded_and_checked(tmp_path, capsys):
+    out = tmp_path / "lift.json"
+    argv = ["--policy", "guarded", "--block", "rect", "--episodes", "1", "--no-progress", "--release-lift", "0.0015"]
+    assert evaluate_place.main([*argv, "--lift-speed", "0.01", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["release_lift_m"] == 0.0015 and res["lift_speed_m_s"] == 0.01
+    capsys.readouterr()
+    cases = ((["--lift-speed", "0.01"], "give --release-lift"), ([*argv[7:], "--lift-speed", "0"], "positive"))
+    for bad, words in cases:
+        assert evaluate_place.main([*argv[:7], *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: --lift-speed") and words in err[0], err
+
+
 def test_cli_missing_policy_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(evaluate_place, "POLICY_DIR", tmp_path)
     assert evaluate_place.main(["--policy", "td3", "--block", "sl", "--episodes", "1"]) == 2

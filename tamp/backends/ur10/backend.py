@@ -601,6 +601,11 @@ class UR10Backend(Backend):
                             f"{cfg.settle_timeout:g} s (joint {j} ({UR10.joint_names[j]}) is "
                             f"{q_meas[j] - q_end[j]:+.4f} rad off); the arm was stopped"
                         )
+                if err is None and not (c.isConnected() and r.isConnected()):
+                    # Checked again just before sending: nothing goes into a connection ur_rtde knows
+                    # is lost.  It cannot close the window where the controller has closed it and
+                    # ur_rtde has not noticed yet (docs/real_cell.md, "A dropped connection").
+                    err = self._lost(f"{during} at t={s:.2f} s")
                 if err is not None:
                     raise self._stop_for(err)
                 try:
