@@ -62,6 +62,7 @@ class PlaceEnvConfig:
     contact_stiffness: float | None = None
     max_peak_force: float = MAX_PEAK_FORCE
     estimator: str = "none"
+    base_cost: float = 0.0
 
     def __post_init__(self) -> None:
         block_type(self.block)  # KeyError naming the known types
@@ -84,6 +85,8 @@ class PlaceEnvConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.obs_noise < 0:
             raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if not self.base_cost >= 0:
+            raise ValueError(f"base_cost must be >= 0, got {self.base_cost}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(
                 f"unknown estimator '{self.estimator}'{did_you_mean(self.estimator, ESTIMATORS)};"

@@ -99,6 +99,11 @@ observation (:data:`skills.placing.spaces.OBS_LAYOUT_WRENCH`, 90 entries);
 the default layout (84) is unchanged, so policies trained without it keep
 working.
 
+Base cost: ``base_cost=w`` (default 0: off) adds ``w * min(base_disp / SUCCESS_BASE_TOL, 1)`` to the
+final cost (``phi_f``, so the last reward), ``base_disp`` the true distance the base block was moved.
+Not in the paper's cost: there the base never moves.  In a cell it does, and a base moved 2 mm fails
+the placement however well the held block sits.
+
 Contact forces: every episode records the peak (over physics steps) summed
 normal force that the held block and the robot put on the base block
 (``info["peak_force_base_n"]``) and on anything else, the table
@@ -278,6 +283,7 @@ class PlaceBlockEnv(gymnasium.Env):
         contact_stiffness: float | None = None,
         max_peak_force: float = PlaceEnvConfig.max_peak_force,
         estimator: str = "none",
+        base_cost: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -313,6 +319,7 @@ class PlaceBlockEnv(gymnasium.Env):
             contact_stiffness=None if contact_stiffness is None else float(contact_stiffness),
             max_peak_force=float(max_peak_force),
             estimator=str(estimator),
+            base_cost=float(base_cost),
         )
         cfg = self.config
         self.uncertainty: Uncertainty = cfg.uncertainty_model
@@ -950,6 +957,9 @@ class PlaceBlockEnv(gymnasium.Env):
         terminated = too_far or time_up
         f_pose = self._phi_pose(cp)
         phi_f = cp.alpha_pose * f_pose if terminated else 0.0
+        if terminated and self.config.base_cost > 0.0:
+            moved = float(np.linalg.norm(self._base_s[0] - ep.T_base[:3, 3]))
+            phi_f += self.config.base_cost * min(moved / SUCCESS_BASE_TOL, 1.0)
         reward = -phi_i / MAX_STEPS - phi_f
         self._done = terminated
         info = self._info(f_pose, f_rel, f_acc, phi_i, phi_f)

@@ -715,6 +715,12 @@ def _parser() -> argparse.ArgumentParser:
         help="what the policy and its base controller read: the raw readings (default) or the filtered"
         " positions of skills.placing.estimate (env option estimator)",
     )
+    ap.add_argument(
+        "--base-cost",
+        type=float,
+        help="weight of a final cost on how far the base block was moved, saturating at 2 mm (env option"
+        " base_cost; not in the paper's cost; default 0)",
+    )
     ap.add_argument("--release-noise", type=float, help="exploration noise std of the release entry")
     ap.add_argument(
         "--anchor",
@@ -765,6 +771,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs["estimator"] = a.estimator
     if a.residual_lift:
         env_kwargs["residual_lift"] = a.residual_lift
+    if a.base_cost:
+        env_kwargs["base_cost"] = a.base_cost
     if a.action_space:
         env_kwargs["action_space"] = a.action_space
     if a.no_residual:

@@ -34,6 +34,7 @@ from skills.placing import (
 )
 from skills.placing import evaluate as evaluate_place
 from skills.placing.evaluate import evaluate
+from skills.placing.guarded import GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.targets import GRASPS, check_target, finger_boxes_tcp, target_configs
 from tamp.blocks import BUILTIN_TYPES
@@ -539,3 +540,27 @@ def test_attach_drives_another_world_like_the_env(sl_env):
         env.close()
     finally:
         p.disconnect(c)
+
+
+def test_base_cost_adds_the_base_blocks_move_to_the_last_reward_only() -> None:
+    """``base_cost``: the same rollout, every reward the same but the last, which loses
+    ``w * min(base_disp / 2 mm, 1)`` (seed 1000017 moves the base 2.4 mm: saturated)."""
+    runs = []
+    for w in (0.0, 0.01):
+        kw = {"block": "sl", "wrench_obs": True, "uncertainty": "cell", "estimator": "kalman", "base_cost": w}
+        env = PlaceBlockEnv(**kw)
+        policy = GuardedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
+        obs, _ = env.reset(seed=TEST_SEED_START + 17)
+        rewards, done, info = [], False, {}
+        while not done:
+            obs, r, terminated, truncated, info = env.step(policy(obs))
+            rewards.append(r)
+            done = terminated or truncated
+        env.close()
+        runs.append((rewards, info["base_disp"]))
+    (r0, b0), (r1, b1) = runs
+    assert b0 == b1 and len(r0) == len(r1) and r0[:-1] == r1[:-1]
+    assert r0[-1] - r1[-1] == pytest.approx(0.01 * min(b0 / 0.002, 1.0), rel=1e-9)
+    assert b0 > 0.002  # the saturated case; a small move is charged in proportion
+    with pytest.raises(ValueError, match="base_cost"):
+        PlaceEnvConfig(base_cost=-1.0)
