@@ -8,7 +8,10 @@ build succeeded, whether it collapsed and the build's message, then the counts. 
 that tower is turned 180 degrees and one cube higher than the first, interlocked with it; it is the
 placement every SL column of ``sl_tower`` and ``mixed_field`` starts with, and one the placing env's
 targets do not include (:func:`skills.placing.targets.check_target` rejects it: the upper block's
-centre of mass is not over the lower block alone).  The reports go to a temporary folder.
+centre of mass is not over the lower block alone).  ``--set FIELD=VALUE`` (repeatable) changes one
+field of the preset for this run, as :mod:`benchmarks.place_error_budget` does for the placing env
+(``--set mass_scale=[1,1]``: the blocks keep their masses); the build reads the preset by name, so the
+probe swaps it in this process only.  The reports go to a temporary folder.
 """
 
 from __future__ import annotations
@@ -26,7 +29,22 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from skills.placing import uncertainty as cell_models  # noqa: E402
 from tamp.build import main as build_main  # noqa: E402
+
+
+def _overrides(items: list[str]) -> dict[str, object]:
+    """``FIELD=VALUE`` pairs (VALUE in JSON) as a dict; ValueError naming a malformed one."""
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: give FIELD=VALUE, e.g. mass_scale=[1,1]")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise ValueError(f"--set {item!r}: the value is not JSON, e.g. mass_scale=[1,1]") from None
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,12 +54,48 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--blocks", type=int, default=2, help="how many blocks of sl_tower, from the bottom")
     ap.add_argument("--place-policy", default="guarded")
     ap.add_argument("--place-estimator", choices=["none", "kalman"], default="kalman")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change one field of the preset for this run (VALUE in JSON), e.g. mass_scale=[1,1]",
+    )
     ap.add_argument("--json", type=Path, help="also write the result here")
     a = ap.parse_args(argv)
+    try:
+        overrides = _overrides(a.set)
+        model = cell_models.Uncertainty.parse({"preset": a.uncertainty, **overrides}) if overrides else None
+    except (ValueError, TypeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     tower = yaml.safe_load((ROOT / "specs" / "sl_tower.yaml").read_text())
     if not 1 <= a.blocks <= len(tower["blocks"]):
         print(f"error: --blocks must be 1 to {len(tower['blocks'])}, got {a.blocks}", file=sys.stderr)
         return 2
+    rows = []
+    kept = cell_models.PRESETS[a.uncertainty]
+    if model is not None:
+        cell_models.PRESETS[a.uncertainty] = model
+    try:
+        rows = _build_all(a, tower)
+    finally:
+        cell_models.PRESETS[a.uncertainty] = kept
+    out = {
+        "benchmark": "sl_pair", "blocks": a.blocks, "uncertainty": a.uncertainty, "overrides": overrides,
+        "place_policy": a.place_policy, "place_estimator": a.place_estimator, "seeds": list(a.seeds),
+        "builds": len(rows), "succeeded": sum(r["success"] for r in rows),
+        "collapsed": sum(r["collapsed"] for r in rows), "runs": rows,
+    }  # fmt: skip
+    text = json.dumps(out, indent=2)
+    print(text)
+    if a.json is not None:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(text + "\n")
+    return 0
+
+
+def _build_all(a: argparse.Namespace, tower: dict) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / f"sl_tower_first_{a.blocks}.yaml"
@@ -56,17 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             r = json.loads(report.read_text())
             rows.append({"seed": seed, "exit_status": status, "success": r["success"], "collapsed": r["collapsed"],
                          "message": r["message"]})  # fmt: skip
-    out = {
-        "benchmark": "sl_pair", "blocks": a.blocks, "uncertainty": a.uncertainty, "place_policy": a.place_policy,
-        "place_estimator": a.place_estimator, "seeds": list(a.seeds), "builds": len(rows),
-        "succeeded": sum(r["success"] for r in rows), "collapsed": sum(r["collapsed"] for r in rows), "runs": rows,
-    }  # fmt: skip
-    text = json.dumps(out, indent=2)
-    print(text)
-    if a.json is not None:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(text + "\n")
-    return 0
+    return rows
 
 
 if __name__ == "__main__":
