@@ -35,17 +35,17 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
     """One option set's line: rates, errors and failure reasons from :func:`evaluate`'s per-episode lists."""
     ok = np.asarray(result["successes"], dtype=bool)
     pos = np.asarray(result["pos_errs_mm"])
+    base = np.asarray(result["base_disps_mm"])
     crit = result["success_criteria"]
     reasons = {
         "pos": pos > crit["pos_err_mm"],
         "rot": np.asarray(result["rot_errs_deg"]) > crit["rot_err_deg"],
-        "base": np.asarray(result["base_disps_mm"]) > crit["base_disp_mm"],
+        "base": base > crit["base_disp_mm"],
         "force": np.asarray(result["peak_forces_n"]) > crit["peak_force_n"],
     }
     explained = np.zeros_like(ok)
     for hit in reasons.values():
         explained |= hit
-    base = np.asarray(result["base_disps_mm"])
     return {
         "success_rate": float(ok.mean()),
         "mean_pos_err_mm": float(pos.mean()),

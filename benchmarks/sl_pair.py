@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from skills.placing import uncertainty as cell_models  # noqa: E402
+from skills.placing.config import ESTIMATORS  # noqa: E402
 from tamp.build import main as build_main  # noqa: E402
 
 
@@ -49,11 +50,11 @@ def _overrides(items: list[str]) -> dict[str, object]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--uncertainty", choices=["none", "cell", "cell_camera"], default="cell")
+    ap.add_argument("--uncertainty", choices=cell_models.PRESETS, default="cell")
     ap.add_argument("--seeds", type=int, nargs=2, default=(0, 23), metavar=("FIRST", "LAST"))
     ap.add_argument("--blocks", type=int, default=2, help="how many blocks of sl_tower, from the bottom")
     ap.add_argument("--place-policy", default="guarded")
-    ap.add_argument("--place-estimator", choices=["none", "kalman"], default="kalman")
+    ap.add_argument("--place-estimator", choices=ESTIMATORS, default="kalman")
     ap.add_argument(
         "--set",
         action="append",

@@ -958,8 +958,7 @@ class PlaceBlockEnv(gymnasium.Env):
         f_pose = self._phi_pose(cp)
         phi_f = cp.alpha_pose * f_pose if terminated else 0.0
         if terminated and self.config.base_cost > 0.0:
-            moved = float(np.linalg.norm(self._base_s[0] - ep.T_base[:3, 3]))
-            phi_f += self.config.base_cost * min(moved / SUCCESS_BASE_TOL, 1.0)
+            phi_f += self.config.base_cost * min(self._base_disp() / SUCCESS_BASE_TOL, 1.0)
         reward = -phi_i / MAX_STEPS - phi_f
         self._done = terminated
         info = self._info(f_pose, f_rel, f_acc, phi_i, phi_f)
@@ -984,14 +983,19 @@ class PlaceBlockEnv(gymnasium.Env):
         dp = pos - T_target[:3, 3]
         return float(dp @ dp + (dR * dR).sum(axis=0) @ self._v_moment_diag)
 
+    def _base_disp(self) -> float:
+        """How far (m) the base block's true position is from where the episode put it."""
+        assert self._ep is not None
+        return float(np.linalg.norm(self._base_s[0] - self._ep.T_base[:3, 3]))
+
     def _info(self, f_pose: float, f_rel: float, f_acc: float, phi_i: float, phi_f: float) -> dict[str, Any]:
         ep = self._ep
         assert ep is not None
         hp, hR = self._held_s[0], self._held_s[1]
-        bp, bR = self._base_s[0], self._base_s[1]
+        bR = self._base_s[1]
         pos_err = float(np.linalg.norm(hp - ep.T_held_target[:3, 3]))
         rot_err = _angle(hR, ep.T_held_target[:3, :3])
-        base_disp = float(np.linalg.norm(bp - ep.T_base[:3, 3]))
+        base_disp = self._base_disp()
         base_rot = _angle(bR, ep.T_base[:3, :3])
         peak = max(self._peak_base, self._peak_other)
         success = (
