@@ -310,17 +310,25 @@ class PlaceSkill(Skill):
         open_loop = _open_loop_plan(world, np.asarray(state.q, dtype=float), block_id, T_target, grasp)
         placement = _Placement(block_id, bt, T_target, grasp, base_id, T_base, options, name, tuple(episodes),
                                env_kwargs, bool(cfg.residual), min_closure, world, open_loop,
-                               self._draw(structure.ids.index(block_id)))  # fmt: skip
+                               self._draw(structure.ids.index(block_id),
+                                          structure.ids.index(base_id) if base_id else None))  # fmt: skip
         return SkillResult.ok(self.name, [], stats={"plan_s": time.perf_counter() - t0}, placement=placement,
                               controller=name, base=base_id or "virtual")  # fmt: skip
 
-    def _draw(self, index: int) -> UncertaintyDraw:
-        """The errors of placing the ``index``-th block of the structure: the cell's (table height, friction)
-        drawn once from the skill's seed, the block's own (in hand, masses, noise, bias) from the seed and
-        ``index``."""
+    def _draw(self, index: int, base_index: int | None = None) -> UncertaintyDraw:
+        """The errors of placing the ``index``-th block of the structure (on the ``base_index``-th).
+
+        The cell's (table height, friction, the blocks' shared mass factor) are drawn once from the
+        skill's seed; the block's own (in hand, noise, bias, its own mass spread) from the seed and
+        ``index``; the block below keeps its own mass spread, drawn from the seed and ``base_index``.
+        """
         cell = self.uncertainty.draw(self.seed)
         own = self.uncertainty.draw(self.seed * 100_003 + index + 1)
-        return dataclasses.replace(own, table_dz=cell.table_dz, friction=cell.friction)
+        below = 1.0 if base_index is None else self.uncertainty.draw(self.seed * 100_003 + base_index + 1).mass_own
+        return dataclasses.replace(
+            own, table_dz=cell.table_dz, friction=cell.friction, mass_cell=cell.mass_cell,
+            mass_held=cell.mass_cell * own.mass_own, mass_base=cell.mass_cell * below,
+        )  # fmt: skip
 
     def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Place as planned: closed-loop on a :class:`SteppedPhysics` backend, open-loop on any other.

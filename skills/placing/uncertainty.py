@@ -19,7 +19,11 @@ Named presets (:data:`PRESETS`, :meth:`Uncertainty.from_name`):
   observed position, and sigma = 0.001 in their own units on the other
   sensed entries (joint sin/cos, rotation columns, velocities, gripper);
   one control step (50 ms) of actuation latency; the blocks' friction
-  x U(0.5, 1.5) and each block's mass x U(0.5, 2);
+  x U(0.5, 1.5); the blocks' mass x U(0.5, 2), one factor for the cell
+  (the blocks are of one material, its density unknown), and each block's
+  own x U(0.9, 1.1) on top (its own spread).  Until 2026-12-25 each block
+  drew its own U(0.5, 2): an SL block hooked over one four times lighter
+  falls by itself, no controller can hold that (docs/results.md);
 - ``cell_camera``: ``cell`` plus a per-episode pose-estimate bias of every
   observed block (held and base; the targets follow the base block's
   estimate, they are placed relative to it): N(0, 1 mm) per horizontal axis
@@ -70,8 +74,10 @@ class Uncertainty:
     ``friction_scale`` (lo, hi): the factor drawn uniformly for the friction
     of every contact of the blocks (blocks, table, fingers; each body's
     coefficient gets its square root, PyBullet multiplies the pair's).
-    ``mass_scale`` (lo, hi): the factor drawn uniformly, per block, for its
-    mass and inertia.  ``pose_bias_xy`` (m) and ``pose_bias_yaw`` (rad):
+    ``mass_scale`` (lo, hi): the factor drawn uniformly, once for the cell
+    (an episode; a whole build), for every block's mass and inertia;
+    ``mass_spread``: half-range of each block's own factor on top of it,
+    U(1 - s, 1 + s) (0: the blocks are alike).  ``pose_bias_xy`` (m) and ``pose_bias_yaw`` (rad):
     std of a per-episode bias of each observed block's pose estimate, per
     horizontal axis and about the vertical through the block's centre.
     """
@@ -83,6 +89,7 @@ class Uncertainty:
     latency_steps: int = 0
     friction_scale: tuple[float, float] = (1.0, 1.0)
     mass_scale: tuple[float, float] = (1.0, 1.0)
+    mass_spread: float = 0.0
     pose_bias_xy: float = 0.0
     pose_bias_yaw: float = 0.0
 
@@ -91,6 +98,8 @@ class Uncertainty:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"uncertainty {name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.mass_spread, (int, float)) and 0 <= self.mass_spread < 1):
+            raise ValueError(f"uncertainty mass_spread must be a number in [0, 1), got {self.mass_spread!r}")
         if int(self.latency_steps) != self.latency_steps or self.latency_steps < 0:
             raise ValueError(f"uncertainty latency_steps must be an integer >= 0, got {self.latency_steps!r}")
         for name in ("friction_scale", "mass_scale"):
@@ -160,16 +169,20 @@ class Uncertainty:
         f = rng.uniform(0.0, 1.0, size=3)
         bias = rng.normal(0.0, 1.0, size=(2, 3))
         noise_seed = int(rng.integers(2**63))
+        own = 1.0 + self.mass_spread * rng.uniform(-1.0, 1.0, size=2)  # drawn last: the draws above stay
         lo, hi = self.friction_scale
         mlo, mhi = self.mass_scale
+        mass_cell = float(mlo + (mhi - mlo) * f[1])
         scale = np.array([self.pose_bias_xy, self.pose_bias_xy, self.pose_bias_yaw])
         return UncertaintyDraw(
             model=self,
             table_dz=float(u[0] * self.table_height),
             in_hand_dz=float(u[1] * self.in_hand),
             friction=float(lo + (hi - lo) * f[0]),
-            mass_held=float(mlo + (mhi - mlo) * f[1]),
-            mass_base=float(mlo + (mhi - mlo) * f[2]),
+            mass_cell=mass_cell,
+            mass_own=float(own[0]),
+            mass_held=mass_cell * float(own[0]),
+            mass_base=mass_cell * float(own[1]),
             bias_held=tuple(float(x) for x in bias[0] * scale),  # type: ignore[arg-type]
             bias_base=tuple(float(x) for x in bias[1] * scale),  # type: ignore[arg-type]
             noise_seed=noise_seed,
@@ -184,7 +197,9 @@ class UncertaintyDraw:
     observed base block and targets are shifted by ``-table_dz``).
     ``in_hand_dz`` (m): how far along its up axis the held block truly sits
     from the planned grasp.  ``friction``, ``mass_held``, ``mass_base``:
-    factors.  ``bias_held``, ``bias_base``: (dx m, dy m, dyaw rad) added to
+    factors (the blocks' masses: ``mass_cell`` times each one's own spread;
+    ``mass_own`` is the held block's, which a build gives each block from its
+    own draw).  ``bias_held``, ``bias_base``: (dx m, dy m, dyaw rad) added to
     the observed block poses.  ``noise_seed``: seeds the observation noise
     of the episode.
     """
@@ -193,6 +208,8 @@ class UncertaintyDraw:
     table_dz: float = 0.0
     in_hand_dz: float = 0.0
     friction: float = 1.0
+    mass_cell: float = 1.0
+    mass_own: float = 1.0
     mass_held: float = 1.0
     mass_base: float = 1.0
     bias_held: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -214,6 +231,7 @@ CELL = Uncertainty(
     latency_steps=1,
     friction_scale=(0.5, 1.5),
     mass_scale=(0.5, 2.0),
+    mass_spread=0.1,
 )
 CELL_CAMERA = dataclasses.replace(CELL, pose_bias_xy=0.001, pose_bias_yaw=math.radians(1.0))
 

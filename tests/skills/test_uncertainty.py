@@ -16,6 +16,7 @@ import pytest
 
 import skills  # noqa: F401  (registers tamp/PlaceBlock-v0)
 from robots.assembly import load_robot
+from skills import PlaceSkill
 from skills.placing import OBS_LAYOUT, PRESETS, PlaceBlockEnv, PlaceEnvConfig, ScriptedPlacer, Uncertainty
 from skills.placing.targets import GRASPS
 from skills.placing.uncertainty import CELL, NONE
@@ -54,7 +55,7 @@ def test_presets_are_the_issues():
     assert PRESETS["none"].is_none
     c = PRESETS["cell"]
     assert (c.table_height, c.in_hand, c.obs_pos_noise, c.latency_steps) == (0.003, 0.003, 0.001, 1)
-    assert c.friction_scale == (0.5, 1.5) and c.mass_scale == (0.5, 2.0)
+    assert c.friction_scale == (0.5, 1.5) and c.mass_scale == (0.5, 2.0) and c.mass_spread == 0.1
     assert c.pose_bias_xy == 0.0 and c.pose_bias_yaw == 0.0
     cc = PRESETS["cell_camera"]
     assert dataclasses.replace(cc, pose_bias_xy=0.0, pose_bias_yaw=0.0) == c
@@ -97,6 +98,37 @@ def test_draw_depends_on_the_seed_alone_and_knobs_do_not_share_draws():
     assert abs(a.table_dz) <= 0.003 and abs(a.in_hand_dz) <= 0.003 and 0.5 <= a.friction <= 1.5
     alone = Uncertainty(table_height=0.003).draw(5)
     assert alone.table_dz == a.table_dz and alone.in_hand_dz == 0.0 and alone.friction == 1.0
+
+
+def test_the_cells_blocks_share_one_mass_factor_and_differ_by_their_own_spread():
+    draws = [CELL.draw(s) for s in range(200)]
+    cells = np.array([d.mass_cell for d in draws])
+    assert cells.min() < 0.6 and cells.max() > 1.9 and np.all((cells >= 0.5) & (cells <= 2.0))
+    for d in draws:
+        assert d.mass_held == pytest.approx(d.mass_cell * d.mass_own)
+        assert 0.9 <= d.mass_held / d.mass_cell <= 1.1 and 0.9 <= d.mass_base / d.mass_cell <= 1.1
+    ratios = np.array([d.mass_held / d.mass_base for d in draws])
+    assert ratios.min() >= 0.9 / 1.1 and ratios.max() <= 1.1 / 0.9 and ratios.std() > 0.03
+    # The spread is drawn after everything else: switching it off changes no other draw.
+    alike = dataclasses.replace(CELL, mass_spread=0.0).draw(5)
+    d = CELL.draw(5)
+    assert alike.mass_held == alike.mass_base == alike.mass_cell == d.mass_cell
+    assert (alike.table_dz, alike.in_hand_dz, alike.friction, alike.noise_seed) == (
+        d.table_dz, d.in_hand_dz, d.friction, d.noise_seed)  # fmt: skip
+    with pytest.raises(ValueError, match="mass_spread"):
+        Uncertainty(mass_spread=1.0)
+
+
+def test_a_build_gives_every_block_the_cells_mass_factor_and_its_own_spread():
+    skill = PlaceSkill(policy="guarded", uncertainty="cell", seed=3)
+    first, on_first, on_second = skill._draw(0), skill._draw(1, 0), skill._draw(2, 1)
+    factor = CELL.draw(3).mass_cell
+    assert {first.mass_cell, on_first.mass_cell, on_second.mass_cell} == {factor}
+    # The block below weighs what it weighed when it was the one placed.
+    assert on_first.mass_base == pytest.approx(first.mass_held)
+    assert on_second.mass_base == pytest.approx(on_first.mass_held)
+    assert first.mass_base == factor  # nothing below: the virtual base keeps the cell's factor
+    assert on_first.mass_held != first.mass_held
 
 
 # -- none is today's env ---------------------------------------------------------------------
