@@ -4,7 +4,8 @@
         '{}' '{"release_lift": 0.0015, "lift_speed": 0.01}' '{"guard_speed": 0.006, "near_speed": 0.012}'
 
 Each argument is a JSON object of :class:`skills.placing.guarded.GuardedPlacer` options (``{}``: as
-shipped).  Every option set runs the same episodes (``--uncertainty``, default ``cell``; ``--estimator``,
+shipped; on a target with structure-aware options, ``--targets hooked``, they win over the target's).
+Every option set runs the same episodes (``--uncertainty``, default ``cell``; ``--estimator``,
 default ``kalman``), and one line per set reports its success rate, mean / median / p95 error, the
 mean error of the blocks that were placed, how many base blocks moved more than 1 mm (a build's limit)
 and 2 mm (the env's), how many placements failed for each reason, and the mean episode length.  The
@@ -28,6 +29,7 @@ from skills.placing import PlaceEnvConfig  # noqa: E402
 from skills.placing.config import ESTIMATORS  # noqa: E402
 from skills.placing.evaluate import evaluate  # noqa: E402
 from skills.placing.guarded import GuardedPlacer  # noqa: E402
+from skills.placing.targets import TARGET_FAMILIES  # noqa: E402
 from skills.placing.uncertainty import PRESETS  # noqa: E402
 
 
@@ -70,6 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1001000)
     ap.add_argument("--uncertainty", choices=PRESETS, default="cell")
     ap.add_argument("--estimator", choices=ESTIMATORS, default="kalman")
+    ap.add_argument(
+        "--targets",
+        choices=TARGET_FAMILIES,
+        default="resting",
+        help="the target family (hooked: the SL column hook, with the options a build gives it)",
+    )
     a = ap.parse_args(argv)
     sets = []
     example = "give e.g. '{\"guard_speed\": 0.006}'"
@@ -83,8 +91,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: option set {text!r} is not a JSON object; {example}", file=sys.stderr)
             return 2
         sets.append(opts)
-    kw = {"block": a.block, "wrench_obs": True, "uncertainty": a.uncertainty, "estimator": a.estimator}
-    cfg = PlaceEnvConfig.from_dict(kw)
+    kw = {
+        "block": a.block,
+        "wrench_obs": True,
+        "uncertainty": a.uncertainty,
+        "estimator": a.estimator,
+        "targets": a.targets,
+    }
+    try:
+        cfg = PlaceEnvConfig.from_dict(kw)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     policies = []
     for opts in sets:
         try:
@@ -95,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     for opts, policy in zip(sets, policies, strict=True):
         r = evaluate(policy, block=a.block, episodes=a.episodes, seed=a.seed, env_kwargs=kw, progress=False,
                      per_episode=True)  # fmt: skip
-        line = {"options": opts, "block": a.block, "uncertainty": a.uncertainty, "estimator": a.estimator,
+        line = {"options": opts, "block": a.block, "targets": a.targets, "uncertainty": a.uncertainty,
+                "estimator": a.estimator,
                 "episodes": a.episodes, "seeds": [a.seed, a.seed + a.episodes - 1], **summary(r)}  # fmt: skip
         print(json.dumps(line), flush=True)
     return 0

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from skills.placing.cost import CostParams
-from skills.placing.targets import block_type, target_configs
+from skills.placing.targets import TARGET_FAMILIES, block_type, target_configs
 from skills.placing.task import MAX_PEAK_FORCE, TEST_SEED_START
 from skills.placing.uncertainty import Uncertainty
 from tamp.errors import did_you_mean
@@ -51,6 +51,7 @@ class PlaceEnvConfig:
     max_tcp_rate: float = 1.0
     grip_force: float = 60.0
     configurations: tuple[str, ...] | None = None
+    targets: str = "resting"
     train_structures: int = TEST_SEED_START
     solver_iterations: int | None = None
     exact_reset: bool = False
@@ -111,8 +112,15 @@ class PlaceEnvConfig:
                 raise ValueError(f"residual_gate must be (inner, outer) with 0 <= inner < outer (m), got {g}")
         if not 1 <= self.train_structures <= TEST_SEED_START:
             raise ValueError(f"train_structures must be in [1, {TEST_SEED_START}], got {self.train_structures}")
+        if self.targets not in TARGET_FAMILIES:
+            raise ValueError(
+                f"unknown targets '{self.targets}'{did_you_mean(self.targets, TARGET_FAMILIES)};"
+                f" known: {', '.join(TARGET_FAMILIES)}"
+            )
+        if not target_configs(self.block, self.targets):
+            raise ValueError(f"{self.block} blocks have no {self.targets} targets; use targets='resting'")
         if self.configurations is not None:
-            known = [c.name for c in target_configs(self.block)]
+            known = [c.name for c in target_configs(self.block, "all")]
             for name in self.configurations:
                 if name not in known:
                     raise ValueError(

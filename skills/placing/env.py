@@ -160,6 +160,7 @@ from skills.placing.estimate import PoseFilter
 from skills.placing.guarded import NO_SAY, RELEASE_NOW, VETO_RELEASE, GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, ObsLayout, layout_of, rot6
+from skills.placing.structure import options_among
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
 from skills.placing.task import (
     AREA_CENTER,
@@ -225,7 +226,11 @@ class PlaceBlockEnv(gymnasium.Env):
     entries, in their units), ``max_joint_velocity`` (rad/s),
     ``max_joint_acceleration`` (rad/s^2), ``max_tcp_speed`` (m/s),
     ``max_tcp_rate`` (rad/s), ``grip_force`` (N), ``configurations`` (names of
-    the target configurations to draw from; all by default),
+    the target configurations to draw from, of any family; all of ``targets`` by
+    default), ``targets`` (the family drawn from: ``"resting"``, the default and
+    every figure before 2026-12-25, ``"hooked"`` (SL: leaning on the base block's
+    side, as the second block of every SL column of a build) or ``"all"``;
+    :func:`skills.placing.targets.target_configs`),
     ``train_structures`` (how many distinct episodes ``reset()`` draws from;
     the paper trained on 10,000), ``solver_iterations`` (PyBullet; default
     :data:`SOLVER_ITERATIONS`), ``exact_reset`` (rebuild the simulation at
@@ -272,6 +277,7 @@ class PlaceBlockEnv(gymnasium.Env):
         max_tcp_rate: float = 1.0,
         grip_force: float = 60.0,
         configurations: Sequence[str] | None = None,
+        targets: str = "resting",
         train_structures: int = TEST_SEED_START,
         solver_iterations: int | None = None,
         exact_reset: bool = False,
@@ -308,6 +314,7 @@ class PlaceBlockEnv(gymnasium.Env):
             max_tcp_rate=float(max_tcp_rate),
             grip_force=float(grip_force),
             configurations=tuple(configurations) if configurations is not None else None,
+            targets=str(targets),
             train_structures=int(train_structures),
             solver_iterations=None if solver_iterations is None else int(solver_iterations),
             exact_reset=bool(exact_reset),
@@ -329,11 +336,15 @@ class PlaceBlockEnv(gymnasium.Env):
         self._draw: UncertaintyDraw | None = None
         self.block_type = block_type(cfg.block)
         self.grasp_region = GRASPS[cfg.block]
-        all_targets = target_configs(cfg.block)
         names = cfg.configurations
         self.targets: tuple[TargetConfig, ...] = (
-            all_targets if names is None else tuple(c for c in all_targets if c.name in names)
+            target_configs(cfg.block, cfg.targets)
+            if names is None
+            else tuple(c for c in target_configs(cfg.block, "all") if c.name in names)
         )
+        self._task_options: dict[str, Any] = {}
+        self._options_key: tuple[str, bytes] | None = None
+        self._options_cache: dict[str, Any] = {}
 
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_layout.size,), dtype=np.float32)
         self.action_space = spaces.Box(
@@ -343,9 +354,10 @@ class PlaceBlockEnv(gymnasium.Env):
         self._client = p.connect(p.DIRECT)
         self._build_world()
         self._scripted: Any = None
+        self._own_base: Any = None  # the env's own residual base, before its episode's task options
         if cfg.residual:
             base = GuardedPlacer if cfg.residual_base == "guarded" else ScriptedPlacer
-            self._scripted = base.for_config(cfg)
+            self._scripted = self._own_base = base.for_config(cfg)
         self._prev_action = np.zeros(7)
         self._ep: _Episode | None = None
         self._attached: tuple[Any, ...] | None = None
@@ -516,7 +528,7 @@ class PlaceBlockEnv(gymnasium.Env):
         R_tilt = np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3)
         T_spawn = _pose(spawn, R_tilt @ T_target[:3, :3])
         s = rng.uniform(*grasp.ridge_range)
-        h = rng.uniform(*grasp.up_range)
+        h = rng.uniform(*(cfg.grasp_up or grasp.up_range))
         q_ref = np.array(Q_REF)
         sols = ik_tcp(T_spawn @ grasp.T_block_tcp(s, h), self._T_flange_tcp, seed=q_ref).solutions
         if not sols:
@@ -548,12 +560,16 @@ class PlaceBlockEnv(gymnasium.Env):
         forced = None
         if options and "target" in options:
             name = options["target"]
-            known = {c.name: c for c in target_configs(self.config.block)}
+            known = {c.name: c for c in target_configs(self.config.block, "all")}
             if name not in known:
                 raise ValueError(f"unknown target configuration '{name}'{did_you_mean(name, known)}")
             forced = known[name]
         ep = self._sample_episode(ep_seed, forced)
         self._ep = ep
+        self._task_options = self._options_for(ep)
+        if self._own_base is not None:
+            # The env's own residual base gets this target's options (a base set from outside keeps its own).
+            self._scripted = self._own_base.for_task(self._task_options)
         self._reset_sim(ep)
         self._t = 0
         self._prev_action = np.zeros(7)
@@ -806,6 +822,29 @@ class PlaceBlockEnv(gymnasium.Env):
         return self._evaluate()
 
     @property
+    def task_options(self) -> dict[str, Any]:
+        """The structure-aware options of this episode's target for a hand-written controller
+        (:meth:`skills.placing.scripted.ScriptedPlacer.for_task`): what a build's placing skill gives the same
+        placement (:func:`skills.placing.structure.options_among`: hover above the base block's top, tight
+        alignment, slow in, off the faces it ends up flush against, let go against a face it leans on).
+        ``{}`` for a target that rests on the base block, which is every ``"resting"`` one."""
+        return dict(self._task_options)
+
+    def _options_for(self, ep: _Episode) -> dict[str, Any]:
+        key = (ep.config.name, ep.T_base.tobytes())
+        if self._options_key != key:
+            base = [part.transformed(ep.T_base) for part in self.block_type.parts]
+            down = np.array([0.0, 0.0, -1.0])
+            opts = options_among(self.block_type, ep.T_held_target, down, base, 0.0)
+            if opts:
+                # Beside the base block: the careful release a build gives it (fingers open 8 mm a side,
+                # slow up until their tips clear), not the full 106 mm stroke that would sweep it.
+                opts = options_among(self.block_type, ep.T_held_target, down, base, 0.0, grasp=self.grasp_region)
+            self._options_cache = opts
+            self._options_key = key
+        return dict(self._options_cache)
+
+    @property
     def residual_base(self) -> Any:
         """The controller a residual action adds to (``None`` unless ``residual=True``).
 
@@ -821,6 +860,7 @@ class PlaceBlockEnv(gymnasium.Env):
         if not self.config.residual:
             raise ValueError("residual_base is only used with residual=True")
         self._scripted = controller
+        self._own_base = None
 
     def residual_weight(self, obs: np.ndarray) -> float:
         """What the residual action is multiplied by for observation ``obs``.

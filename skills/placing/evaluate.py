@@ -178,13 +178,17 @@ def _rollouts(
     On ``env``, or on an env made from ``env_kwargs`` and closed afterwards
     (what a worker runs: module level, so it pickles).
     """
-    act = _actor(policy)
+    default = _actor(policy)
     run_env = PlaceBlockEnv(**dict(env_kwargs or {})) if env is None else env
     rows: list[dict[str, Any]] = []
     steps = 0
     try:
         for s in seeds:
             obs, info = run_env.reset(seed=s)
+            # A hand-written controller gets the target's structure-aware options, as in a build.
+            task = run_env.task_options
+            for_task = getattr(policy, "for_task", None)
+            act = _actor(for_task(task)) if task and for_task is not None else default
             ret = 0.0
             while True:
                 obs, r, terminated, truncated, info = run_env.step(act(obs))

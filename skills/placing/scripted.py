@@ -102,6 +102,14 @@ class ScriptedPlacer:
     into it sideways).
     """
 
+    _made_with: dict[str, Any]
+
+    def __new__(cls, *args: Any, **options: Any) -> ScriptedPlacer:
+        # The options it was made with, for for_task (a pickled copy gets them back with its state).
+        obj = super().__new__(cls)
+        obj._made_with = dict(options)
+        return obj
+
     def __init__(
         self,
         *,
@@ -204,6 +212,15 @@ class ScriptedPlacer:
     def for_env(cls, env: Any, **options: Any) -> ScriptedPlacer:
         """A placer matching a (possibly wrapped) :class:`PlaceBlockEnv`."""
         return cls.for_config(env.unwrapped.config, **options)
+
+    def for_task(self, options: dict[str, Any]) -> ScriptedPlacer:
+        """This controller for one placement's structure-aware ``options``
+        (:attr:`skills.placing.env.PlaceBlockEnv.task_options`, :func:`skills.placing.structure.options_among`):
+        itself when there are none, else one of its class made with them, where the options this one was
+        made with win (a ``release_lift`` asked for stays; a default gives way to the task's)."""
+        if not options:
+            return self
+        return type(self)(**{**options, **self._made_with})
 
     def reset(self) -> None:
         """Nothing to reset: the controller is stateless."""

@@ -179,21 +179,25 @@ def leans_on_side_faces(structure: Structure, block_id: str, placed: dict[str, n
     about the edge by as much as the gap it is let go at allows (0.4 mm over
     its 30 mm lower layer: 0.8 deg), so it must be let go flush.
     """
+    others = [part for bid, part in placed_parts(structure, placed) if bid != block_id]
+    table_z = float(np.asarray(structure.scene.T_world_place, dtype=float)[2, 3])
+    T_t = np.asarray(structure.world_pose(block_id), dtype=float)
+    return leans_on_parts(structure.block(block_id).type, T_t, others, table_z)
+
+
+def leans_on_parts(bt: Any, T_t: np.ndarray, others: list[Any], table_z: float) -> bool:
+    """:func:`leans_on_side_faces` for a block of type ``bt`` at ``T_t`` (world) among the parts
+    ``others`` (world) on a table at height ``table_z`` (m)."""
     from scipy.spatial import ConvexHull, QhullError
 
-    bt = structure.block(block_id).type
-    T_t = np.asarray(structure.world_pose(block_id), dtype=float)
     held = [part.transformed(T_t) for part in bt.parts]
-    table_z = float(np.asarray(structure.scene.T_world_place, dtype=float)[2, 3])
     pts: list[np.ndarray] = []
     for h in held:
         v = h.vertices
         bottom = v[np.abs(v[:, 2] - v[:, 2].min()) < 1e-6]
         if abs(float(v[:, 2].min()) - table_z) < 1e-3:
             pts.extend(bottom[:, :2])
-    for bid, part in placed_parts(structure, placed):
-        if bid == block_id:
-            continue
+    for part in others:
         for h in held:
             c = face_contact(h, part, tol=0.001)
             if c is not None and c.normal[2] < -0.9:
@@ -226,10 +230,31 @@ def placing_options(
     leaning on those faces (:func:`leans_on_side_faces`) closes in all the way
     and is let go within :data:`LEAN_RELEASE_TOL`.
     """
+    others = [part for bid, part in placed_parts(structure, placed) if bid != block_id]
+    table_z = float(np.asarray(structure.scene.T_world_place, dtype=float)[2, 3])
+    return options_among(
+        structure.block(block_id).type, np.asarray(structure.world_pose(block_id), dtype=float),
+        approach_direction(structure, block_id), others, table_z, grasp=grasp, gripper=gripper,
+    )  # fmt: skip
+
+
+def options_among(
+    bt: Any,
+    T_t: np.ndarray,
+    approach: np.ndarray,
+    others: list[Any],
+    table_z: float,
+    *,
+    grasp: Any = None,
+    gripper: Any = None,
+) -> dict[str, Any]:
+    """:func:`placing_options` for a block of type ``bt`` going to ``T_t`` (world) along the unit
+    ``approach`` among the placed parts ``others`` (:class:`tamp.geometry.Convex`, world) on a table
+    at height ``table_z`` (m); what the placing env gives its controllers for its target
+    (:attr:`skills.placing.env.PlaceBlockEnv.task_options`).  ``{}`` for a block that goes straight
+    down onto what it rests on, with nothing beside it (and no ``grasp``)."""
     opts: dict[str, Any] = {}
-    a = approach_direction(structure, block_id)
-    bt = structure.block(block_id).type
-    T_t = np.asarray(structure.world_pose(block_id), dtype=float)
+    a = np.asarray(approach, dtype=float)
     corners = bt.bbox_vertices() @ T_t[:3, :3].T + T_t[:3, 3]
     lo, hi = corners.min(axis=0), corners.max(axis=0)
     if grasp is not None:
@@ -240,9 +265,7 @@ def placing_options(
     held = [part.transformed(T_t) for part in bt.parts]
     top = -np.inf
     flush: list[np.ndarray] = []
-    for bid, part in placed_parts(structure, placed):
-        if bid == block_id:
-            continue
+    for part in others:
         plo, phi = part.aabb()
         beside = np.all(plo[:2] < hi[:2] + NEIGHBOUR_GAP) and np.all(phi[:2] > lo[:2] - NEIGHBOUR_GAP)
         if beside and phi[2] > lo[2] + 1e-3:
@@ -266,7 +289,7 @@ def placing_options(
         # What is kept at the end scales with it: FLUSH_GAP off the nearest faces.
         opts["offset_kept"] = FLUSH_GAP * float(np.linalg.norm(offset)) / FLUSH_OFFSET
         opts["release_tol"] = 0.0005
-        if leans_on_side_faces(structure, block_id, placed):
+        if leans_on_parts(bt, T_t, others, table_z):
             # It stands by leaning on those faces: let go against them, not off them.
             opts["offset_kept"] = 0.0
             opts["release_tol"] = LEAN_RELEASE_TOL

@@ -21,6 +21,7 @@ grasp) and the fingers close along its y axis.  Units: metres, radians.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import cache
@@ -120,12 +121,16 @@ class TargetConfig:
     """A stable pose of the held block relative to the base block.
 
     ``xyz`` (m) and ``yaw`` (rad) give the held block's frame in the base
-    block's frame (both upright).
+    block's frame (both upright).  ``grasp_up`` (m): the range of grasp
+    heights (:attr:`GraspRegion.up_range`) this target needs, where the
+    block type's would put a finger into the base block (``None``: the
+    block type's).
     """
 
     name: str
     xyz: tuple[float, float, float]
     yaw: float
+    grasp_up: tuple[float, float] | None = None
 
     @property
     def T_base_held(self) -> np.ndarray:
@@ -197,11 +202,38 @@ def _support_points(lower: list[Convex], upper: list[Convex]) -> np.ndarray:
     return np.array(pts, dtype=float).reshape(-1, 3)
 
 
-def check_target(block: str, cfg: TargetConfig, *, gripper: GripperModel = RH_P12_RN) -> str:
+def _leans_on_base(lower: list[Convex], upper: list[Convex], sup: np.ndarray, com: np.ndarray) -> bool:
+    """Whether the held block (``upper``), its centre of mass ``com`` beyond the patch ``sup`` it rests
+    on, is held up by the base block's side: it would tip over the patch's edge towards the overhang,
+    and a side face of its below that edge presses on a face of the base facing the other way (the
+    lower layer of an SL block hooked over another leans on the wall of the one below)."""
+    c = sup[:, :2].mean(axis=0)
+    d = com[:2] - c
+    if float(np.linalg.norm(d)) < 1e-9:
+        return False
+    d = d / float(np.linalg.norm(d))
+    z_pivot = float(sup[:, 2].min())
+    for b in upper:
+        for a in lower:
+            contact = face_contact(b, a, tol=OVERLAP_TOL)
+            if contact is None or abs(float(contact.normal[2])) > 0.1:
+                continue
+            below = float(np.min(np.asarray(contact.points, dtype=float)[:, 2])) < z_pivot - 0.005
+            # The normal points from the held part to the base part: it pushes back against the tip.
+            if below and float(np.asarray(contact.normal, dtype=float)[:2] @ d) < -0.9:
+                return True
+    return False
+
+
+def check_target(block: str, cfg: TargetConfig, *, gripper: GripperModel = RH_P12_RN, hooked: bool = False) -> str:
     """Why ``cfg`` is not a usable target for ``block`` blocks; ``""`` if it is.
 
     The base block stands on the table (z = 0) at the origin; the check is
-    exact for the blocks' box parts (separating-axis tests).
+    exact for the blocks' box parts (separating-axis tests).  ``hooked``: the
+    held block's centre of mass must lie *beyond* what it rests on, and a
+    side face of it below that edge must lean on the base block (the hooked
+    SL placement every SL column of a build starts with); otherwise it must
+    lie over what it rests on.
     """
     bt = block_type(block)
     grasp = GRASPS[block]
@@ -218,7 +250,12 @@ def check_target(block: str, cfg: TargetConfig, *, gripper: GripperModel = RH_P1
     if len(sup) == 0:
         return "the held block does not rest on the base block"
     com_held = (T_held @ np.r_[bt.com, 1.0])[:3]
-    if _inside_margin(sup[:, :2], com_held[:2]) < COM_MARGIN:
+    over = _inside_margin(sup[:, :2], com_held[:2]) >= COM_MARGIN
+    if hooked and over:
+        return "the held block rests on the base block without leaning on it"
+    if hooked and not _leans_on_base(lower, upper, sup, com_held):
+        return "the held block's centre of mass is beyond its support and nothing holds it up"
+    if not hooked and not over:
         return "the held block's centre of mass is not over its support"
     table = Convex.box((0.0, 0.0, -0.05), (1.0, 1.0, 0.05))
     foot = _support_points([table], lower)
@@ -230,7 +267,7 @@ def check_target(block: str, cfg: TargetConfig, *, gripper: GripperModel = RH_P1
     # the clearance, swept up along the approach.
     fingers: list[Convex] = []
     for s in grasp.ridge_range:
-        for h in grasp.up_range:
+        for h in cfg.grasp_up or grasp.up_range:
             T_tcp = T_held @ grasp.T_block_tcp(s, h)
             for c, half in finger_boxes_tcp(grasp.width, gripper):
                 box = Convex.box(c, half + FINGER_CLEARANCE).transformed(T_tcp)
@@ -280,13 +317,64 @@ def _sl_candidates() -> list[TargetConfig]:
     return out
 
 
+TARGET_FAMILIES = ("resting", "hooked", "all")
+"""Which target configurations an env draws (:func:`target_configs`): those that rest on the base block
+(the default, every figure before 2026-12-25), the hooked ones (SL only), or both."""
+
+SL_COLUMN_HOOK = "interlock_yaw180_x+0_y+1"
+"""The hooked SL placement of a build: every SL block set on another in ``specs/`` and in
+:mod:`tamp.generate`'s columns is turned 180 degrees and set 30 mm over and one cube up, its lower layer
+leaning on the wall of the one below (``specs/sl_tower.yaml``).  Two more candidates pass
+:func:`check_target` with ``hooked=True``, the same hook turned by +-90 degrees; they are left out: the
+check does not model that such a block can also pivot about the lower edge of the face it leans on,
+and in the env one of them tips over when let go (scripted and guarded, under ``none``;
+docs/results.md)."""
+
+
 @cache
-def target_configs(block: str) -> tuple[TargetConfig, ...]:
-    """All usable target configurations for ``block`` ("rect" or "sl"), in a fixed order.
+def target_configs(block: str, family: str = "resting") -> tuple[TargetConfig, ...]:
+    """The usable target configurations of ``family`` for ``block`` ("rect" or "sl"), in a fixed order.
 
     Computed once per process from the candidates (figure-3-like for rect, the
-    voxel grid for sl) by :func:`check_target`.
+    voxel grid for sl) by :func:`check_target`: ``"resting"`` ones, whose
+    centre of mass is over the base block; ``"hooked"`` ones (sl), which lean
+    on its side (``check_target(..., hooked=True)``); ``"all"``: both, the
+    resting ones first.  ValueError names an unknown family.
     """
+    if family not in TARGET_FAMILIES:
+        raise ValueError(f"unknown target family '{family}'; known: {', '.join(TARGET_FAMILIES)}")
     block_type(block)
+    if family == "all":
+        return target_configs(block, "resting") + target_configs(block, "hooked")
     cands = _RECT_CANDIDATES if block == "rect" else _sl_candidates()
-    return tuple(c for c in cands if check_target(block, c) == "")
+    if family == "resting":
+        return tuple(c for c in cands if check_target(block, c) == "")
+    out = []
+    for c in cands:
+        if c.name != SL_COLUMN_HOOK:
+            continue
+        why = check_target(block, c, hooked=True)
+        if why == "the fingers would hit the base block":
+            # Held higher up, as a build holds it (skills.grasp.place_grasp_candidates raises its grasps).
+            c, why = _raised(block, c)
+        if why == "":
+            out.append(c)
+    return tuple(out)
+
+
+GRASP_RAISE_STEP = 0.0025
+"""Step (m) by which :func:`target_configs` raises a hooked target's grasp until the fingers clear the base."""
+
+
+def _raised(block: str, cfg: TargetConfig) -> tuple[TargetConfig, str]:
+    """``cfg`` with the lowest grasp range, as wide as the block type's and up to 30 mm higher, whose
+    fingers clear the base block, and ``""``; or ``cfg`` and why none does."""
+    lo, hi = GRASPS[block].up_range
+    why = "the fingers would hit the base block"
+    for k in range(1, 13):
+        up = (round(lo + k * GRASP_RAISE_STEP, 6), round(hi + k * GRASP_RAISE_STEP, 6))
+        raised = dataclasses.replace(cfg, grasp_up=up)
+        why = check_target(block, raised, hooked=True)
+        if why == "":
+            return raised, ""
+    return cfg, why

@@ -1,0 +1,106 @@
+"""The hooked SL target (the second block of every SL column of a build) in the placing env: the
+geometric check that admits it, its raised grasp, the structure-aware options its episodes give a
+hand-written controller, and that with them the controller places it where without them it cannot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skills.placing import PlaceBlockEnv, PlaceEnvConfig
+from skills.placing.evaluate import evaluate
+from skills.placing.guarded import GuardedPlacer
+from skills.placing.scripted import ScriptedPlacer
+from skills.placing.structure import LEAN_RELEASE_TOL, release_opening
+from skills.placing.targets import GRASPS, SL_COLUMN_HOOK, check_target, target_configs
+from tamp.spec import load_spec
+
+HOOK_KW = {"block": "sl", "wrench_obs": True, "targets": "hooked"}
+
+
+def test_the_hooked_family_is_the_column_hook_of_the_shipped_specs():
+    (hook,) = target_configs("sl", "hooked")
+    assert hook.name == SL_COLUMN_HOOK
+    # s1 of sl_tower, in the frame of s0 (both upright): turned 180 degrees, 30 mm over, one cube up.
+    spec = load_spec("specs/sl_tower.yaml")
+    T0, T1 = (np.asarray(spec.block(b).T_place_block, dtype=float) for b in ("s0", "s1"))
+    np.testing.assert_allclose(np.linalg.inv(T0) @ T1, hook.T_base_held, atol=1e-9)
+    # The resting check rejects it (its centre of mass is beyond what it rests on), the hooked one admits it.
+    assert check_target("sl", hook) == "the held block's centre of mass is not over its support"
+    assert check_target("sl", hook, hooked=True) == ""
+    # Held as low as a resting target is held, a finger would go into the block below.
+    lower = type(hook)(hook.name, hook.xyz, hook.yaw)
+    assert check_target("sl", lower, hooked=True) == "the fingers would hit the base block"
+    lo, hi = hook.grasp_up
+    assert lo > GRASPS["sl"].up_range[1] and hi - lo == pytest.approx(np.ptp(GRASPS["sl"].up_range))
+
+
+def test_families_keep_the_resting_targets_and_name_a_bad_one():
+    resting = target_configs("sl")
+    assert target_configs("sl", "resting") == resting and len(resting) == 16
+    assert target_configs("sl", "all") == resting + target_configs("sl", "hooked")
+    for c in resting:
+        assert check_target("sl", c, hooked=True) == "the held block rests on the base block without leaning on it"
+    assert target_configs("rect", "hooked") == ()
+    with pytest.raises(ValueError, match="no hooked targets"):
+        PlaceEnvConfig(block="rect", targets="hooked")
+    with pytest.raises(ValueError, match="did you mean 'hooked'"):
+        PlaceEnvConfig(block="sl", targets="hooke")
+    # A configuration of any family can be named.
+    assert PlaceEnvConfig(block="sl", configurations=(SL_COLUMN_HOOK,)).configurations == (SL_COLUMN_HOOK,)
+    with pytest.raises(ValueError, match="unknown target configuration"):
+        PlaceEnvConfig(block="sl", configurations=("interlock_yaw90_x+2_y+0",))
+
+
+def test_hooked_episodes_give_the_options_a_build_gives_that_placement():
+    env = PlaceBlockEnv(**HOOK_KW)
+    try:
+        _, _ = env.reset(seed=1001000)
+        assert env.episode.config.name == SL_COLUMN_HOOK
+        h = float(env.episode.grasp[2, 3])  # TCP height in the block frame
+        opts = env.task_options
+        # Aligned 5 mm above the top of the block below (its lower layer ends 30 mm under that top).
+        assert opts["approach_height"] == pytest.approx(0.035)
+        assert opts["near_height"] == opts["approach_height"] and opts["align_tol"] == 0.0005
+        # Let go against the wall it leans on, fingers opened 8 mm a side.
+        assert opts["offset_kept"] == 0.0 and opts["release_tol"] == LEAN_RELEASE_TOL
+        assert 0.0009 < float(np.linalg.norm(opts["offset"])) < 0.0015
+        assert opts["release_opening"] == pytest.approx(release_opening(GRASPS["sl"].width))
+        assert h != 0.0
+    finally:
+        env.close()
+    resting = PlaceBlockEnv(block="sl", wrench_obs=True)
+    try:
+        resting.reset(seed=1001000)
+        assert resting.task_options == {}
+    finally:
+        resting.close()
+
+
+def test_for_task_gives_way_to_the_task_but_keeps_what_was_asked():
+    cfg = PlaceEnvConfig.from_dict(HOOK_KW)
+    g = GuardedPlacer.for_config(cfg, release_lift=0.001)
+    assert g.for_task({}) is g
+    t = g.for_task({"approach_height": 0.035, "near_speed": 0.05, "release_lift": 0.0})
+    assert isinstance(t, GuardedPlacer) and t is not g
+    assert t.approach_height == 0.035 and t.near_speed == 0.05  # the task's, over the defaults
+    assert t.release_lift == 0.001 and t.gain == g.gain  # what it was made with
+    s = ScriptedPlacer(block="sl", align_tol=0.003).for_task({"align_tol": 0.0005, "near_height": 0.02})
+    assert s.align_tol == 0.003 and s.near_height == 0.02
+
+
+def test_with_the_task_options_the_hook_is_placed_and_without_them_it_is_not():
+    kw = {**HOOK_KW, "uncertainty": "none"}
+    policy = ScriptedPlacer.for_config(PlaceEnvConfig.from_dict(kw))
+    res = evaluate(policy, block="sl", episodes=8, seed=1001000, env_kwargs=kw, progress=False)
+    assert res["success_rate"] >= 0.85 and res["mean_pos_err_mm"] < 1.0
+
+    class Blind:
+        """The same controller, deaf to the task's options (as every controller was before them)."""
+
+        def __call__(self, obs: np.ndarray) -> np.ndarray:
+            return policy(obs)
+
+    blind = evaluate(Blind(), block="sl", episodes=8, seed=1001000, env_kwargs=kw, progress=False)
+    # It strikes the block below on the way in (20 mm up, not 35) and lets go off the wall.
+    assert blind["success_rate"] <= 0.5 and blind["mean_pos_err_mm"] > 5.0
