@@ -6,11 +6,12 @@ Builds the first ``--blocks`` (default 2) blocks of ``specs/sl_tower.yaml`` with
 (the simulator, the same options a user would give) once per seed, and reports per seed whether the
 build succeeded, whether it collapsed and the build's message, then the counts.  The second block of
 that tower is turned 180 degrees and one cube higher than the first, interlocked with it; it is the
-placement every SL column of ``sl_tower`` and ``mixed_field`` starts with, and one the placing env's
-targets do not include (:func:`skills.placing.targets.check_target` rejects it: the upper block's
-centre of mass is not over the lower block alone).  ``--set FIELD=VALUE`` (repeatable) changes one
-field of the preset for this run, as :mod:`benchmarks.place_error_budget` does for the placing env
-(``--set mass_scale=[1,1]``: the blocks keep their masses); the build reads the preset by name, so the
+placement every SL column of ``sl_tower`` and ``mixed_field`` starts with: in the placing env, the
+hooked target (``targets="hooked"``, :data:`skills.placing.targets.SL_COLUMN_HOOK`), which none of its
+resting targets is (the upper block's centre of mass is not over the lower block alone).
+``--set FIELD=VALUE`` (repeatable) changes one field of the preset for this run, as
+:mod:`benchmarks.place_error_budget` does for the placing env (``--set mass_scale=[1,1]``: the blocks
+keep their masses; ``--set mass_spread=0``: they are alike); the build reads the preset by name, so the
 probe swaps it in this process only.  The reports go to a temporary folder.
 """
 

@@ -60,6 +60,7 @@ from skills.placing.guarded import GuardedPlacer
 from skills.placing.policies import POLICY_DIR, SHIPPED, load_learned, shipped_files, shipped_policy
 from skills.placing.policy_file import SUMS_NAME, verify_sha256sums
 from skills.placing.scripted import ScriptedPlacer
+from skills.placing.targets import TARGET_FAMILIES
 from skills.placing.uncertainty import PRESETS, Uncertainty
 from tamp.errors import TampError
 from tamp.parallel import map_ordered
@@ -291,9 +292,10 @@ def _env_kwargs(args: argparse.Namespace, saved: Mapping[str, Any] | None, sourc
         "wrench_force_noise": args.wrench_force_noise,
         "contact_stiffness": args.contact_stiffness,
         "estimator": args.estimator,
+        "targets": args.targets,
     }
     # Evaluation conditions a policy may be tested under whatever it was trained with.
-    free = ("obs_noise", "uncertainty", "wrench_force_noise", "contact_stiffness")
+    free = ("obs_noise", "uncertainty", "wrench_force_noise", "contact_stiffness", "targets")
     kw: dict[str, Any] = dict(saved or {})
     for key, value in cli.items():
         if value is None:
@@ -367,6 +369,13 @@ def _build_parser() -> argparse.ArgumentParser:
         default=None,
         help="what the controller reads: the raw readings (default) or the filtered positions of"
         " skills.placing.estimate; a learned policy gets the one it was trained with",
+    )
+    ap.add_argument(
+        "--targets",
+        choices=TARGET_FAMILIES,
+        default=None,
+        help="the target configurations drawn: resting (default: the figures before 2026-12-25), hooked (sl:"
+        " the column hook of every SL build, with the options a build gives it) or all",
     )
     ap.add_argument(
         "--wrench-force-noise",

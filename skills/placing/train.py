@@ -47,6 +47,7 @@ from skills.placing.config import ESTIMATORS
 from skills.placing.evaluate import Policy, evaluate
 from skills.placing.goal import GoalPlaceEnv, GoalPolicy, join_observation
 from skills.placing.scripted import ScriptedPlacer
+from skills.placing.targets import TARGET_FAMILIES
 from tamp.errors import TampError
 
 if TYPE_CHECKING:  # the training extra's packages, imported where they are used
@@ -721,6 +722,12 @@ def _parser() -> argparse.ArgumentParser:
         help="weight of a final cost on how far the base block was moved, saturating at 2 mm (env option"
         " base_cost; not in the paper's cost; default 0)",
     )
+    ap.add_argument(
+        "--targets",
+        choices=TARGET_FAMILIES,
+        help="the target configurations trained on (env option targets): resting (default), hooked (sl: the"
+        " column hook of every SL build) or all",
+    )
     ap.add_argument("--release-noise", type=float, help="exploration noise std of the release entry")
     ap.add_argument(
         "--anchor",
@@ -773,6 +780,8 @@ def config_from_args(a: argparse.Namespace) -> TrainConfig:
         env_kwargs["residual_lift"] = a.residual_lift
     if a.base_cost:
         env_kwargs["base_cost"] = a.base_cost
+    if a.targets:
+        env_kwargs["targets"] = a.targets
     if a.action_space:
         env_kwargs["action_space"] = a.action_space
     if a.no_residual:

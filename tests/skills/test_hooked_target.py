@@ -4,10 +4,13 @@ hand-written controller, and that with them the controller places it where witho
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from skills.placing import PlaceBlockEnv, PlaceEnvConfig
+from skills.placing import PlaceBlockEnv, PlaceEnvConfig, train
+from skills.placing import evaluate as evaluate_place
 from skills.placing.evaluate import evaluate
 from skills.placing.guarded import GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
@@ -104,3 +107,16 @@ def test_with_the_task_options_the_hook_is_placed_and_without_them_it_is_not():
     blind = evaluate(Blind(), block="sl", episodes=8, seed=1001000, env_kwargs=kw, progress=False)
     # It strikes the block below on the way in (20 mm up, not 35) and lets go off the wall.
     assert blind["success_rate"] <= 0.5 and blind["mean_pos_err_mm"] > 5.0
+
+
+def test_the_clis_take_the_target_family(tmp_path):
+    out = tmp_path / "r.json"
+    rc = evaluate_place.main(["--policy", "guarded", "--block", "sl", "--targets", "hooked", "--episodes", "2",
+                              "--json", str(out), "--no-progress"])  # fmt: skip
+    assert rc == 0
+    res = json.loads(out.read_text())
+    assert res["env_kwargs"]["targets"] == "hooked" and set(res["per_target"]) == {SL_COLUMN_HOOK}
+    cfg = train.config_from_args(train._parser().parse_args(["--block", "sl", "--over", "guarded", "--targets",
+                                                              "hooked", "--out", str(tmp_path / "run")]))  # fmt: skip
+    assert cfg.env_kwargs["targets"] == "hooked"
+    assert evaluate_place.main(["--policy", "scripted", "--block", "rect", "--targets", "hooked"]) == 2
