@@ -115,6 +115,7 @@ from skills.placing.task import CONTROL_HZ, SUBSTEPS
 from skills.placing.uncertainty import Uncertainty, UncertaintyDraw
 from tamp.backends.base import Backend, Contact, GuardedMotion, SensesWrench, SteppedPhysics
 from tamp.errors import NotSupported, did_you_mean
+from tamp.structure import Structure
 from tamp.world import Attachment, BuildState, PlanningWorld
 
 RETREAT = 0.08
@@ -198,6 +199,7 @@ class _Placement:
     world: PlanningWorld
     open_loop: tuple[np.ndarray, np.ndarray, np.ndarray, Attachment | None] | str
     draw: UncertaintyDraw
+    others: tuple[tuple[str, float], ...] = ()  # the other placed blocks and their mass factors in this cell
 
 
 class PlaceSkill(Skill):
@@ -311,7 +313,8 @@ class PlaceSkill(Skill):
         placement = _Placement(block_id, bt, T_target, grasp, base_id, T_base, options, name, tuple(episodes),
                                env_kwargs, bool(cfg.residual), min_closure, world, open_loop,
                                self._draw(structure.ids.index(block_id),
-                                          structure.ids.index(base_id) if base_id else None))  # fmt: skip
+                                          structure.ids.index(base_id) if base_id else None),
+                               self._others(structure, block_id, base_id, placed))  # fmt: skip
         return SkillResult.ok(self.name, [], stats={"plan_s": time.perf_counter() - t0}, placement=placement,
                               controller=name, base=base_id or "virtual")  # fmt: skip
 
@@ -329,6 +332,21 @@ class PlaceSkill(Skill):
             own, table_dz=cell.table_dz, friction=cell.friction, mass_cell=cell.mass_cell,
             mass_held=cell.mass_cell * own.mass_own, mass_base=cell.mass_cell * below,
         )  # fmt: skip
+
+    def _others(
+        self, structure: Structure, block_id: str, base_id: str | None, placed: dict[str, Any]
+    ) -> tuple[tuple[str, float], ...]:
+        """The placed blocks other than the held and base ones, each with its mass factor in this cell (the
+        cell's factor times its own spread): every block of a build weighs what the cell says while one is
+        placed, not only the two the placement is about (a counterweight too).  None in the exact cell."""
+        if self.uncertainty.is_none:
+            return ()
+        cell = self.uncertainty.draw(self.seed).mass_cell
+        return tuple(
+            (bid, cell * self.uncertainty.draw(self.seed * 100_003 + structure.ids.index(bid) + 1).mass_own)
+            for bid in placed
+            if bid not in (block_id, base_id)
+        )
 
     def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Place as planned: closed-loop on a :class:`SteppedPhysics` backend, open-loop on any other.
@@ -373,6 +391,7 @@ class PlaceSkill(Skill):
                     base_body=backend.block_body(pl.base_id) if pl.base_id else None,
                     T_base=pl.T_base,
                     uncertainty=draw,
+                    others=[(backend.block_body(bid), m) for bid, m in pl.others],
                 )
                 done = False
                 while not done:

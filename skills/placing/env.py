@@ -593,8 +593,8 @@ class PlaceBlockEnv(gymnasium.Env):
         # The in-hand error: the block truly sits in_hand_dz along its up axis from the planned grasp.
         T_spawn = ep.T_spawn if draw is None else ep.T_spawn @ _pose(np.array([0.0, 0.0, draw.in_hand_dz]), np.eye(3))
         self._make_blocks(ep.T_base, T_spawn)
-        self._restore = [(b, link, kw) for b, link, kw in self._perturb(draw, self._held, self._base, [self._table])
-                         if b == self._table or b == r.body]  # fmt: skip
+        changed = self._perturb(draw, self._held, self._base, [(self._table, 1.0)])
+        self._restore = [(b, link, kw) for b, link, kw in changed if b == self._table or b == r.body]
         self._begin_sensing(ep.seed, draw)
         r.set_arm(ep.q0)
         width = self._width
@@ -625,15 +625,16 @@ class PlaceBlockEnv(gymnasium.Env):
 
     # -- uncertainty and sensing -------------------------------------------------------
     def _perturb(
-        self, draw: UncertaintyDraw | None, held: int, base: int, others: Sequence[int]
+        self, draw: UncertaintyDraw | None, held: int, base: int, others: Sequence[tuple[int, float]]
     ) -> list[tuple[int, int, dict[str, Any]]]:
         """Scale the blocks' masses and every block contact's friction by ``draw``.
 
-        Each block's mass and inertia get its factor; the friction factor is
-        split as its square root over the held and base blocks, ``others``
-        (the table) and the fingers, so that every pair among them (PyBullet
-        multiplies the two coefficients) gets the whole factor.  Returns what
-        was changed, as ``(body, link, original values)``, for
+        Each block's mass and inertia get its factor (``others``: ``(body, mass
+        factor)``, the table at 1 and, in a build, the other placed blocks); the
+        friction factor is split as its square root over the held and base
+        blocks, ``others`` and the fingers, so that every pair among them
+        (PyBullet multiplies the two coefficients) gets the whole factor.
+        Returns what was changed, as ``(body, link, original values)``, for
         :meth:`_undo_dynamics`.
         """
         saved: list[tuple[int, int, dict[str, Any]]] = []
@@ -642,7 +643,7 @@ class PlaceBlockEnv(gymnasium.Env):
         c = self._client
         fk = math.sqrt(draw.friction)
         items = [(held, -1, draw.mass_held)] + ([(base, -1, draw.mass_base)] if base >= 0 else [])
-        items += [(b, -1, 1.0) for b in others] + [(self.robot.body, j, 1.0) for j in self._fingers]
+        items += [(b, -1, float(m)) for b, m in others] + [(self.robot.body, j, 1.0) for j in self._fingers]
         for body, link, m in items:
             info = p.getDynamicsInfo(body, link, physicsClientId=c)
             new: dict[str, Any] = {}
@@ -1130,6 +1131,7 @@ class PlaceBlockEnv(gymnasium.Env):
         T_base: np.ndarray | None = None,
         uncertainty: Uncertainty | UncertaintyDraw | str | Mapping[str, Any] | None = None,
         seed: int = 0,
+        others: Sequence[tuple[int, float]] = (),
     ) -> np.ndarray:
         """Run this env's control, observation and cost on another PyBullet world.
 
@@ -1149,7 +1151,9 @@ class PlaceBlockEnv(gymnasium.Env):
         fingers by the in-hand error (it stays there), the held and base
         blocks' masses and the blocks' and fingers' friction are scaled
         until :meth:`detach`, the observation is corrupted and the actions
-        delayed.  Returns the first observation.  Raises
+        delayed.  ``others``: ``(body, mass factor)`` of the world's other
+        blocks, whose masses and friction the cell changes too until
+        :meth:`detach` (a build's other placed blocks).  Returns the first observation.  Raises
         ValueError for a world at another time step or a missing ``T_base``.
         """
         if self._attached is not None:
@@ -1207,7 +1211,7 @@ class PlaceBlockEnv(gymnasium.Env):
             T_held = T_held @ _pose(np.array([0.0, 0.0, draw.in_hand_dz]), np.eye(3))
             self._set_block(held_body, T_held)
             self._read_state()
-        self._attach_restore = self._perturb(draw, held_body, self._base, [])
+        self._attach_restore = self._perturb(draw, held_body, self._base, list(others))
         self._begin_sensing(seed, draw)
         self._sense()  # a first wrist reading, without stepping the world
         self._end_sensing(1)

@@ -22,6 +22,7 @@ from skills.placing.targets import GRASPS
 from skills.placing.uncertainty import CELL, NONE
 from tamp.blocks import BUILTIN_TYPES
 from tamp.geometry import quat_xyzw_from_matrix
+from tamp.spec import load_spec
 
 DATA = Path(__file__).resolve().parent / "data" / "place_rollouts_none.npz"
 SEED = 1_000_003
@@ -129,6 +130,11 @@ def test_a_build_gives_every_block_the_cells_mass_factor_and_its_own_spread():
     assert on_second.mass_base == pytest.approx(on_first.mass_held)
     assert first.mass_base == factor  # nothing below: the virtual base keeps the cell's factor
     assert on_first.mass_held != first.mass_held
+    # Every other placed block gets the cell's factor and its own spread too (a counterweight).
+    tower = load_spec("specs/sl_tower.yaml")
+    placed = {"s0": None, "s1": None, "s2": None}
+    assert skill._others(tower, "s3", "s2", placed) == (("s0", first.mass_held), ("s1", on_first.mass_held))
+    assert PlaceSkill(policy="guarded", uncertainty="none")._others(tower, "s3", "s2", placed) == ()
 
 
 # -- none is today's env ---------------------------------------------------------------------
@@ -295,15 +301,22 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c), physicsClientId=c)
         robot = load_robot(c)
         bodies = [bt.create_body(c, T[:3, 3], quat_xyzw_from_matrix(T[:3, :3])) for T in (ep.T_base, ep.T_spawn)]
+        aside = ep.T_base.copy()
+        aside[0, 3] += 0.2
+        other = bt.create_body(c, aside[:3, 3], quat_xyzw_from_matrix(aside[:3, :3]))
+        other0 = p.getDynamicsInfo(other, -1, physicsClientId=c)[:2]
         robot.set_arm(ep.q0)
         robot.set_opening(GRASPS["sl"].width)
         mass0 = p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0]
         env = PlaceBlockEnv(block="sl")
         draw = CELL.draw(42)
         obs = env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
-                         base_body=bodies[0], uncertainty="cell", seed=42)  # fmt: skip
+                         base_body=bodies[0], uncertainty="cell", seed=42, others=[(other, 1.7)])  # fmt: skip
         assert env._draw == draw
         assert p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0] == pytest.approx(mass0 * draw.mass_held)
+        # A build's other placed blocks weigh what the cell says, and their friction follows the cell's.
+        mass_o, fric_o = p.getDynamicsInfo(other, -1, physicsClientId=c)[:2]
+        assert mass_o == pytest.approx(other0[0] * 1.7) and fric_o == pytest.approx(other0[1] * math.sqrt(draw.friction))
         # The held block truly moved in the grip; what is observed is the planned grasp.
         o = OBS_LAYOUT.decode(obs)
         assert np.allclose(o.held_pos, ep.T_spawn[:3, 3], atol=3e-3)
@@ -314,6 +327,7 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         assert "wrench" in info and info["peak_force_n"] >= 0.0
         env.detach()
         assert p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0] == pytest.approx(mass0)
+        assert p.getDynamicsInfo(other, -1, physicsClientId=c)[:2] == pytest.approx(other0)
         # The old signature still works (the env's uncertainty, here none).
         env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
                    base_body=bodies[0])  # fmt: skip
