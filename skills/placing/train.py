@@ -308,9 +308,11 @@ def add_demonstrations(model: TD3, cfg: TrainConfig) -> tuple[dict[str, np.ndarr
     actions: list[np.ndarray] = []
     for seed in range(cfg.demos):
         obs, _ = env.reset(seed=seed)
+        # A hooked target's options, as in evaluate (the env under the goal wrapper is a PlaceBlockEnv).
+        task_script = script.for_task(getattr(env.unwrapped, "task_options", {}))
         done = False
         while not done:
-            a = script(join_observation(obs))
+            a = task_script(join_observation(obs))
             act = np.r_[a[:6], 1.0 if a[6] >= 1.0 else -1.0].astype(np.float32)
             nxt, reward, terminated, truncated, info = env.step(act)
             done = terminated or truncated

@@ -316,7 +316,9 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         assert p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0] == pytest.approx(mass0 * draw.mass_held)
         # A build's other placed blocks weigh what the cell says, and their friction follows the cell's.
         mass_o, fric_o = p.getDynamicsInfo(other, -1, physicsClientId=c)[:2]
-        assert mass_o == pytest.approx(other0[0] * 1.7) and fric_o == pytest.approx(other0[1] * math.sqrt(draw.friction))
+        assert mass_o == pytest.approx(other0[0] * 1.7) and fric_o == pytest.approx(
+            other0[1] * math.sqrt(draw.friction)
+        )
         # The held block truly moved in the grip; what is observed is the planned grasp.
         o = OBS_LAYOUT.decode(obs)
         assert np.allclose(o.held_pos, ep.T_spawn[:3, 3], atol=3e-3)
