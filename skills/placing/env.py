@@ -11,7 +11,12 @@ Task (III-A): the base block lies at a uniform position in a 0.6 m square
 centred 0.7 m in front of the robot, with a uniform yaw; the held block spawns
 uniformly in a 2 cm cube 0.3 m above the square's centre, its orientation the
 target's perturbed by Euler angles uniform in +-5 deg; the grasp is sampled
-along the block's ridge and up axis (:data:`skills.placing.targets.GRASPS`).
+along the block's ridge and up axis (:data:`skills.placing.targets.GRASPS`;
+a hooked target's raised range, ``TargetConfig.grasp_up``).  The option
+``targets`` picks the family drawn from (``"resting"``, the default;
+``"hooked"``: the SL column hook of a build; ``"all"``); a hooked episode's
+structure-aware options for a hand-written controller are
+:attr:`PlaceBlockEnv.task_options`.
 The arm starts at the inverse-kinematics solution nearest :data:`Q_REF` that
 puts the TCP at that grasp (of the two equivalent gripper turns), the fingers
 closed on the block; 12 physics steps with the grip force ramped up let the
