@@ -12,7 +12,7 @@ centred 0.7 m in front of the robot, with a uniform yaw; the held block spawns
 uniformly in a 2 cm cube 0.3 m above the square's centre, its orientation the
 target's perturbed by Euler angles uniform in +-5 deg; the grasp is sampled
 along the block's ridge and up axis (:data:`skills.placing.targets.GRASPS`;
-a hooked target's raised range, ``TargetConfig.grasp_up``).  The option
+a hooked target's own, ``TargetConfig.grasp``).  The option
 ``targets`` picks the family drawn from (``"resting"``, the default;
 ``"hooked"``: the SL column hook of a build; ``"all"``); a hooked episode's
 structure-aware options for a hand-written controller are
@@ -218,6 +218,7 @@ class _Episode:
     T_spawn: np.ndarray
     grasp: np.ndarray  # T_block_tcp at the start
     q0: np.ndarray
+    width: float  # between the faces the fingers squeeze
 
 
 class PlaceBlockEnv(gymnasium.Env):
@@ -522,9 +523,10 @@ class PlaceBlockEnv(gymnasium.Env):
     # -- episodes ---------------------------------------------------------------
     def _sample_episode(self, seed: int, target: TargetConfig | None = None) -> _Episode:
         rng = np.random.default_rng(seed)
-        bt, grasp = self.block_type, self.grasp_region
+        bt = self.block_type
         cfg = self.targets[int(rng.integers(len(self.targets)))]
         cfg = target if target is not None else cfg
+        grasp = cfg.grasp or self.grasp_region
         xy = np.array(AREA_CENTER) + rng.uniform(-AREA_SIZE / 2, AREA_SIZE / 2, size=2)
         T_base = _pose(np.array([xy[0], xy[1], bt.extents[2] / 2]), _rot_z(rng.uniform(-math.pi, math.pi)))
         T_target = T_base @ cfg.T_base_held
@@ -533,7 +535,7 @@ class PlaceBlockEnv(gymnasium.Env):
         R_tilt = np.array(p.getMatrixFromQuaternion(p.getQuaternionFromEuler(rpy))).reshape(3, 3)
         T_spawn = _pose(spawn, R_tilt @ T_target[:3, :3])
         s = rng.uniform(*grasp.ridge_range)
-        h = rng.uniform(*(cfg.grasp_up or grasp.up_range))
+        h = rng.uniform(*grasp.up_range)
         q_ref = np.array(Q_REF)
         sols = ik_tcp(T_spawn @ grasp.T_block_tcp(s, h), self._T_flange_tcp, seed=q_ref).solutions
         if not sols:
@@ -549,7 +551,7 @@ class PlaceBlockEnv(gymnasium.Env):
             cands.append((qf, True))
         q, flip = min(cands, key=lambda c: float(np.max(np.abs(c[0] - q_ref))))
         T_bt = grasp.T_block_tcp(s, h, flip=flip)
-        return _Episode(seed, cfg, T_base, T_target, T_spawn, T_bt, q)
+        return _Episode(seed, cfg, T_base, T_target, T_spawn, T_bt, q, grasp.width)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -602,7 +604,7 @@ class PlaceBlockEnv(gymnasium.Env):
         self._restore = [(b, link, kw) for b, link, kw in changed if b == self._table or b == r.body]
         self._begin_sensing(ep.seed, draw)
         r.set_arm(ep.q0)
-        width = self._width
+        self._width = width = ep.width
         for j in self._fingers:
             p.resetJointState(r.body, j, width / 2, 0.0, physicsClientId=c)
         # The fingers touch the block: they squeeze from the first physics step.
@@ -845,7 +847,8 @@ class PlaceBlockEnv(gymnasium.Env):
             if opts:
                 # Beside the base block: the careful release a build gives it (fingers open 8 mm a side,
                 # slow up until their tips clear), not the full 106 mm stroke that would sweep it.
-                opts = options_among(self.block_type, ep.T_held_target, down, base, 0.0, grasp=self.grasp_region)
+                grasp = ep.config.grasp or self.grasp_region
+                opts = options_among(self.block_type, ep.T_held_target, down, base, 0.0, grasp=grasp)
             self._options_cache = opts
             self._options_key = key
         return dict(self._options_cache)
@@ -1194,7 +1197,7 @@ class PlaceBlockEnv(gymnasium.Env):
         T_tcp = _pose(self._tcp_p, self._tcp_R)
         self._ep = _Episode(
             -1, TargetConfig("attached", (0.0, 0.0, 0.0), 0.0), T_b, np.asarray(T_held_target, dtype=float),
-            T_held, np.linalg.inv(T_held) @ T_tcp, q,
+            T_held, np.linalg.inv(T_held) @ T_tcp, q, self._width,
         )  # fmt: skip
         self._closure_cmd = -1.0
         self._finger_force = [False, False]

@@ -121,16 +121,15 @@ class TargetConfig:
     """A stable pose of the held block relative to the base block.
 
     ``xyz`` (m) and ``yaw`` (rad) give the held block's frame in the base
-    block's frame (both upright).  ``grasp_up`` (m): the range of grasp
-    heights (:attr:`GraspRegion.up_range`) this target needs, where the
-    block type's would put a finger into the base block (``None``: the
-    block type's).
+    block's frame (both upright).  ``grasp``: where the fingers hold the
+    block for this target, where the block type's region (:data:`GRASPS`)
+    would not do (``None``: the block type's).
     """
 
     name: str
     xyz: tuple[float, float, float]
     yaw: float
-    grasp_up: tuple[float, float] | None = None
+    grasp: GraspRegion | None = None
 
     @property
     def T_base_held(self) -> np.ndarray:
@@ -266,8 +265,9 @@ def check_target(block: str, cfg: TargetConfig, *, gripper: GripperModel = RH_P1
     # Fingers: the envelope of the pads over the whole grasp region, grown by
     # the clearance, swept up along the approach.
     fingers: list[Convex] = []
+    grasp = cfg.grasp or grasp
     for s in grasp.ridge_range:
-        for h in cfg.grasp_up or grasp.up_range:
+        for h in grasp.up_range:
             T_tcp = T_held @ grasp.T_block_tcp(s, h)
             for c, half in finger_boxes_tcp(grasp.width, gripper):
                 box = Convex.box(c, half + FINGER_CLEARANCE).transformed(T_tcp)
@@ -321,6 +321,21 @@ TARGET_FAMILIES = ("resting", "hooked", "all")
 """Which target configurations an env draws (:func:`target_configs`): those that rest on the base block
 (the default, every figure before 2026-12-25), the hooked ones (SL only), or both."""
 
+SL_HOOK_GRASP = GraspRegion(
+    ((0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0)),
+    (-0.015, -0.015, 0.0),
+    (-0.0015, 0.0015),
+    (0.0285, 0.0305),
+    0.06,
+)
+"""How the hooked SL target is held: as :func:`skills.grasp.grasps_for_target` holds ``sl_tower``'s second
+block (its first choices among :func:`skills.grasp.place_grasp_candidates` put the TCP 27.5 and 30 mm up).
+The fingers close along the block's x axis across the 60 mm of its full-height column, the TCP
+28.5-30.5 mm above the block's centre: the fingertips 3.5-5.5 mm above the top of the block below,
+which :func:`check_target`'s 3 mm finger clearance allows.  The block type's region squeezes that
+column across its 30 mm instead, low down; raised 30 mm to clear the block below, it held the hook far
+worse (docs/results.md)."""
+
 SL_COLUMN_HOOK = "interlock_yaw180_x+0_y+1"
 """The hooked SL placement of a build: every SL block set on another in ``specs/`` and in
 :mod:`tamp.generate`'s columns is turned 180 degrees and set 30 mm over and one cube up, its lower layer
@@ -353,28 +368,9 @@ def target_configs(block: str, family: str = "resting") -> tuple[TargetConfig, .
     for c in cands:
         if c.name != SL_COLUMN_HOOK:
             continue
-        why = check_target(block, c, hooked=True)
-        if why == "the fingers would hit the base block":
-            # Held higher up, as a build holds it (skills.grasp.place_grasp_candidates raises its grasps).
-            c, why = _raised(block, c)
-        if why == "":
+        # Held as a build's grasp planner holds it: the block type's region would put a finger into the
+        # block below.
+        c = dataclasses.replace(c, grasp=SL_HOOK_GRASP)
+        if check_target(block, c, hooked=True) == "":
             out.append(c)
     return tuple(out)
-
-
-GRASP_RAISE_STEP = 0.0025
-"""Step (m) by which :func:`target_configs` raises a hooked target's grasp until the fingers clear the base."""
-
-
-def _raised(block: str, cfg: TargetConfig) -> tuple[TargetConfig, str]:
-    """``cfg`` with the lowest grasp range, as wide as the block type's and up to 30 mm higher, whose
-    fingers clear the base block, and ``""``; or ``cfg`` and why none does."""
-    lo, hi = GRASPS[block].up_range
-    why = "the fingers would hit the base block"
-    for k in range(1, 13):
-        up = (round(lo + k * GRASP_RAISE_STEP, 6), round(hi + k * GRASP_RAISE_STEP, 6))
-        raised = dataclasses.replace(cfg, grasp_up=up)
-        why = check_target(block, raised, hooked=True)
-        if why == "":
-            return raised, ""
-    return cfg, why

@@ -4,18 +4,20 @@ hand-written controller, and that with them the controller places it where witho
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
+from skills.grasp import grasps_for_target, place_grasp_candidates
 from skills.placing import PlaceBlockEnv, PlaceEnvConfig, train
 from skills.placing import evaluate as evaluate_place
 from skills.placing.evaluate import evaluate
 from skills.placing.guarded import GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.structure import LEAN_RELEASE_TOL, release_opening
-from skills.placing.targets import GRASPS, SL_COLUMN_HOOK, check_target, target_configs
+from skills.placing.targets import SL_COLUMN_HOOK, SL_HOOK_GRASP, check_target, target_configs
 from tamp.spec import load_spec
 
 HOOK_KW = {"block": "sl", "wrench_obs": True, "targets": "hooked"}
@@ -31,11 +33,19 @@ def test_the_hooked_family_is_the_column_hook_of_the_shipped_specs():
     # The resting check rejects it (its centre of mass is beyond what it rests on), the hooked one admits it.
     assert check_target("sl", hook) == "the held block's centre of mass is not over its support"
     assert check_target("sl", hook, hooked=True) == ""
-    # Held as low as a resting target is held, a finger would go into the block below.
-    lower = type(hook)(hook.name, hook.xyz, hook.yaw)
-    assert check_target("sl", lower, hooked=True) == "the fingers would hit the base block"
-    lo, hi = hook.grasp_up
-    assert lo > GRASPS["sl"].up_range[1] and hi - lo == pytest.approx(np.ptp(GRASPS["sl"].up_range))
+    # Held as the block type's region holds it, a finger would go into the block below.
+    assert (
+        check_target("sl", dataclasses.replace(hook, grasp=None), hooked=True) == "the fingers would hit the base block"
+    )
+    # It is held as a build's grasp planner holds s1: the same axes, place and width.
+    assert hook.grasp == SL_HOOK_GRASP
+    world = {"s0": np.asarray(spec.world_pose("s0"), dtype=float)}
+    keep, why = grasps_for_target(spec, "s1", world, place_grasp_candidates(spec.block("s1").type))
+    first = np.asarray(keep[0].T_block_tcp, dtype=float)
+    assert why == "" and keep[0].width == SL_HOOK_GRASP.width
+    np.testing.assert_allclose(np.abs(first[:3, :3]), np.abs(np.array(SL_HOOK_GRASP.R_block_tcp)), atol=1e-9)
+    np.testing.assert_allclose(first[:2, 3], SL_HOOK_GRASP.origin[:2], atol=1e-9)
+    assert abs(first[2, 3] - np.mean(SL_HOOK_GRASP.up_range)) <= 0.003
 
 
 def test_families_keep_the_resting_targets_and_name_a_bad_one():
@@ -61,6 +71,7 @@ def test_hooked_episodes_give_the_options_a_build_gives_that_placement():
         _, _ = env.reset(seed=1001000)
         assert env.episode.config.name == SL_COLUMN_HOOK
         h = float(env.episode.grasp[2, 3])  # TCP height in the block frame
+        assert SL_HOOK_GRASP.up_range[0] <= h <= SL_HOOK_GRASP.up_range[1] and env.episode.width == 0.06
         opts = env.task_options
         # Aligned 5 mm above the top of the block below (its lower layer ends 30 mm under that top).
         assert opts["approach_height"] == pytest.approx(0.035)
@@ -68,8 +79,8 @@ def test_hooked_episodes_give_the_options_a_build_gives_that_placement():
         # Let go against the wall it leans on, fingers opened 8 mm a side.
         assert opts["offset_kept"] == 0.0 and opts["release_tol"] == LEAN_RELEASE_TOL
         assert 0.0009 < float(np.linalg.norm(opts["offset"])) < 0.0015
-        assert opts["release_opening"] == pytest.approx(release_opening(GRASPS["sl"].width))
-        assert h != 0.0
+        # The fingers squeeze the 60 mm grasp and open 8 mm a side from it.
+        assert opts["width"] == 0.06 and opts["release_opening"] == pytest.approx(release_opening(0.06))
     finally:
         env.close()
     resting = PlaceBlockEnv(block="sl", wrench_obs=True)
