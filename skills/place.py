@@ -326,8 +326,8 @@ class PlaceSkill(Skill):
         ``index``; the block below keeps its own mass spread, drawn from the seed and ``base_index``.
         """
         cell = self.uncertainty.draw(self.seed)
-        own = self.uncertainty.draw(self.seed * 100_003 + index + 1)
-        below = 1.0 if base_index is None else self.uncertainty.draw(self.seed * 100_003 + base_index + 1).mass_own
+        own = self._own_draw(index)
+        below = 1.0 if base_index is None else self._own_draw(base_index).mass_own
         return dataclasses.replace(
             own, table_dz=cell.table_dz, friction=cell.friction, mass_cell=cell.mass_cell,
             mass_held=cell.mass_cell * own.mass_own, mass_base=cell.mass_cell * below,
@@ -343,10 +343,14 @@ class PlaceSkill(Skill):
             return ()
         cell = self.uncertainty.draw(self.seed).mass_cell
         return tuple(
-            (bid, cell * self.uncertainty.draw(self.seed * 100_003 + structure.ids.index(bid) + 1).mass_own)
+            (bid, cell * self._own_draw(structure.ids.index(bid)).mass_own)
             for bid in placed
             if bid not in (block_id, base_id)
         )
+
+    def _own_draw(self, index: int) -> UncertaintyDraw:
+        """The ``index``-th block's own draw (in hand, noise, bias, its mass spread), from the skill's seed."""
+        return self.uncertainty.draw(self.seed * 100_003 + index + 1)
 
     def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Place as planned: closed-loop on a :class:`SteppedPhysics` backend, open-loop on any other.

@@ -165,7 +165,7 @@ from skills.placing.estimate import PoseFilter
 from skills.placing.guarded import NO_SAY, RELEASE_NOW, VETO_RELEASE, GuardedPlacer
 from skills.placing.scripted import ScriptedPlacer
 from skills.placing.spaces import ACTION_HIGH, ACTION_LOW, OBS_LAYOUT, ObsLayout, layout_of, rot6
-from skills.placing.structure import options_among
+from skills.placing.structure import options_among, release_options
 from skills.placing.targets import GRASPS, TargetConfig, block_type, collision_boxes, target_configs
 from skills.placing.task import (
     AREA_CENTER,
@@ -349,8 +349,6 @@ class PlaceBlockEnv(gymnasium.Env):
             else tuple(c for c in target_configs(cfg.block, "all") if c.name in names)
         )
         self._task_options: dict[str, Any] = {}
-        self._options_key: tuple[str, bytes] | None = None
-        self._options_cache: dict[str, Any] = {}
 
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_layout.size,), dtype=np.float32)
         self.action_space = spaces.Box(
@@ -839,19 +837,14 @@ class PlaceBlockEnv(gymnasium.Env):
         return dict(self._task_options)
 
     def _options_for(self, ep: _Episode) -> dict[str, Any]:
-        key = (ep.config.name, ep.T_base.tobytes())
-        if self._options_key != key:
-            base = [part.transformed(ep.T_base) for part in self.block_type.parts]
-            down = np.array([0.0, 0.0, -1.0])
-            opts = options_among(self.block_type, ep.T_held_target, down, base, 0.0)
-            if opts:
-                # Beside the base block: the careful release a build gives it (fingers open 8 mm a side,
-                # slow up until their tips clear), not the full 106 mm stroke that would sweep it.
-                grasp = ep.config.grasp or self.grasp_region
-                opts = options_among(self.block_type, ep.T_held_target, down, base, 0.0, grasp=grasp)
-            self._options_cache = opts
-            self._options_key = key
-        return dict(self._options_cache)
+        bt = self.block_type
+        base = [part.transformed(ep.T_base) for part in bt.parts]
+        opts = options_among(bt, ep.T_held_target, np.array([0.0, 0.0, -1.0]), base, 0.0)
+        if not opts:
+            return {}
+        # Beside the base block: the careful release a build gives it (fingers open 8 mm a side, slow up
+        # until their tips clear), not the full 106 mm stroke that would sweep it.
+        return {**release_options(bt, ep.T_held_target, ep.config.grasp or self.grasp_region), **opts}
 
     @property
     def residual_base(self) -> Any:

@@ -238,6 +238,19 @@ def placing_options(
     )  # fmt: skip
 
 
+def release_options(bt: Any, T_t: np.ndarray, grasp: Any, gripper: Any = None) -> dict[str, Any]:
+    """The grasp's part of :func:`options_among`: the grasped ``width``, a careful ``release_opening``
+    (:func:`release_opening`) and ``retreat_clear``, where the opened fingers rising from a block of type
+    ``bt`` at ``T_t`` (world) clear its top and may speed up."""
+    top = float((bt.bbox_vertices() @ T_t[:3, :3].T + T_t[:3, 3])[:, 2].max())
+    return {
+        "width": float(grasp.width),
+        "release_opening": release_opening(float(grasp.width), gripper),
+        # The opened fingers rise slowly until their tips clear the block's top.
+        "retreat_clear": top - float(T_t[2, 3]) + fingertip_depth() + RETREAT_CLEARANCE,
+    }
+
+
 def options_among(
     bt: Any,
     T_t: np.ndarray,
@@ -253,15 +266,10 @@ def options_among(
     at height ``table_z`` (m); what the placing env gives its controllers for its target
     (:attr:`skills.placing.env.PlaceBlockEnv.task_options`).  ``{}`` for a block that goes straight
     down onto what it rests on, with nothing beside it (and no ``grasp``)."""
-    opts: dict[str, Any] = {}
+    opts: dict[str, Any] = release_options(bt, T_t, grasp, gripper) if grasp is not None else {}
     a = np.asarray(approach, dtype=float)
     corners = bt.bbox_vertices() @ T_t[:3, :3].T + T_t[:3, 3]
     lo, hi = corners.min(axis=0), corners.max(axis=0)
-    if grasp is not None:
-        opts["width"] = float(grasp.width)
-        opts["release_opening"] = release_opening(float(grasp.width), gripper)
-        # The opened fingers rise slowly until their tips clear the block's top.
-        opts["retreat_clear"] = float(hi[2] - T_t[2, 3]) + fingertip_depth() + RETREAT_CLEARANCE
     held = [part.transformed(T_t) for part in bt.parts]
     top = -np.inf
     flush: list[np.ndarray] = []
