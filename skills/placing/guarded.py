@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from skills.placing.config import PlaceEnvConfig
-from skills.placing.scripted import ScriptedPlacer
+from skills.placing.scripted import LIMIT_RELEASE_STEPS, ScriptedPlacer
 from skills.placing.spaces import PlaceObs, layout_for
 from skills.placing.task import DT, MAX_STEPS
 from skills.placing.uncertainty import Uncertainty
@@ -197,7 +197,7 @@ class GuardedPlacer(ScriptedPlacer):
             # Slid in sideways, the block meets a neighbour's face that gives way below the contact
             # force (a brick slides at about 2 N): there the believed position lets go too.
             sideways = abs(float(self.approach[2])) < 0.999
-            at_limit = self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS
+            at_limit = self._at_time_limit(o.time)
             wants = self._over >= self.contact_steps or (sideways and s <= 0.0) or s < -self.guard_depth + 1e-4
             if self._say == VETO_RELEASE:
                 wants = False
@@ -220,9 +220,9 @@ class GuardedPlacer(ScriptedPlacer):
 
     def _lift_steps(self, time: float) -> int:
         """Control steps of the back-off before letting go: ``release_lift`` at ``lift_speed`` (at least one
-        step when on), none where fewer than 12 steps of the episode are left (the release and the retreat
-        need them)."""
-        if self.release_lift <= 0.0 or time >= 1.0 - 12.0 / MAX_STEPS:
+        step when on), none where fewer than :data:`~skills.placing.scripted.LIMIT_RELEASE_STEPS` steps of
+        the episode are left (the release and the retreat need them)."""
+        if self.release_lift <= 0.0 or time >= 1.0 - LIMIT_RELEASE_STEPS / MAX_STEPS:
             return 0
         return max(1, round(self.release_lift / (self.lift_speed * DT)))
 

@@ -15,7 +15,7 @@ orientation within ``align_rot_tol``), at most ``near_speed`` over the last
 ``near_height`` and touching down at ``landing_speed``; open the gripper to
 ``release_opening`` once the block sits at its target (within
 ``release_tol`` horizontally, ``seat_tol`` vertically and
-``release_rot_tol``), or 3 steps before the time limit at the latest; move
+``release_rot_tol``), or :data:`LIMIT_RELEASE_STEPS` before the time limit at the latest; move
 straight up once the fingers are open (the episode then ends as the TCP gets
 0.1 m away).  The defaults are the placing environment's task: a 2 cm
 approach from above, the fingers opened fully; the build pipeline sets them
@@ -58,6 +58,11 @@ def _rotvec(R: np.ndarray) -> np.ndarray:
 
 APPROACH_HEIGHT = 0.02
 """Default hover height (m): how far back along the approach the block is aligned (the env's task)."""
+LIMIT_RELEASE_STEPS = 12
+"""Control steps before the time limit at which a block still held is let go: what the fingers need to
+open and the retreat to take them 1 cm off the block, the env's test of a release (with 8 mm a side
+and the slow retreat of a careful release, 11 steps are not enough: 14 of 200 hooked SL placements under
+``cell`` were not let go in time; 3 steps, the earlier value, left 21 of 200 held)."""
 
 
 def _speed(d: float, v_max: float, a_max: float, gain: float) -> float:
@@ -88,8 +93,8 @@ class ScriptedPlacer:
     in the fingers, which the arm cannot always take out, lands flat all the
     same); ``near_speed`` (m/s):
     the greatest speed along the approach over its last ``near_height`` (m),
-    braking towards it at ``decel``; ``release_at_time_limit``: let go 3 steps
-    before the episode's time limit whatever the block's pose (the env's
+    braking towards it at ``decel``; ``release_at_time_limit``: let go
+    ``limit_release_steps`` control steps before the episode's time limit whatever the block's pose (the env's
     task; off, the placer keeps going, for a caller that runs it longer);
     ``offset`` (m, world): the block moves in this far off its target (away
     from the faces it must end up flush against) and makes up the offset
@@ -141,6 +146,7 @@ class ScriptedPlacer:
         near_height: float = 0.0,
         near_speed: float = math.inf,
         release_at_time_limit: bool = True,
+        limit_release_steps: int = LIMIT_RELEASE_STEPS,
         offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
         offset_kept: float = 0.0,
         retreat_clear: float = 0.0,
@@ -173,6 +179,7 @@ class ScriptedPlacer:
         self.near_height = near_height
         self.near_speed = near_speed
         self.release_at_time_limit = release_at_time_limit
+        self.limit_release_steps = int(limit_release_steps)
         self.offset = np.asarray(offset, dtype=float).reshape(3)
         n_off = float(np.linalg.norm(self.offset))
         self.retreat_clear = retreat_clear
@@ -195,6 +202,10 @@ class ScriptedPlacer:
         self.landing_height = landing_height
         self.landing_speed = landing_speed
         self.retreat_speed = retreat_speed
+
+    def _at_time_limit(self, time: float) -> bool:
+        """Whether a block still held must be let go now, ``limit_release_steps`` before the time limit."""
+        return self.release_at_time_limit and time >= 1.0 - self.limit_release_steps / MAX_STEPS
 
     @classmethod
     def for_config(cls, config: PlaceEnvConfig, **options: Any) -> ScriptedPlacer:
@@ -254,11 +265,7 @@ class ScriptedPlacer:
             closure = self._release_closure
             slow = float(o.tcp_pos[2] - T_held[2, 3]) < self.retreat_clear
             v[2] = self.slow_retreat_speed if slow else self.retreat_speed
-        elif (
-            opening > self.width + self._releasing
-            or self._placed(e_p, e_r)
-            or (self.release_at_time_limit and o.time >= 1.0 - 3.0 / MAX_STEPS)
-        ):
+        elif opening > self.width + self._releasing or self._placed(e_p, e_r) or self._at_time_limit(o.time):
             # Release (and keep releasing once the fingers have begun to open).
             closure = self._release_closure
         else:

@@ -15,7 +15,7 @@ from skills.placing import PlaceBlockEnv, PlaceEnvConfig, train
 from skills.placing import evaluate as evaluate_place
 from skills.placing.evaluate import evaluate
 from skills.placing.guarded import GuardedPlacer
-from skills.placing.scripted import ScriptedPlacer
+from skills.placing.scripted import LIMIT_RELEASE_STEPS, ScriptedPlacer
 from skills.placing.structure import LEAN_RELEASE_TOL, release_opening
 from skills.placing.targets import SL_COLUMN_HOOK, SL_HOOK_GRASP, check_target, target_configs
 from tamp.spec import load_spec
@@ -118,6 +118,34 @@ def test_with_the_task_options_the_hook_is_placed_and_without_them_it_is_not():
     blind = evaluate(Blind(), block="sl", episodes=8, seed=1001000, env_kwargs=kw, progress=False)
     # It strikes the block below on the way in (20 mm up, not 35) and lets go off the wall.
     assert blind["success_rate"] <= 0.5 and blind["mean_pos_err_mm"] > 5.0
+
+
+def test_a_hook_still_held_near_the_time_limit_is_let_go_in_time():
+    """The careful release (8 mm a side, slow retreat) needs about 12 control steps to count as let go.
+    Under ``cell`` the hook's guarded descent on seed 1001003 feels contact only 9 steps before the limit:
+    with the limit's release 3 steps before it (the earlier value) that is when it lets go, and the block is
+    still in the fingers when the episode ends; let go LIMIT_RELEASE_STEPS before the limit, it is released
+    and placed."""
+    kw = {**HOOK_KW, "uncertainty": "cell", "estimator": "kalman"}
+    env = PlaceBlockEnv(**kw)
+    try:
+        outcome = {}
+        for steps in (3, LIMIT_RELEASE_STEPS):
+            obs, _ = env.reset(seed=1001003)
+            policy = GuardedPlacer.for_config(PlaceEnvConfig.from_dict(kw), limit_release_steps=steps)
+            policy = policy.for_task(env.task_options)
+            latched_at, t, done = None, 0, False
+            while not done:
+                obs, _, terminated, truncated, info = env.step(policy(obs))
+                if latched_at is None and policy._latched:
+                    latched_at = t
+                t, done = t + 1, terminated or truncated
+            outcome[steps] = (latched_at, t, bool(info["released"]), bool(info["is_success"]))
+        latched_at, t, released, placed = outcome[3]
+        assert 60 - LIMIT_RELEASE_STEPS < latched_at < 57 and t == 60 and not released and not placed
+        assert outcome[LIMIT_RELEASE_STEPS] == (60 - LIMIT_RELEASE_STEPS, 60, True, True)
+    finally:
+        env.close()
 
 
 def test_the_clis_take_the_target_family(tmp_path):

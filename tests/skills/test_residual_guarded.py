@@ -10,7 +10,9 @@ import pytest
 from skills.placing import GuardedPlacer, PlaceBlockEnv
 from skills.placing import train as train_place
 from skills.placing.config import PlaceEnvConfig
+from skills.placing.scripted import LIMIT_RELEASE_STEPS
 from skills.placing.spaces import OBS_LAYOUT_RESIDUAL, layout_for
+from skills.placing.task import MAX_STEPS
 
 OVER = dict(train_place.OVER_GUARDED_ENV)
 SEED = 1_000_003
@@ -64,9 +66,11 @@ def test_the_policy_lets_go_early_or_vetoes_letting_go() -> None:
     now, _ = _rollout(env, _say(0.0))
     assert now[-1]["released"]
     assert next(i for i, inf in enumerate(now) if inf["released"]) < released_at
-    never, _ = _rollout(env, _say(1.0))  # "not now", every step: the guard never lets go
-    assert not any(inf["released"] for inf in never)
-    assert never[-1]["time_limit"]
+    # "Not now", every step: the wrist's contact never lets go; only the time limit's release does (a
+    # veto does not hold the block past it), so it is let go late, with just the steps the release needs.
+    never, _ = _rollout(env, _say(1.0))
+    vetoed_at = next(i for i, inf in enumerate(never) if inf["released"])
+    assert vetoed_at >= MAX_STEPS - LIMIT_RELEASE_STEPS > released_at
 
 
 def test_the_residual_moves_the_block_without_a_gate() -> None:
