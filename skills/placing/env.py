@@ -1272,6 +1272,12 @@ class PlaceBlockEnv(gymnasium.Env):
         """The current episode's sampled scene (seed, target, poses, start configuration)."""
         return self._ep
 
+    @property
+    def uncertainty_draw(self) -> UncertaintyDraw | None:
+        """The current episode's drawn cell errors (friction, masses, in-hand offset, noise seeds; see
+        :class:`skills.placing.uncertainty.UncertaintyDraw`), or None where nothing was drawn (the exact cell)."""
+        return self._draw
+
     def render(self) -> np.ndarray | None:
         """An RGB image (240x320x3, uint8) of the scene for ``render_mode="rgb_array"``."""
         if self.render_mode != "rgb_array":

@@ -147,6 +147,11 @@ class GuardedPlacer(ScriptedPlacer):
         self._lift_say: bool | None = None
         self._lift_left = 0
 
+    @property
+    def latched(self) -> bool:
+        """Whether it has decided to let go of the block this episode (the decision stays taken)."""
+        return self._latched
+
     def act(self, obs: np.ndarray, *, release: int = NO_SAY, lift: bool | None = None) -> np.ndarray:
         """Like calling it, with a say on letting go (a residual policy's, :class:`PlaceBlockEnv`'s
         ``residual_release``): :data:`RELEASE_NOW` latches the release at once if the block is
