@@ -4,14 +4,15 @@
 
 Every episode is run as ``guarded`` is (reading the estimator's positions by default) and then once
 for each step ``k`` of ``--from``, ``--from`` + ``--every``, ... up to the time limit's own release
-(:data:`skills.placing.scripted.LIMIT_RELEASE_STEPS` before the end), with "let go now" said from
-step ``k`` on (heard once the guarded descent begins, as a residual policy's release say is:
-:meth:`skills.placing.guarded.GuardedPlacer.act`).  Reported: the controller's success, each fixed
-``k``'s, and the oracle's, which lets go at the best of these times in each episode with hindsight, an
-upper bound on what choosing the release time alone could add; the episodes no release time places,
-by the episode's friction factor.  The env is rebuilt at every reset (``exact_reset``), so the
-rollouts of one seed are the same up to the step they differ.  Default seeds: the validation range,
-apart from the 1,000 reported held-out ones.  Not a shipped controller.
+(:data:`skills.placing.scripted.LIMIT_RELEASE_STEPS` before the end), let go at ``k``: "not now" said
+before it (the wrist's contact ignored) and "let go now" from it on, as a residual policy's release say
+can (:meth:`skills.placing.guarded.GuardedPlacer.act`; "now" is heard once the guarded descent begins,
+so where that begins after ``k`` the block is let go as it does).  Reported: the controller's success,
+each ``k``'s, and the oracle's, which lets go at the best of these times in each episode with
+hindsight, a bound on what choosing the release time alone could add (on this grid of times); the
+episodes no release time places, by the episode's friction factor.  The env is rebuilt at every
+reset (``exact_reset``), so the rollouts of one seed are the same up to the step they differ.  Default
+seeds: the validation range, apart from the 1,000 reported held-out ones.  Not a shipped controller.
 """
 
 from __future__ import annotations
@@ -29,20 +30,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from skills.placing import PlaceBlockEnv, PlaceEnvConfig  # noqa: E402
 from skills.placing.config import ESTIMATORS  # noqa: E402
-from skills.placing.guarded import NO_SAY, RELEASE_NOW, GuardedPlacer  # noqa: E402
+from skills.placing.guarded import NO_SAY, RELEASE_NOW, VETO_RELEASE, GuardedPlacer  # noqa: E402
 from skills.placing.scripted import LIMIT_RELEASE_STEPS  # noqa: E402
 from skills.placing.targets import TARGET_FAMILIES  # noqa: E402
 from skills.placing.task import MAX_STEPS  # noqa: E402
 from skills.placing.uncertainty import PRESETS  # noqa: E402
 
 
-def rollout(env: PlaceBlockEnv, base: GuardedPlacer, seed: int, say_from: int | None) -> tuple[bool, int | None]:
-    """One episode of ``seed``: whether it placed the block, and the step the controller decided to let go."""
+def rollout(env: PlaceBlockEnv, base: GuardedPlacer, seed: int, at: int | None) -> tuple[bool, int | None]:
+    """One episode of ``seed``, let go at step ``at`` (None: as the controller decides): whether it placed
+    the block, and the step the decision to let go was taken."""
     obs, _ = env.reset(seed=seed)
     policy = base.for_task(env.task_options)
     latched, done, t, info = None, False, 0, {}
     while not done:
-        say = RELEASE_NOW if say_from is not None and t >= say_from else NO_SAY
+        say = NO_SAY if at is None else (RELEASE_NOW if t >= at else VETO_RELEASE)
         action = policy.act(obs, release=say)
         if latched is None and policy.latched:
             latched = t
@@ -59,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--estimator", choices=ESTIMATORS, default="kalman")
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1001000)
-    ap.add_argument("--from", dest="first", type=int, default=20, help="the earliest step told to let go")
+    ap.add_argument("--from", dest="first", type=int, default=20, help="the earliest release step tried")
     ap.add_argument("--every", type=int, default=2, help="steps between the release times tried")
     ap.add_argument("--json", type=Path, help="also write the result here")
     a = ap.parse_args(argv)
@@ -82,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         for seed in range(a.seed, a.seed + a.episodes):
             ok, latched = rollout(env, base, seed, None)
             draw = env.uncertainty_draw
-            placed_at = {k: rollout(env, base, seed, k)[0] for k in times if latched is None or k < latched}
+            placed_at = {k: rollout(env, base, seed, k)[0] for k in times}
             rows.append({"seed": seed, "placed": ok, "latched": latched,
                          "friction": None if draw is None else float(draw.friction),
                          "placed_at": [k for k, v in placed_at.items() if v]})  # fmt: skip
@@ -90,15 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         env.close()
     base_ok = np.array([r["placed"] for r in rows])
     oracle = np.array([r["placed"] or bool(r["placed_at"]) for r in rows])
-    # A fixed release time k: told to let go from k on; where the controller let go before k, its own outcome.
-    fixed = {
-        k: float(
-            np.mean(
-                [k in r["placed_at"] or (r["placed"] and r["latched"] is not None and r["latched"] <= k) for r in rows]
-            )
-        )  # fmt: skip
-        for k in times
-    }
+    fixed = {k: float(np.mean([k in r["placed_at"] for r in rows])) for k in times}
     lost = [r["friction"] for r in rows if not r["placed"] and not r["placed_at"]]
     out = {
         "benchmark": "place_release_oracle", "block": a.block, "targets": a.targets, "uncertainty": a.uncertainty,

@@ -48,6 +48,17 @@ NO_SAY, RELEASE_NOW, VETO_RELEASE = 0, -1, 1
 """What a residual policy says on letting go (:meth:`GuardedPlacer.act`): nothing, now, not now."""
 
 
+CONTACT_FORCE = 2.0
+"""The rise (N) of the wrist's force against the approach over its free-air value that means contact."""
+LEAN_CONTACT_FORCE = 3.0
+"""That rise for a block that will stand by leaning on a neighbour's face (the hooked SL block of a
+column; ``leans`` in :func:`skills.placing.structure.options_among`).  With 1 N of noise a single
+reading passes 2 N above the free-air value by chance in about one control step of forty, and such a
+block let go a few millimetres above its seat tips as it lands: on 200 validation episodes of the
+hooked SL target under ``cell`` (``guarded`` + estimator) 3 N placed 89 % against 82.5 % at 2 N, and
+under ``none`` 100 % against 98 %; on the resting SL targets 3 N placed as often but with a 20 %
+larger error, so they keep 2 N (``benchmarks/place_guarded_options.py``)."""
+
 LATENCY_GAINS = {"gain": 4.0, "rot_gain": 3.0}
 """The guarded controller's gains (1/s) for a cell with actuation latency (``cell``: one control step)."""
 NO_LATENCY_GAINS = {"gain": 8.0, "rot_gain": 6.0}
@@ -68,7 +79,8 @@ class GuardedPlacer(ScriptedPlacer):
     below the believed target it goes at most, ``guard_speed`` (m/s) its
     sinking speed, ``contact_force`` (N) the rise of the wrist's force against
     the approach (its z force going straight down) over its free-air value
-    that means contact, ``contact_steps`` how many
+    that means contact (default :data:`CONTACT_FORCE`, for a block that ``leans``
+    :data:`LEAN_CONTACT_FORCE`), ``contact_steps`` how many
     consecutive control steps must show it, ``baseline_rate`` (0..1) the
     weight of a new reading in the free-air running mean (``contact_force`` 2 N: on 100
     training episodes under ``cell`` it placed as often as 3 N, rect 99 % and SL 97 %, and pushed
@@ -92,7 +104,7 @@ class GuardedPlacer(ScriptedPlacer):
         guard_height: float = 0.006,
         guard_depth: float = 0.005,
         guard_speed: float = 0.012,
-        contact_force: float = 2.0,
+        contact_force: float | None = None,
         contact_steps: int = 1,
         baseline_rate: float = 0.3,
         release_lift: float = 0.0,
@@ -109,6 +121,8 @@ class GuardedPlacer(ScriptedPlacer):
             landing_speed=guard_speed,
             **options,
         )
+        if contact_force is None:
+            contact_force = LEAN_CONTACT_FORCE if self.leans else CONTACT_FORCE
         if not (guard_height > 0 and guard_depth > 0 and guard_speed > 0 and contact_force > 0):
             raise ValueError("guard_height, guard_depth, guard_speed and contact_force must be positive")
         self.guard_height = guard_height

@@ -104,7 +104,11 @@ class ScriptedPlacer:
     ``retreat_clear`` (m): the TCP rises at only ``slow_retreat_speed`` (m/s)
     until it is this far above the released block's frame (where the
     fingertips clear the block: a fast start would swing the opened fingers
-    into it sideways).
+    into it sideways); ``leans``: the block will stand by leaning on the faces
+    it closes in to (:func:`skills.placing.structure.options_among` says so);
+    this controller places it like any other (its ``release_tol`` does the
+    work), :class:`skills.placing.guarded.GuardedPlacer` takes a firmer push
+    for contact.
     """
 
     _made_with: dict[str, Any]
@@ -151,6 +155,7 @@ class ScriptedPlacer:
         offset_kept: float = 0.0,
         retreat_clear: float = 0.0,
         slow_retreat_speed: float = 0.1,
+        leans: bool = False,
     ) -> None:
         block_type(block)
         if action_space not in ("joint", "cartesian"):
@@ -184,6 +189,7 @@ class ScriptedPlacer:
         n_off = float(np.linalg.norm(self.offset))
         self.retreat_clear = retreat_clear
         self.slow_retreat_speed = slow_retreat_speed
+        self.leans = bool(leans)
         self.final_offset = self.offset / n_off * min(offset_kept, n_off) if n_off > 0 else np.zeros(3)
         self.tcp_offset = RH_P12_RN.tcp_offset
         self.max_joint_velocity = max_joint_velocity

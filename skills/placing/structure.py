@@ -228,7 +228,8 @@ def placing_options(
     (:func:`flush_offset`), closes in to :data:`FLUSH_GAP` over the last 3 mm
     and is let go only within 0.5 mm of its target; a block that stands by
     leaning on those faces (:func:`leans_on_side_faces`) closes in all the way
-    and is let go within :data:`LEAN_RELEASE_TOL`.
+    and is let go within :data:`LEAN_RELEASE_TOL` (and ``leans`` says so: the guarded controller then
+    takes a firmer push for contact, :data:`skills.placing.guarded.LEAN_CONTACT_FORCE`).
     """
     others = [part for bid, part in placed_parts(structure, placed) if bid != block_id]
     table_z = float(np.asarray(structure.scene.T_world_place, dtype=float)[2, 3])
@@ -301,4 +302,5 @@ def options_among(
             # It stands by leaning on those faces: let go against them, not off them.
             opts["offset_kept"] = 0.0
             opts["release_tol"] = LEAN_RELEASE_TOL
+            opts["leans"] = True
     return opts

@@ -14,7 +14,7 @@ from skills.grasp import grasps_for_target, place_grasp_candidates
 from skills.placing import PlaceBlockEnv, PlaceEnvConfig, train
 from skills.placing import evaluate as evaluate_place
 from skills.placing.evaluate import evaluate
-from skills.placing.guarded import GuardedPlacer
+from skills.placing.guarded import CONTACT_FORCE, LEAN_CONTACT_FORCE, GuardedPlacer
 from skills.placing.scripted import LIMIT_RELEASE_STEPS, ScriptedPlacer
 from skills.placing.structure import LEAN_RELEASE_TOL, release_opening
 from skills.placing.targets import SL_COLUMN_HOOK, SL_HOOK_GRASP, check_target, target_configs
@@ -77,7 +77,7 @@ def test_hooked_episodes_give_the_options_a_build_gives_that_placement():
         assert opts["approach_height"] == pytest.approx(0.035)
         assert opts["near_height"] == opts["approach_height"] and opts["align_tol"] == 0.0005
         # Let go against the wall it leans on, fingers opened 8 mm a side.
-        assert opts["offset_kept"] == 0.0 and opts["release_tol"] == LEAN_RELEASE_TOL
+        assert opts["offset_kept"] == 0.0 and opts["release_tol"] == LEAN_RELEASE_TOL and opts["leans"] is True
         assert 0.0009 < float(np.linalg.norm(opts["offset"])) < 0.0015
         # The fingers squeeze the 60 mm grasp and open 8 mm a side from it.
         assert opts["width"] == 0.06 and opts["release_opening"] == pytest.approx(release_opening(0.06))
@@ -118,6 +118,26 @@ def test_with_the_task_options_the_hook_is_placed_and_without_them_it_is_not():
     blind = evaluate(Blind(), block="sl", episodes=8, seed=1001000, env_kwargs=kw, progress=False)
     # It strikes the block below on the way in (20 mm up, not 35) and lets go off the wall.
     assert blind["success_rate"] <= 0.5 and blind["mean_pos_err_mm"] > 5.0
+
+
+def test_a_block_that_leans_takes_a_firmer_push_for_contact():
+    """A single 1 N-noise reading passes 2 N by chance; let go millimetres above its seat, a hooked block
+    tips. The guarded controller takes LEAN_CONTACT_FORCE for a block that leans, 2 N for any other, and a
+    contact force it was made with wins."""
+    env = PlaceBlockEnv(**HOOK_KW)
+    try:
+        env.reset(seed=1001000)
+        hooked = env.task_options
+    finally:
+        env.close()
+    cfg = PlaceEnvConfig.from_dict({**HOOK_KW, "uncertainty": "cell"})
+    plain = GuardedPlacer.for_config(cfg)
+    assert plain.contact_force == CONTACT_FORCE == 2.0 and not plain.leans
+    leaning = plain.for_task(hooked)
+    assert leaning.leans and leaning.contact_force == LEAN_CONTACT_FORCE > CONTACT_FORCE
+    assert GuardedPlacer.for_config(cfg, contact_force=2.5).for_task(hooked).contact_force == 2.5
+    # The scripted controller takes the same options (it places a leaning block like any other).
+    assert ScriptedPlacer.for_config(cfg).for_task(hooked).leans
 
 
 def test_a_hook_still_held_near_the_time_limit_is_let_go_in_time():
