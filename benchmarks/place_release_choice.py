@@ -39,7 +39,7 @@ def _run(env: PlaceBlockEnv, policy: GuardedPlacer, seed: int) -> tuple[np.ndarr
     at_contact, done, info = None, False, {}
     while not done:
         a = policy(obs)
-        if at_contact is None and policy._latched:
+        if at_contact is None and policy.latched:
             at_contact = _features(obs)
         obs, _, done, _, info = env.step(a)
     return at_contact, info

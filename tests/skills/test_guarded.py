@@ -57,7 +57,7 @@ def test_wrist_reading_scales_with_the_drawn_mass_and_carries_the_set_noise():
     env.reset(seed=1_000_002)
     for _ in range(5):
         _, _, _, _, info = env.step(HOLD)
-    weight = env.block_type.mass * env._draw.mass_held * GRAVITY
+    weight = env.block_type.mass * env.uncertainty_draw.mass_held * GRAVITY
     assert float(np.linalg.norm(info["wrench"][:3])) == pytest.approx(weight, rel=0.10)
     env.close()
     quiet = PlaceBlockEnv(block="rect", wrench_force_noise=0.0, wrench_torque_noise=0.0)
@@ -180,7 +180,7 @@ def test_a_block_slid_in_sideways_is_let_go_at_its_believed_target() -> None:
     down = GuardedPlacer.for_config(cfg)
     sideways._act(at_target)
     down._act(at_target)
-    assert sideways._latched and not down._latched
+    assert sideways.latched and not down.latched
 
 
 def test_release_lift_backs_off_holding_the_block_then_lets_go() -> None:

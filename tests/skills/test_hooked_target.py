@@ -157,7 +157,7 @@ def test_a_hook_still_held_near_the_time_limit_is_let_go_in_time():
             latched_at, t, done = None, 0, False
             while not done:
                 obs, _, terminated, truncated, info = env.step(policy(obs))
-                if latched_at is None and policy._latched:
+                if latched_at is None and policy.latched:
                     latched_at = t
                 t, done = t + 1, terminated or truncated
             outcome[steps] = (latched_at, t, bool(info["released"]), bool(info["is_success"]))

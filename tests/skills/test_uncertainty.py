@@ -188,7 +188,7 @@ def test_none_rollouts_equal_the_ones_recorded_before_the_model(block):
 
 def test_table_height_shifts_the_observed_base_and_targets_only(none_obs):
     env, obs, info = _reset(table_height=0.003)
-    dz = env._draw.table_dz
+    dz = env.uncertainty_draw.table_dz
     assert abs(dz) > 1e-4
     assert _differs(obs, none_obs[0]) == {"base_pos", "held_target_pos", "base_target_pos"}
     for name in ("base_pos", "held_target_pos", "base_target_pos"):
@@ -203,7 +203,7 @@ def test_table_height_shifts_the_observed_base_and_targets_only(none_obs):
 
 def test_in_hand_error_moves_the_true_block_not_its_observation(none_obs):
     env, obs, _info = _reset(in_hand=0.003)
-    dz = env._draw.in_hand_dz
+    dz = env.uncertainty_draw.in_hand_dz
     assert abs(dz) > 1e-4
     assert _differs(obs, none_obs[0]) <= {"held_pos", "held_rot", "held_vel", "held_angvel", "joint_sin",
                                           "joint_cos", "joint_vel", "tcp_pos", "tcp_rot", "tcp_vel",
@@ -267,7 +267,7 @@ def test_latency_delays_the_action_by_one_step():
 
 def test_friction_and_mass_scale_the_blocks_dynamics_and_nothing_observed(none_obs):
     env, obs, _ = _reset(friction_scale=(0.5, 1.5), mass_scale=(0.5, 2.0))
-    d, c = env._draw, env._client
+    d, c = env.uncertainty_draw, env._client
     assert d.friction != 1.0 and d.mass_held != 1.0 and d.mass_base != 1.0
     m = env.block_type.mass
     assert p.getDynamicsInfo(env._held, -1, physicsClientId=c)[0] == pytest.approx(m * d.mass_held)
@@ -312,7 +312,7 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         draw = CELL.draw(42)
         obs = env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
                          base_body=bodies[0], uncertainty="cell", seed=42, others=[(other, 1.7)])  # fmt: skip
-        assert env._draw == draw
+        assert env.uncertainty_draw == draw
         assert p.getDynamicsInfo(bodies[1], -1, physicsClientId=c)[0] == pytest.approx(mass0 * draw.mass_held)
         # A build's other placed blocks weigh what the cell says, and their friction follows the cell's.
         mass_o, fric_o = p.getDynamicsInfo(other, -1, physicsClientId=c)[:2]
@@ -333,7 +333,7 @@ def test_attach_takes_an_uncertainty_and_a_seed_and_detach_restores_the_blocks()
         # The old signature still works (the env's uncertainty, here none).
         env.attach(client=c, robot=robot, held_body=bodies[1], held_type=bt, T_held_target=ep.T_held_target,
                    base_body=bodies[0])  # fmt: skip
-        assert env._draw is None
+        assert env.uncertainty_draw is None
         assert np.array_equal(OBS_LAYOUT.decode(env._last_obs).tcp_pos, env._tcp_p.astype(np.float32))
         env.detach()
         env.close()
