@@ -10,11 +10,11 @@ whose every prefix is stable) and built on a fresh
 (grasp, transport, place per block, the placing controller closed-loop in
 the simulation).  Per spec it reports, from the :class:`tamp.report.BuildReport`:
 ``success`` (every block placed within 5 mm and 3 deg of its target, none
-moved more than 1 mm after its placement, the build not stopped), ``blocks``
+moved more than 1 mm after its placement unless into its seat, the build not stopped), ``blocks``
 (placed / total), ``max_pos_err_mm`` and ``max_rot_err_deg`` (worst block,
 measured at the end of the build), ``max_disturbance_mm`` (the largest
 movement of any placed block after its own placement), ``blocks_failed``,
-``blocks_disturbed``, ``collapsed`` (report format ``report_version``),
+``blocks_disturbed``, ``blocks_settled``, ``collapsed`` (report format ``report_version``),
 ``plan_time_s`` (wall-clock planning of the skills, the order search not
 included), ``exec_time_s`` (simulated robot time of every trajectory and
 of the placing), ``wall_s`` (wall-clock of the whole build, planning the
@@ -78,6 +78,7 @@ def build_spec(
         "max_disturbance_mm": report.max_disturbance_mm,
         "blocks_failed": report.blocks_failed,
         "blocks_disturbed": report.blocks_disturbed,
+        "blocks_settled": report.blocks_settled,
         "collapsed": report.collapsed,
         "report_version": report.report_version,
         "plan_time_s": round(report.plan_time_s, 2),

@@ -582,8 +582,8 @@ def _deviation(
     structure: Structure, state: BuildState, bid: str, at_place: dict[str, np.ndarray], opt: BuildOptions
 ) -> _Deviation | None:
     """The first problem after ``bid`` was placed: ``bid`` outside tolerance, else an earlier placed block
-    that moved more than :data:`DISTURBED_MM` since its own placement (the one that moved most); None if
-    all is well.  ``state.placed`` holds the observed poses."""
+    that moved more than :data:`DISTURBED_MM` since its own placement (the one that moved most) and did not
+    settle into its seat (:func:`_settled`); None if all is well.  ``state.placed`` holds the observed poses."""
 
     def errs(k: str) -> tuple[float, float]:
         T, T0 = np.asarray(state.placed[k], dtype=float), structure.world_pose(k)
@@ -599,8 +599,11 @@ def _deviation(
         if k == bid or k not in state.placed:
             continue
         corners = structure.block(k).type.bbox_vertices()
-        moved = _corner_motion(corners, T0, np.asarray(state.placed[k], dtype=float)) * 1000
-        if moved > DISTURBED_MM and (worst is None or moved > worst[0]):
+        T = np.asarray(state.placed[k], dtype=float)
+        moved = _corner_motion(corners, T0, T) * 1000
+        if moved <= DISTURBED_MM or _settled(corners, T0, T, structure.world_pose(k), opt):
+            continue
+        if worst is None or moved > worst[0]:
             worst = (moved, k)
     if worst is None:
         return None
@@ -721,13 +724,34 @@ def _final_errors(
         b.pos_err_mm = round(err, 3)
         b.rot_err_deg = round(rotation_error_deg(T, structure.world_pose(b.id)), 3)
         b.moved_after_place_mm = round(moved, 3)
-        b.disturbed = moved > DISTURBED_MM
+        b.settled = moved > DISTURBED_MM and _settled(corners, at_place[b.id], T, structure.world_pose(b.id))
+        b.disturbed = moved > DISTURBED_MM and not b.settled
         was = b.success
         b.success = b.success and err <= SUCCESS_POS_MM and b.rot_err_deg <= SUCCESS_ROT_DEG
         if was and not b.success:
             b.reason = "disturbed by later blocks"
         elif b.disturbed and b.success:
             b.reason = f"moved {moved:.1f} mm by later blocks"
+        elif b.settled and b.success and not b.reason:
+            b.reason = f"settled {moved:.1f} mm into its seat as later blocks were placed"
+
+
+def _settled(
+    corners: np.ndarray, T_place: np.ndarray, T_now: np.ndarray, T_target: np.ndarray, opt: BuildOptions | None = None
+) -> bool:
+    """Whether a placed block that moved since its placement (``T_place`` to ``T_now``) settled into its seat:
+    every corner of its bounding box ``corners`` (block frame) is now, at most, as far from where it belongs
+    (``T_target``) as the farthest one was at placement, and the block is within the build's tolerance
+    (``opt``; default 5 mm / 3 deg).  A later block pressing a tilted one flat moves it that way (in
+    ``mixed_field`` under ``cell`` an SL block let go 1.6 deg tilted moved 1.3 mm as the next was seated on
+    it, and ended 0.6 mm and 0.04 deg from its target); such a block is not disturbed."""
+    tol_mm = SUCCESS_POS_MM if opt is None else opt.tolerance_mm
+    tol_deg = SUCCESS_ROT_DEG if opt is None else opt.tolerance_deg
+    if float(np.linalg.norm(T_now[:3, 3] - T_target[:3, 3])) * 1000 > tol_mm:
+        return False
+    if rotation_error_deg(T_now, T_target) > tol_deg:
+        return False
+    return _corner_motion(corners, T_now, T_target) <= _corner_motion(corners, T_place, T_target)
 
 
 def _corner_motion(corners: np.ndarray, A: np.ndarray, B: np.ndarray) -> float:

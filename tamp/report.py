@@ -15,7 +15,8 @@ Top level
     stopped), ``message`` (why it stopped, empty otherwise),
     ``blocks_failed`` (blocks not placed or outside tolerance, at placement
     or at the end), ``blocks_disturbed`` (placed blocks that moved more than
-    :data:`DISTURBED_MM` after their own placement), ``collapsed`` (some
+    :data:`DISTURBED_MM` after their own placement, not into their seats),
+    ``blocks_settled`` (those that moved more than that into their seats), ``collapsed`` (some
     placed block ended more than :data:`COLLAPSED_MM` from its target),
     ``max_pos_err_mm`` / ``max_rot_err_deg`` (worst error at the end),
     ``max_disturbance_mm`` (the largest movement of any placed block after its
@@ -40,7 +41,9 @@ Per block (``blocks``)
     ``pos_err_mm`` / ``rot_err_deg`` (at the end of the build),
     ``moved_after_place_mm`` (the largest displacement of a corner of its
     bounding box between its placement and the end), ``disturbed``
-    (moved more than :data:`DISTURBED_MM`), ``repairs`` (times it was picked
+    (moved more than :data:`DISTURBED_MM`, and not ``settled``), ``settled`` (moved more than that, but
+    into its seat: every bounding-box corner now at most as far from its target as the farthest one
+    was at placement, and within tolerance; a later block pressing a tilted one flat), ``repairs`` (times it was picked
     up again and re-placed by the check after a placement) and
     ``repair_reasons`` (why, one per repair); ``regrasps``: one entry per
     put-down in the regrasp area (:mod:`skills.regrasp`: ``rest`` the face it
@@ -64,11 +67,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-REPORT_VERSION = 4
+REPORT_VERSION = 5
 """Version of the JSON format; 2 added the at-placement errors, the disturbance of every block,
 ``blocks_failed``, ``blocks_disturbed`` and ``collapsed``; 3 added ``check_stop`` and the blocks'
 ``repairs`` and ``repair_reasons``; 4 added ``planner``, the transport skills' ``planner`` and
-``solved_by``, the blocks' ``regrasps`` and the ``put_down`` skill."""
+``solved_by``, the blocks' ``regrasps`` and the ``put_down`` skill; 5 added the blocks' ``settled`` and ``blocks_settled`` (a block moved into its seat by
+a later one is no longer disturbed)."""
 DISTURBED_MM = 1.0
 """A placed block that moves more than this (mm) after its own placement is disturbed."""
 COLLAPSED_MM = 20.0
@@ -111,6 +115,7 @@ class BlockOutcome:
     rot_err_deg_at_place: float | None = None
     moved_after_place_mm: float | None = None
     disturbed: bool = False
+    settled: bool = False
     repairs: int = 0
     repair_reasons: list[str] = field(default_factory=list)
     regrasps: list[dict[str, Any]] = field(default_factory=list)
@@ -131,6 +136,7 @@ class BuildReport:
     max_disturbance_mm: float | None = None
     blocks_failed: int = 0
     blocks_disturbed: int = 0
+    blocks_settled: int = 0
     collapsed: bool = False
     errors_measured: bool = True
     """False where the backend cannot observe blocks (the real UR10): every error field is then None
@@ -162,6 +168,7 @@ class BuildReport:
         not_reached = len(self.order) - len(self.blocks)
         self.blocks_failed = sum(not b.success for b in self.blocks) + not_reached
         self.blocks_disturbed = sum(b.disturbed for b in self.blocks)
+        self.blocks_settled = sum(b.settled for b in self.blocks)
         self.collapsed = any(e > COLLAPSED_MM for e in pos)
         self.success = (self.blocks_failed == 0 and self.blocks_disturbed == 0 and not self.message
                         and self.check_stop is None)  # fmt: skip
@@ -187,7 +194,7 @@ class BuildReport:
                 f"{'attempts':>9}  reason")  # fmt: skip
         rows = [head, "-" * len(head)]
         for b in self.blocks:
-            moved = num(b.moved_after_place_mm) + ("*" if b.disturbed else " ")
+            moved = num(b.moved_after_place_mm) + ("*" if b.disturbed else "~" if b.settled else " ")
             turned = (
                 "regrasped via " + ", ".join(f"its {r['rest']} face" for r in b.regrasps) + ("; " if b.reason else "")
                 if b.regrasps
@@ -209,7 +216,9 @@ class BuildReport:
         if self.errors_measured:
             rows.append(
                 f"{self.blocks_failed} failed, {self.blocks_disturbed} disturbed (* moved > {DISTURBED_MM:g} mm after "
-                f"placement), largest movement {num(self.max_disturbance_mm)} mm"
+                f"placement)"
+                + (f", {self.blocks_settled} settled (~ moved as far, into its seat)" if self.blocks_settled else "")
+                + f", largest movement {num(self.max_disturbance_mm)} mm"
                 + (f"; COLLAPSED (a block ended > {COLLAPSED_MM:g} mm off)" if self.collapsed else "")
             )
         else:

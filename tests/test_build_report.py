@@ -97,3 +97,53 @@ def test_the_cli_exits_non_zero_for_a_disturbed_build(monkeypatch, stack, tmp_pa
                          str(tmp_path / "o"), "--report", str(tmp_path / "r.json")])  # fmt: skip
     assert rc == 1
     assert json.loads((tmp_path / "r.json").read_text())["blocks_disturbed"] == 1
+
+
+def test_a_block_pressed_into_its_seat_by_a_later_block_is_settled_not_disturbed(stack, monkeypatch) -> None:
+    # The base lands 2.5 mm off (inside the 5 mm tolerance); as the top block is grasped it is put back on
+    # its target: it moved 2.5 mm, but towards where it belongs (as a tilted SL block pressed flat by the
+    # next one in mixed_field does), so the build goes on and succeeds.
+    original = PlaceSkill.execute
+
+    def off_landing(self, result, backend):  # noqa: ANN001, ANN202
+        out = original(self, result, backend)
+        if result.data["placement"].block_id == "base":
+            _shift(backend, "base", 0.0025)
+        return out
+
+    def put_back(bid: str, skill: str) -> None:
+        if (bid, skill) == ("top", "grasp"):
+            _shift(holder["backend"], "base", -0.0025)
+
+    monkeypatch.setattr(PlaceSkill, "execute", off_landing)
+    rep = _build(stack, put_back, max_repairs=0)
+    base = rep.blocks[0]
+    assert base.pos_err_mm_at_place == pytest.approx(2.5, abs=0.5)
+    assert base.moved_after_place_mm == pytest.approx(2.5, abs=0.5) and base.pos_err_mm < 0.5
+    assert base.settled and not base.disturbed
+    assert rep.blocks_settled == 1 and rep.blocks_disturbed == 0
+    assert rep.success, rep.table()
+    assert rep.max_disturbance_mm >= 2.0  # the movement is still reported
+    assert "~" in rep.table()
+
+
+def test_a_block_pushed_further_from_its_target_is_disturbed_even_within_tolerance(stack, monkeypatch) -> None:
+    # The same 2.5 mm landing, then pushed 2 mm further the same way: 4.5 mm off, still inside 5 mm,
+    # but moved away from its target -- disturbed, and the build stops.
+    original = PlaceSkill.execute
+
+    def off_landing(self, result, backend):  # noqa: ANN001, ANN202
+        out = original(self, result, backend)
+        if result.data["placement"].block_id == "base":
+            _shift(backend, "base", 0.0025)
+        return out
+
+    def push(bid: str, skill: str) -> None:
+        if (bid, skill) == ("top", "grasp"):
+            _shift(holder["backend"], "base", 0.002)
+
+    monkeypatch.setattr(PlaceSkill, "execute", off_landing)
+    rep = _build(stack, push, max_repairs=0)
+    base = rep.blocks[0]
+    assert base.disturbed and not base.settled
+    assert not rep.success and rep.blocks_disturbed == 1
