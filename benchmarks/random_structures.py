@@ -19,7 +19,7 @@ of W, and gives the serial run's records but for the timings.
 
 Per structure: ``planned``, ``built`` (the build report's success: every
 block within 5 mm / 3 deg and none moved more than 1 mm after its
-placement), ``built_strict`` (the issue's target: every block within
+placement, but into its seat), ``built_strict`` (the issue's target: every block within
 2 mm / 1 deg at the end, none moved more than 1 mm), the per-block errors,
 and the failure reasons.  The summary counts them and groups the failure
 reasons by cause (the reason with block ids and numbers taken out).

@@ -769,23 +769,33 @@ def _stop(backend: Backend) -> None:
 
 
 class _progress:  # noqa: N801 - a tiny wrapper used like a function
+    """The build's progress bar: one step per block, counted once when the build moves on from it (a block
+    picked up again by a repair after later ones does not count twice)."""
+
     def __init__(self, ids: list[str], enabled: bool) -> None:
         self.bar: tqdm[Any] | None = tqdm(total=len(ids), unit="block", desc="build", leave=True) if enabled else None
         self.current: str | None = None
         self.skill: str | None = None
+        self.counted: set[str] = set()
+
+    def _count(self, bid: str) -> None:
+        if bid not in self.counted:
+            self.counted.add(bid)
+            if self.bar is not None:
+                self.bar.update(1)
 
     def set(self, bid: str, skill: str) -> None:
-        if self.bar is not None and self.current is not None and self.current != bid:
-            self.bar.update(1)
+        if self.current is not None and self.current != bid:
+            self._count(self.current)
         self.current, self.skill = bid, skill
         if self.bar is not None:
-            self.bar.set_postfix_str(f"{bid}: {skill}")
+            self.bar.set_postfix_str(f"{bid}: {skill}" + (" (again)" if bid in self.counted else ""))
 
     def close(self, *, completed: bool = True) -> None:
         """Close the bar; the block in progress counts only when ``completed`` (not when the build was stopped)."""
         if self.bar is not None:
             if self.current is not None and completed:
-                self.bar.update(1)
+                self._count(self.current)
             elif not completed:
                 self.bar.set_postfix_str(f"stopped at {self.current}: {self.skill}")
             self.bar.close()

@@ -71,10 +71,11 @@ REPORT_VERSION = 5
 """Version of the JSON format; 2 added the at-placement errors, the disturbance of every block,
 ``blocks_failed``, ``blocks_disturbed`` and ``collapsed``; 3 added ``check_stop`` and the blocks'
 ``repairs`` and ``repair_reasons``; 4 added ``planner``, the transport skills' ``planner`` and
-``solved_by``, the blocks' ``regrasps`` and the ``put_down`` skill; 5 added the blocks' ``settled`` and ``blocks_settled`` (a block moved into its seat by
-a later one is no longer disturbed)."""
+``solved_by``, the blocks' ``regrasps`` and the ``put_down`` skill; 5 added the blocks' ``settled`` and
+``blocks_settled`` (a block moved into its seat by a later one is no longer disturbed)."""
 DISTURBED_MM = 1.0
-"""A placed block that moves more than this (mm) after its own placement is disturbed."""
+"""A placed block that moves more than this (mm) after its own placement is disturbed (unless it moved into
+its seat: settled, see the module docstring)."""
 COLLAPSED_MM = 20.0
 """A placed block that ends more than this (mm) from its target means the structure collapsed."""
 

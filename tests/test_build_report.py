@@ -12,7 +12,7 @@ from skills.place import PlaceSkill
 from tamp import build as build_cli
 from tamp.backends.sim import SimBackend
 from tamp.build import resolve_spec
-from tamp.pipeline import BuildOptions, build
+from tamp.pipeline import BuildOptions, _progress, build
 from tamp.report import REPORT_VERSION, BlockOutcome, BuildReport
 from tamp.sim_scene import build_sim_scene
 from tamp.spec import load_spec
@@ -147,3 +147,11 @@ def test_a_block_pushed_further_from_its_target_is_disturbed_even_within_toleran
     base = rep.blocks[0]
     assert base.disturbed and not base.settled
     assert not rep.success and rep.blocks_disturbed == 1
+
+
+def test_the_progress_bar_counts_a_repaired_block_once() -> None:
+    bar = _progress(["a", "b", "c"], enabled=True)
+    for bid in ("a", "b", "a", "b", "c"):  # 'a' picked up again by a repair after 'b'
+        bar.set(bid, "grasp")
+    bar.close()
+    assert bar.bar is not None and bar.bar.n == 3 and bar.counted == {"a", "b", "c"}
