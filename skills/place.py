@@ -214,7 +214,9 @@ class PlaceSkill(Skill):
     off the way a real cell's are (:meth:`skills.placing.env.PlaceBlockEnv.attach`):
     the table height and the friction are drawn once from ``seed`` (one cell),
     the in-hand error, the masses, the noise and the pose-estimate bias per
-    block; the build scores against the true poses.
+    block, the in-hand error and the noise again for each later try of a block
+    (the skill counts the placements it plans; a build makes one skill); the
+    build scores against the true poses.
     ``estimator`` (``"none"`` | ``"kalman"``; default None: the policy's own,
     the raw readings for ``scripted`` and ``guarded``): what the hand-written
     controller reads (:mod:`skills.placing.estimate`); a learned policy reads
@@ -245,6 +247,7 @@ class PlaceSkill(Skill):
         self.uncertainty = Uncertainty.parse(uncertainty)
         self.seed = int(seed)
         self.trust_policy = trust_policy
+        self._plans: dict[str, int] = {}  # how often each block's placement was planned (its tries)
 
     def plan(
         self, world: PlanningWorld, state: BuildState, block_id: str, *, grasp: Grasp | None = None
@@ -313,20 +316,36 @@ class PlaceSkill(Skill):
         placement = _Placement(block_id, bt, T_target, grasp, base_id, T_base, options, name, tuple(episodes),
                                env_kwargs, bool(cfg.residual), min_closure, world, open_loop,
                                self._draw(structure.ids.index(block_id),
-                                          structure.ids.index(base_id) if base_id else None),
+                                          structure.ids.index(base_id) if base_id else None,
+                                          try_=self._next_try(block_id)),
                                self._others(structure, block_id, base_id, placed))  # fmt: skip
         return SkillResult.ok(self.name, [], stats={"plan_s": time.perf_counter() - t0}, placement=placement,
                               controller=name, base=base_id or "virtual")  # fmt: skip
 
-    def _draw(self, index: int, base_index: int | None = None) -> UncertaintyDraw:
-        """The errors of placing the ``index``-th block of the structure (on the ``base_index``-th).
+    def _next_try(self, block_id: str) -> int:
+        """Count a planned placement of ``block_id``: 0 for its first, 1 for the next (an attempt or a repair)."""
+        k = self._plans.get(block_id, 0)
+        self._plans[block_id] = k + 1
+        return k
+
+    def _draw(self, index: int, base_index: int | None = None, *, try_: int = 0) -> UncertaintyDraw:
+        """The errors of placing the ``index``-th block of the structure (on the ``base_index``-th), its
+        ``try_``-th placement (0: the first).
 
         The cell's (table height, friction, the blocks' shared mass factor) are drawn once from the
         skill's seed; the block's own (in hand, noise, bias, its own mass spread) from the seed and
         ``index``; the block below keeps its own mass spread, drawn from the seed and ``base_index``.
+        A later try of the same block (another attempt, a repair) is a new grasp read by the same
+        sensors at another time: its in-hand error and its sensing noise are drawn afresh, from the
+        seed, ``index`` and ``try_`` (the rest stays the block's).  Before, every try repeated the first
+        one's noise reading for reading, and a placement that failed on noise failed the same way three
+        times.
         """
         cell = self.uncertainty.draw(self.seed)
         own = self._own_draw(index)
+        if try_ > 0:
+            fresh = self.uncertainty.draw((self.seed * 100_003 + index + 1) * 1_000_003 + try_)
+            own = dataclasses.replace(own, in_hand_dz=fresh.in_hand_dz, noise_seed=fresh.noise_seed)
         below = 1.0 if base_index is None else self._own_draw(base_index).mass_own
         return dataclasses.replace(
             own, table_dz=cell.table_dz, friction=cell.friction, mass_cell=cell.mass_cell,

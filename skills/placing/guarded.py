@@ -59,6 +59,13 @@ hooked SL target under ``cell`` (``guarded`` + estimator) 3 N placed 89 % agains
 under ``none`` 100 % against 98 %; on the resting SL targets 3 N placed as often but with a 20 %
 larger error, so they keep 2 N (``benchmarks/place_guarded_options.py``)."""
 
+GUARD_LATERAL = 0.02
+"""How near (m) its target across the approach the block must be for its guarded descent to count: the
+wrist's contact, the depth limit and (slid in sideways) the believed position let go only there.  A block
+slid in sideways starts above its target and level with it along the approach; before this, one reading
+of 3 N of noise along the approach let go of ``mixed_plinth``'s side-placed brick 0.19 m up (seed 1, raw
+readings, under ``cell``), and it landed 30 mm off.  Far wider than any alignment the descent allows."""
+
 LATENCY_GAINS = {"gain": 4.0, "rot_gain": 3.0}
 """The guarded controller's gains (1/s) for a cell with actuation latency (``cell``: one control step)."""
 NO_LATENCY_GAINS = {"gain": 8.0, "rot_gain": 6.0}
@@ -82,7 +89,9 @@ class GuardedPlacer(ScriptedPlacer):
     that means contact (default :data:`CONTACT_FORCE`, for a block that ``leans``
     :data:`LEAN_CONTACT_FORCE`), ``contact_steps`` how many
     consecutive control steps must show it, ``baseline_rate`` (0..1) the
-    weight of a new reading in the free-air running mean (``contact_force`` 2 N: on 100
+    weight of a new reading in the free-air running mean, ``guard_lateral`` (m) how near its target
+    across the approach the block must be for the guarded descent to count (default
+    :data:`GUARD_LATERAL`; ``contact_force`` 2 N: on 100
     training episodes under ``cell`` it placed as often as 3 N, rect 99 % and SL 97 %, and pushed
     the block below less, SL p95 0.82 mm instead of 1.14 mm; in a build of ``sl_tower`` under
     ``cell`` 3 N had moved placed blocks up to 2.8 mm).  ``near_height``
@@ -107,6 +116,7 @@ class GuardedPlacer(ScriptedPlacer):
         contact_force: float | None = None,
         contact_steps: int = 1,
         baseline_rate: float = 0.3,
+        guard_lateral: float = GUARD_LATERAL,
         release_lift: float = 0.0,
         lift_speed: float = 0.02,
         **options: Any,
@@ -123,8 +133,9 @@ class GuardedPlacer(ScriptedPlacer):
         )
         if contact_force is None:
             contact_force = LEAN_CONTACT_FORCE if self.leans else CONTACT_FORCE
-        if not (guard_height > 0 and guard_depth > 0 and guard_speed > 0 and contact_force > 0):
-            raise ValueError("guard_height, guard_depth, guard_speed and contact_force must be positive")
+        if not (guard_height > 0 and guard_depth > 0 and guard_speed > 0 and contact_force > 0 and guard_lateral > 0):
+            raise ValueError("guard_height, guard_depth, guard_speed, contact_force and guard_lateral must be positive")
+        self.guard_lateral = guard_lateral
         self.guard_height = guard_height
         self.guard_depth = guard_depth
         self.guard_speed = guard_speed
@@ -204,9 +215,12 @@ class GuardedPlacer(ScriptedPlacer):
         T_held, T_goal = o.pose("held"), o.pose("held_target")
         e_p = T_goal[:3, 3] - T_held[:3, 3]
         s = float(e_p @ self.approach)  # still to go along the approach (believed)
+        across = float(np.linalg.norm(e_p - s * self.approach))
         opening = (1.0 - o.gripper_closure) * self.stroke
         if not self._latched:
-            guarding = s < self.guard_height
+            # In the guarded descent: near the target along the approach, and across it too (a block
+            # that slides in sideways starts above its target, level with it along the approach).
+            guarding = s < self.guard_height and across < self.guard_lateral
             if not guarding or self._baseline is None:
                 b = self._baseline
                 self._baseline = fz if b is None else (1.0 - self.baseline_rate) * b + self.baseline_rate * fz
@@ -217,7 +231,9 @@ class GuardedPlacer(ScriptedPlacer):
             # force (a brick slides at about 2 N): there the believed position lets go too.
             sideways = abs(float(self.approach[2])) < 0.999
             at_limit = self._at_time_limit(o.time)
-            wants = self._over >= self.contact_steps or (sideways and s <= 0.0) or s < -self.guard_depth + 1e-4
+            wants = self._over >= self.contact_steps or (
+                guarding and (sideways and s <= 0.0 or s < -self.guard_depth + 1e-4)
+            )
             if self._say == VETO_RELEASE:
                 wants = False
             if wants or at_limit or (self._say == RELEASE_NOW and guarding):

@@ -250,3 +250,28 @@ def test_residual_lift_lets_the_policy_choose_the_back_off_at_contact() -> None:
     with pytest.raises(ValueError, match="residual_lift must be >= 0"):
         PlaceEnvConfig(residual=True, residual_base="guarded", wrench_obs=True, residual_release=True,
                        residual_lift=-1.0)  # fmt: skip
+
+
+def test_a_block_slid_in_sideways_is_not_let_go_on_a_force_spike_far_above_its_target():
+    """A sideways approach starts level with the target along the approach, 0.3 m above it; only near the
+    target across the approach too does the guarded descent count (GUARD_LATERAL). Before, one reading
+    3 N off along the approach let go of mixed_plinth's side-placed brick 0.19 m up."""
+    env = PlaceBlockEnv(block="rect", wrench_obs=True, wrench_force_noise=0.0, wrench_torque_noise=0.0)
+    placer = GuardedPlacer(block="rect", approach=(0.0, -1.0, 0.0))
+    obs, _ = env.reset(seed=1_000_004)
+    for k in range(6):
+        o = np.array(obs, dtype=float)
+        if k >= 2:
+            o[OBS_LAYOUT_WRENCH["wrench"].start + 1] += 5.0  # +5 N along y: against the approach
+        obs, _, _, _, info = env.step(placer(o))
+        assert not placer.latched, f"let go at step {k}, {1000 * (info['pos_err']):.0f} mm from the target"
+    # The same spike in a straight-down descent within the guard: contact, let go.
+    near = GuardedPlacer(block="rect")
+    near._baseline, near._over = 0.0, 0
+    o = np.array(obs, dtype=float)
+    target = o[OBS_LAYOUT_WRENCH["held_target_pos"]]
+    o[OBS_LAYOUT_WRENCH["held_pos"]] = target + np.array([0.0, 0.0, 0.002])
+    o[OBS_LAYOUT_WRENCH["wrench"].start + 2] += 5.0
+    near(o)
+    assert near.latched
+    env.close()

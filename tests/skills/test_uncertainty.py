@@ -137,6 +137,21 @@ def test_a_build_gives_every_block_the_cells_mass_factor_and_its_own_spread():
     assert PlaceSkill(policy="guarded", uncertainty="none")._others(tower, "s3", "s2", placed) == ()
 
 
+def test_a_later_try_of_a_block_is_a_new_grasp_read_afresh():
+    """Another attempt (or a repair) of the same block: new in-hand error and sensing noise, the rest its own;
+    the first try is as before, and a new skill (a new build) starts again from the first."""
+    skill = PlaceSkill(policy="guarded", uncertainty="cell", seed=3)
+    first = skill._draw(1, 0)
+    assert skill._next_try("s1") == 0 and skill._next_try("s1") == 1 and skill._next_try("s2") == 0
+    again, third = skill._draw(1, 0, try_=1), skill._draw(1, 0, try_=2)
+    assert len({first.noise_seed, again.noise_seed, third.noise_seed}) == 3
+    assert len({first.in_hand_dz, again.in_hand_dz, third.in_hand_dz}) == 3
+    kept = ("table_dz", "friction", "mass_cell", "mass_held", "mass_base", "bias_held")
+    for d in (again, third):
+        assert [getattr(d, k) for k in kept] == [getattr(first, k) for k in kept]
+    assert PlaceSkill(policy="guarded", uncertainty="cell", seed=3)._next_try("s1") == 0
+
+
 # -- none is today's env ---------------------------------------------------------------------
 
 
