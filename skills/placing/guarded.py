@@ -59,6 +59,13 @@ hooked SL target under ``cell`` (``guarded`` + estimator) 3 N placed 89 % agains
 under ``none`` 100 % against 98 %; on the resting SL targets 3 N placed as often but with a 20 %
 larger error, so they keep 2 N (``benchmarks/place_guarded_options.py``)."""
 
+BRAKE_MARGIN = 0.004
+"""How far (m) above ``guard_height`` the block is down to the guarded speed, whatever a task's
+``near_speed`` (the structure-aware options give a block among neighbours 50 mm/s): the table may be 3 mm
+higher than believed, and with one step of latency a block still at 50 mm/s where the guarded descent
+began hit its seat at 40-50 mm/s and 35-72 N (hooked SL under ``cell``; a peak over 30 N fails the
+placement)."""
+
 GUARD_LATERAL = 0.02
 """How near (m) its target across the approach the block must be for its guarded descent to count: the
 wrist's contact, the depth limit and (slid in sideways) the believed position let go only there.  A block
@@ -95,9 +102,10 @@ class GuardedPlacer(ScriptedPlacer):
     training episodes under ``cell`` it placed as often as 3 N, rect 99 % and SL 97 %, and pushed
     the block below less, SL p95 0.82 mm instead of 1.14 mm; in a build of ``sl_tower`` under
     ``cell`` 3 N had moved placed blocks up to 2.8 mm).  ``near_height``
-    defaults to ``guard_height`` + 4 mm and ``near_speed`` to
+    defaults to ``guard_height`` + 4 mm (:data:`BRAKE_MARGIN`) and ``near_speed`` to
     ``guard_speed``: the block brakes to the guarded speed before it can
-    touch (the table may be 3 mm higher than believed).
+    touch (the table may be 3 mm higher than believed); ``brake_height`` defaults to that
+    height too, so a task's faster ``near_speed`` still brakes there.
     ``release_lift`` (m; 0: off) and ``lift_speed`` (m/s): once the wrist has
     felt contact, the block is first backed off along the approach (lifted,
     going straight down) this far, still held, and only then let go (see
@@ -121,8 +129,9 @@ class GuardedPlacer(ScriptedPlacer):
         lift_speed: float = 0.02,
         **options: Any,
     ) -> None:
-        options.setdefault("near_height", guard_height + 0.004)
+        options.setdefault("near_height", guard_height + BRAKE_MARGIN)
         options.setdefault("near_speed", guard_speed)
+        options.setdefault("brake_height", guard_height + BRAKE_MARGIN)
         super().__init__(
             gain=gain,
             rot_gain=rot_gain,

@@ -93,7 +93,10 @@ class ScriptedPlacer:
     in the fingers, which the arm cannot always take out, lands flat all the
     same); ``near_speed`` (m/s):
     the greatest speed along the approach over its last ``near_height`` (m),
-    braking towards it at ``decel``; ``release_at_time_limit``: let go
+    braking towards it at ``decel``; ``brake_height`` (m; default None: off): the block is down
+    to ``landing_speed`` this far from its target along the approach (braking at ``decel``), whatever
+    ``near_speed`` (the guarded controller sets it: its guarded descent must start slow where the table
+    may be higher than believed); ``release_at_time_limit``: let go
     ``limit_release_steps`` control steps before the episode's time limit whatever the block's pose (the env's
     task; off, the placer keeps going, for a caller that runs it longer);
     ``offset`` (m, world): the block moves in this far off its target (away
@@ -149,6 +152,7 @@ class ScriptedPlacer:
         align_tilt_tol: float | None = None,
         near_height: float = 0.0,
         near_speed: float = math.inf,
+        brake_height: float | None = None,
         release_at_time_limit: bool = True,
         limit_release_steps: int = LIMIT_RELEASE_STEPS,
         offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -183,6 +187,7 @@ class ScriptedPlacer:
         self.align_tilt_tol = align_tilt_tol
         self.near_height = near_height
         self.near_speed = near_speed
+        self.brake_height = brake_height
         self.release_at_time_limit = release_at_time_limit
         self.limit_release_steps = int(limit_release_steps)
         self.offset = np.asarray(offset, dtype=float).reshape(3)
@@ -308,6 +313,10 @@ class ScriptedPlacer:
                 limit = self.near_speed
             elif math.isfinite(self.near_speed):
                 limit = math.sqrt(self.near_speed**2 + 2.0 * self.decel * (s - self.near_height))
+            if self.brake_height is not None and lift == 0.0:
+                # At landing speed by ``brake_height`` whatever the near speed (braking at ``decel``).
+                brake = self.landing_speed**2 + 2.0 * self.decel * max(0.0, s - self.brake_height)
+                limit = min(limit, math.sqrt(brake))
             v_in = float(v @ a)
             if v_in > limit:
                 v -= (v_in - limit) * a
