@@ -393,9 +393,14 @@ class PlaceSkill(Skill):
         info: dict[str, Any] = {}
         steps = 0
         backend.set_block_anchored(pl.block_id, False)  # as in the env: no anchored finger contacts
+        letting_go = False
         for k, (controller, base) in enumerate(pl.episodes):
             if base is not None:
                 env.residual_base = base
+            guard = _guarded_of(controller, base)
+            if letting_go and guard is not None:
+                # The last episode ended with the fingers opening: this one goes on letting go.
+                guard.continue_release()
             # The block slipped in the fingers once, at the grasp; later episodes keep it where it is.
             draw: UncertaintyDraw | None = None  # the exact cell: nothing drawn, nothing changed
             if not self.uncertainty.is_none:
@@ -430,6 +435,7 @@ class PlaceSkill(Skill):
                 env.detach()
             if info.get("released") or info.get("too_far"):
                 break
+            letting_go = guard is not None and guard.latched
         if info.get("released"):
             backend.set_block_anchored(pl.block_id, True)  # it rests now: no creeping
         # Up first, the fingers as the release left them, then open them fully.
@@ -529,6 +535,15 @@ class PlaceSkill(Skill):
                                   contact_force=contact.force, peak_force=contact.peak_force)  # fmt: skip
         return SkillResult.ok(self.name, [], stats=stats, controller="open-loop", pos_err=None, rot_err=None,
                               measured=False)  # fmt: skip
+
+
+def _guarded_of(controller: Any, base: Any) -> GuardedPlacer | None:
+    """The guarded controller that decides when an episode lets go: the controller itself, or a residual
+    policy's base; None for any other."""
+    for c in (controller, base):
+        if isinstance(c, GuardedPlacer):
+            return c
+    return None
 
 
 def _at_contact(q_dn: np.ndarray) -> np.ndarray | None:

@@ -173,13 +173,22 @@ class GuardedPlacer(ScriptedPlacer):
         return super().for_config(config, **options)  # type: ignore[return-value]
 
     def reset(self) -> None:
-        """Forget the episode: release latch off, no free-air force yet."""
-        self._latched = False
+        """Forget the episode: release latch off (on where :meth:`continue_release` asked), no free-air force
+        yet."""
+        self._latched = getattr(self, "_continues", False)
+        self._continues = False
         self._baseline: float | None = None
         self._over = 0
         self._say = NO_SAY
         self._lift_say: bool | None = None
         self._lift_left = 0
+
+    def continue_release(self) -> None:
+        """Start the next episode with the decision to let go already taken: a build's next episode of the
+        same placement, after the last one ended while its controller was letting go (the fingers opening,
+        the block not yet clear of them).  Without it the next episode would re-decide from the wrist and
+        close the fingers on the block again."""
+        self._continues = True
 
     @property
     def latched(self) -> bool:

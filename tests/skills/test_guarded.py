@@ -275,3 +275,20 @@ def test_a_block_slid_in_sideways_is_not_let_go_on_a_force_spike_far_above_its_t
     near(o)
     assert near.latched
     env.close()
+
+
+def test_a_release_begun_at_the_end_of_one_episode_goes_on_in_the_next():
+    """A build chains episodes of one placement; one that ends while the fingers open must not close them on
+    the block again (mixed_field seed 0 under cell: the next episode re-gripped the hooked block, shoved it
+    and the block below 36 mm)."""
+    env = PlaceBlockEnv(block="rect", wrench_obs=True)
+    obs, _ = env.reset(seed=1_000_004)
+    fresh, going_on = GuardedPlacer(block="rect"), GuardedPlacer(block="rect")
+    going_on.continue_release()
+    a_fresh, a_going_on = fresh(obs), going_on(obs)  # time 0: both reset
+    assert not fresh.latched and a_fresh[6] == pytest.approx(1.0)  # holds the block
+    assert going_on.latched and a_going_on[6] < 1.0  # lets go
+    np.testing.assert_allclose(a_going_on[:3], 0.0, atol=1e-9)  # and holds still while the fingers open
+    going_on.reset()  # the request is for one episode only
+    assert not going_on.latched
+    env.close()
