@@ -60,11 +60,12 @@ under ``none`` 100 % against 98 %; on the resting SL targets 3 N placed as often
 larger error, so they keep 2 N (``benchmarks/place_guarded_options.py``)."""
 
 BRAKE_MARGIN = 0.004
-"""How far (m) above ``guard_height`` the block is down to the guarded speed, whatever a task's
-``near_speed`` (the structure-aware options give a block among neighbours 50 mm/s): the table may be 3 mm
-higher than believed, and with one step of latency a block still at 50 mm/s where the guarded descent
-began hit its seat at 40-50 mm/s and 35-72 N (hooked SL under ``cell``; a peak over 30 N fails the
-placement)."""
+"""How far (m) above ``guard_height`` the block brakes to the guarded speed by default (``near_height``).
+A task's faster ``near_speed`` (the structure-aware options give a block among neighbours 50 mm/s) wins
+over it unless ``brake_height`` is given: with ``brake_height=guard_height + BRAKE_MARGIN`` the hooked SL
+block under ``cell`` no longer hits its seat at 40-50 mm/s and over 30 N (1,000 held-out episodes:
+83.9 % against 82.5 %, n.s.; mean error 16 % lower), but builds under ``cell`` went from 16, 14 and 14
+to 15, 11 and at most 13 of 16 (estimator, raw readings, ``td3``), so it is off by default."""
 
 GUARD_LATERAL = 0.02
 """How near (m) its target across the approach the block must be for its guarded descent to count: the
@@ -104,8 +105,8 @@ class GuardedPlacer(ScriptedPlacer):
     ``cell`` 3 N had moved placed blocks up to 2.8 mm).  ``near_height``
     defaults to ``guard_height`` + 4 mm (:data:`BRAKE_MARGIN`) and ``near_speed`` to
     ``guard_speed``: the block brakes to the guarded speed before it can
-    touch (the table may be 3 mm higher than believed); ``brake_height`` defaults to that
-    height too, so a task's faster ``near_speed`` still brakes there.
+    touch (the table may be 3 mm higher than believed); ``brake_height`` (default off) makes a
+    task's faster ``near_speed`` brake there too (see :data:`BRAKE_MARGIN`).
     ``release_lift`` (m; 0: off) and ``lift_speed`` (m/s): once the wrist has
     felt contact, the block is first backed off along the approach (lifted,
     going straight down) this far, still held, and only then let go (see
@@ -131,7 +132,6 @@ class GuardedPlacer(ScriptedPlacer):
     ) -> None:
         options.setdefault("near_height", guard_height + BRAKE_MARGIN)
         options.setdefault("near_speed", guard_speed)
-        options.setdefault("brake_height", guard_height + BRAKE_MARGIN)
         super().__init__(
             gain=gain,
             rot_gain=rot_gain,

@@ -292,3 +292,23 @@ def test_a_release_begun_at_the_end_of_one_episode_goes_on_in_the_next():
     going_on.reset()  # the request is for one episode only
     assert not going_on.latched
     env.close()
+
+
+def test_brake_height_slows_a_fast_near_approach_before_the_guarded_descent():
+    """A task's near speed (50 mm/s among neighbours) wins over the guarded speed unless brake_height is
+    given; with it the block 8 mm above its target comes down at the landing speed."""
+    env = PlaceBlockEnv(block="rect", wrench_obs=True, action_space="cartesian")
+    obs, _ = env.reset(seed=1_000_004)
+    o = np.array(obs, dtype=float)
+    o[OBS_LAYOUT_WRENCH["held_pos"]] = o[OBS_LAYOUT_WRENCH["held_target_pos"]] + np.array([0.0, 0.0, 0.008])
+    o[OBS_LAYOUT_WRENCH["held_rot"]] = o[OBS_LAYOUT_WRENCH["held_target_rot"]]
+    o[OBS_LAYOUT_WRENCH["held_vel"]] = 0.0
+    o[OBS_LAYOUT_WRENCH["time"]] = 0.5
+    near = {"block": "rect", "near_height": 0.035, "near_speed": 0.05, "action_space": "cartesian"}
+    fast = GuardedPlacer(**near)
+    slow = GuardedPlacer(**near, brake_height=0.010)
+    v_fast = fast(o)[:3] * fast.max_tcp_speed
+    v_slow = slow(o)[:3] * slow.max_tcp_speed
+    assert v_fast[2] == pytest.approx(-0.05, abs=1e-6)  # straight down at the near speed
+    assert v_slow[2] == pytest.approx(-slow.landing_speed, abs=1e-6)  # braked to the guarded speed
+    env.close()
