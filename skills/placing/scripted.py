@@ -95,8 +95,8 @@ class ScriptedPlacer:
     the greatest speed along the approach over its last ``near_height`` (m),
     braking towards it at ``decel``; ``brake_height`` (m; default None: off): the block is down
     to ``landing_speed`` this far from its target along the approach (braking at ``decel``), whatever
-    ``near_speed`` (the guarded controller sets it: its guarded descent must start slow where the table
-    may be higher than believed); ``release_at_time_limit``: let go
+    ``near_speed`` (off in the guarded controller too unless asked for: see
+    :data:`skills.placing.guarded.BRAKE_MARGIN`); ``release_at_time_limit``: let go
     ``limit_release_steps`` control steps before the episode's time limit whatever the block's pose (the env's
     task; off, the placer keeps going, for a caller that runs it longer);
     ``offset`` (m, world): the block moves in this far off its target (away
