@@ -344,7 +344,7 @@ class PlaceSkill(Skill):
         cell = self.uncertainty.draw(self.seed)
         own = self._own_draw(index)
         if try_ > 0:
-            fresh = self.uncertainty.draw((self.seed * 100_003 + index + 1) * 1_000_003 + try_)
+            fresh = self._own_draw(index, try_)
             own = dataclasses.replace(own, in_hand_dz=fresh.in_hand_dz, noise_seed=fresh.noise_seed)
         below = 1.0 if base_index is None else self._own_draw(base_index).mass_own
         return dataclasses.replace(
@@ -367,9 +367,11 @@ class PlaceSkill(Skill):
             if bid not in (block_id, base_id)
         )
 
-    def _own_draw(self, index: int) -> UncertaintyDraw:
-        """The ``index``-th block's own draw (in hand, noise, bias, its mass spread), from the skill's seed."""
-        return self.uncertainty.draw(self.seed * 100_003 + index + 1)
+    def _own_draw(self, index: int, try_: int = 0) -> UncertaintyDraw:
+        """The ``index``-th block's own draw (in hand, noise, bias, its mass spread), from the skill's seed;
+        for a later try (``try_`` > 0) another draw, from the seed, ``index`` and ``try_``."""
+        seed = self.seed * 100_003 + index + 1
+        return self.uncertainty.draw(seed if try_ == 0 else seed * 1_000_003 + try_)
 
     def execute(self, result: SkillResult, backend: Backend) -> SkillResult:
         """Place as planned: closed-loop on a :class:`SteppedPhysics` backend, open-loop on any other.

@@ -24,6 +24,29 @@ def _shift(backend: SimBackend, bid: str, dx: float) -> None:
     p.resetBasePositionAndOrientation(body, (pos[0] + dx, pos[1], pos[2]), quat, physicsClientId=backend.client)
 
 
+def _land_base_off(monkeypatch, dx: float) -> None:  # noqa: ANN001
+    """Every placement of the stack's "base" ends with it shifted ``dx`` (m) in x, as if it landed there."""
+    original = PlaceSkill.execute
+
+    def landed_off(self, result, backend):  # noqa: ANN001, ANN202
+        out = original(self, result, backend)
+        if result.data["placement"].block_id == "base":
+            _shift(backend, "base", dx)
+        return out
+
+    monkeypatch.setattr(PlaceSkill, "execute", landed_off)
+
+
+def _shift_base_at_top_grasp(dx: float):  # noqa: ANN202
+    """An ``on_step`` hook that shifts the placed "base" ``dx`` (m) in x as the top block is grasped."""
+
+    def shift(bid: str, skill: str) -> None:
+        if (bid, skill) == ("top", "grasp"):
+            _shift(holder["backend"], "base", dx)
+
+    return shift
+
+
 def _build(structure, on_step=None, max_repairs=2):  # noqa: ANN001, ANN202
     opts = BuildOptions(place_policy="scripted", progress=False, on_step=on_step, max_repairs=max_repairs)
     with SimBackend(scene_builder=lambda c: build_sim_scene(c, structure)) as backend:
@@ -40,11 +63,7 @@ def stack():
 
 
 def test_a_block_pushed_off_after_its_placement_is_disturbed_and_fails_the_build(stack) -> None:
-    def push(bid: str, skill: str) -> None:
-        if (bid, skill) == ("top", "grasp"):
-            _shift(holder["backend"], "base", 0.003)  # 3 mm: inside the 5 mm tolerance, but moved
-
-    rep = _build(stack, push)
+    rep = _build(stack, _shift_base_at_top_grasp(0.003))  # 3 mm: inside the 5 mm tolerance, but moved
     base = rep.blocks[0]
     assert base.id == "base" and base.pos_err_mm_at_place is not None and base.pos_err_mm_at_place < 1.0
     assert base.moved_after_place_mm == pytest.approx(3.0, abs=0.5)
@@ -57,15 +76,7 @@ def test_a_block_pushed_off_after_its_placement_is_disturbed_and_fails_the_build
 
 
 def test_a_block_landing_outside_tolerance_fails_and_nothing_is_built_on_it(stack, monkeypatch) -> None:
-    original = PlaceSkill.execute
-
-    def bad_landing(self, result, backend):  # noqa: ANN001, ANN202
-        out = original(self, result, backend)
-        if result.data["placement"].block_id == "base":
-            _shift(backend, "base", 0.008)  # it "lands" 8 mm off
-        return out
-
-    monkeypatch.setattr(PlaceSkill, "execute", bad_landing)
+    _land_base_off(monkeypatch, 0.008)  # it "lands" 8 mm off
     rep = _build(stack, max_repairs=0)  # (tests/test_build_repair.py re-places a block that landed off)
     (base,) = rep.blocks  # the build stopped: the top block is not placed on a failed block (issue 14)
     assert base.pos_err_mm_at_place == pytest.approx(8.0, abs=1.0) and not base.success
@@ -103,20 +114,8 @@ def test_a_block_pressed_into_its_seat_by_a_later_block_is_settled_not_disturbed
     # The base lands 2.5 mm off (inside the 5 mm tolerance); as the top block is grasped it is put back on
     # its target: it moved 2.5 mm, but towards where it belongs (as a tilted SL block pressed flat by the
     # next one in mixed_field does), so the build goes on and succeeds.
-    original = PlaceSkill.execute
-
-    def off_landing(self, result, backend):  # noqa: ANN001, ANN202
-        out = original(self, result, backend)
-        if result.data["placement"].block_id == "base":
-            _shift(backend, "base", 0.0025)
-        return out
-
-    def put_back(bid: str, skill: str) -> None:
-        if (bid, skill) == ("top", "grasp"):
-            _shift(holder["backend"], "base", -0.0025)
-
-    monkeypatch.setattr(PlaceSkill, "execute", off_landing)
-    rep = _build(stack, put_back, max_repairs=0)
+    _land_base_off(monkeypatch, 0.0025)
+    rep = _build(stack, _shift_base_at_top_grasp(-0.0025), max_repairs=0)
     base = rep.blocks[0]
     assert base.pos_err_mm_at_place == pytest.approx(2.5, abs=0.5)
     assert base.moved_after_place_mm == pytest.approx(2.5, abs=0.5) and base.pos_err_mm < 0.5
@@ -130,20 +129,8 @@ def test_a_block_pressed_into_its_seat_by_a_later_block_is_settled_not_disturbed
 def test_a_block_pushed_further_from_its_target_is_disturbed_even_within_tolerance(stack, monkeypatch) -> None:
     # The same 2.5 mm landing, then pushed 2 mm further the same way: 4.5 mm off, still inside 5 mm,
     # but moved away from its target -- disturbed, and the build stops.
-    original = PlaceSkill.execute
-
-    def off_landing(self, result, backend):  # noqa: ANN001, ANN202
-        out = original(self, result, backend)
-        if result.data["placement"].block_id == "base":
-            _shift(backend, "base", 0.0025)
-        return out
-
-    def push(bid: str, skill: str) -> None:
-        if (bid, skill) == ("top", "grasp"):
-            _shift(holder["backend"], "base", 0.002)
-
-    monkeypatch.setattr(PlaceSkill, "execute", off_landing)
-    rep = _build(stack, push, max_repairs=0)
+    _land_base_off(monkeypatch, 0.0025)
+    rep = _build(stack, _shift_base_at_top_grasp(0.002), max_repairs=0)
     base = rep.blocks[0]
     assert base.disturbed and not base.settled
     assert not rep.success and rep.blocks_disturbed == 1

@@ -155,6 +155,7 @@ class GuardedPlacer(ScriptedPlacer):
             raise ValueError("release_lift must be >= 0 and lift_speed > 0")
         self.release_lift = release_lift
         self.lift_speed = lift_speed
+        self._continues = False
         self.reset()
 
     @classmethod
@@ -175,8 +176,7 @@ class GuardedPlacer(ScriptedPlacer):
     def reset(self) -> None:
         """Forget the episode: release latch off (on where :meth:`continue_release` asked), no free-air force
         yet."""
-        self._latched = getattr(self, "_continues", False)
-        self._continues = False
+        self._latched, self._continues = self._continues, False
         self._baseline: float | None = None
         self._over = 0
         self._say = NO_SAY
